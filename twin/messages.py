@@ -1,0 +1,105 @@
+"""Messages on the bus and in recordings: JSON objects with a JSON Schema per message type.
+
+A port value travels as ``{"stamp_ns": <int>, <field>: <float>, ...}``. The schema of a port is
+derived from its :class:`~twin.component.PortSpec`, so one declaration is the single source of
+the type; encoding tag ``application/json;twin.<msg_type>``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from twin.component import Event, PortSpec
+
+ENCODING = "json"
+_encoder = msgspec.json.Encoder()
+_decoder = msgspec.json.Decoder()
+
+
+def encoding_tag(msg_type: str) -> str:
+    return f"application/json;twin.{msg_type}"
+
+
+def port_schema(port: PortSpec) -> dict[str, Any]:
+    """JSON Schema of a port's message."""
+    properties: dict[str, Any] = {"stamp_ns": {"type": "integer", "description": "sim time, ns"}}
+    for name in port.fields:
+        properties[name] = {"type": "number"}
+    return {
+        "title": f"twin.{port.msg_type}",
+        "type": "object",
+        "properties": properties,
+        "required": ["stamp_ns", *port.fields],
+        "additionalProperties": False,
+    }
+
+
+EVENT_SCHEMA: dict[str, Any] = {
+    "title": "twin.Event",
+    "type": "object",
+    "properties": {
+        "stamp_ns": {"type": "integer"},
+        "source": {"type": "string"},
+        "name": {"type": "string"},
+        "data": {"type": "object"},
+    },
+    "required": ["stamp_ns", "source", "name", "data"],
+}
+
+PHASE_SCHEMA: dict[str, Any] = {
+    "title": "twin.Phase",
+    "type": "object",
+    "properties": {
+        "stamp_ns": {"type": "integer"},
+        "phase": {"type": "string"},
+        "reason": {"type": "string"},
+    },
+    "required": ["stamp_ns", "phase", "reason"],
+}
+
+
+def encode_value(port: PortSpec, stamp_ns: int, value: np.ndarray) -> bytes:
+    """One port value as JSON bytes; floats keep their exact value (shortest repr)."""
+    message: dict[str, Any] = {"stamp_ns": int(stamp_ns)}
+    for name, x in zip(port.fields, value.tolist(), strict=True):
+        message[name] = x
+    return _encoder.encode(message)
+
+
+def decode_value(port: PortSpec, payload: bytes) -> tuple[int, np.ndarray]:
+    """Inverse of :func:`encode_value`."""
+    message = _decoder.decode(payload)
+    return int(message["stamp_ns"]), np.array([float(message[f]) for f in port.fields])
+
+
+def encode_event(event: Event) -> bytes:
+    return _encoder.encode(
+        {
+            "stamp_ns": event.stamp_ns,
+            "source": event.source,
+            "name": event.name,
+            "data": dict(event.data),
+        }
+    )
+
+
+def decode_event(payload: bytes) -> Event:
+    message = _decoder.decode(payload)
+    return Event(message["stamp_ns"], message["source"], message["name"], message["data"])
+
+
+def encode_json(obj: Mapping[str, Any]) -> bytes:
+    return _encoder.encode(obj)
+
+
+def decode_json(payload: bytes) -> Any:
+    return _decoder.decode(payload)
+
+
+def schema_bytes(schema: Mapping[str, Any]) -> bytes:
+    return json.dumps(schema, sort_keys=True).encode("utf-8")
