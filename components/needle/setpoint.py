@@ -1,0 +1,104 @@
+"""The host-side setpoint generator: velocity commands in, cumulative position setpoints out."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from components.controllers.smc import COMMAND_FIELDS
+from twin.component import Component, ComponentContext, ParamSpec, PortSpec, resolve_parameters
+from twin.errors import Problem, ScenarioError
+
+
+class SetpointGenerator(Component):
+    """Integrates the held velocity command into insertion and base-roll setpoints.
+
+    Like the seed's C++ host controller, it turns the 40 Hz velocity command into cumulative
+    position setpoints on the 250 Hz host-to-robot link, so the physical components downstream
+    exchange positions, not rates, and compose without drift. Each step clips the command to the
+    speed limits, then ``insertion += v dt`` and ``roll += omega dt`` with ``dt`` the period. The
+    insertion stays within ``[0, max_insertion_mm]``; the first step that reaches the maximum raises
+    the event ``max_insertion`` (once, data ``insertion_mm``). A non-finite command aborts the run
+    and holds the setpoints.
+
+    Inputs
+    ------
+    command : NeedleCommand (insertion_speed_mm_per_s, rotation_speed_rad_per_s)
+        Insertion speed (mm/s) and base rotation rate (rad/s), held between controller steps.
+
+    Outputs
+    -------
+    insertion_mm : Scalar (insertion_mm,)
+        Cumulative insertion setpoint, mm, in ``[0, max_insertion_mm]``.
+    base_roll_rad : Scalar (roll_rad,)
+        Cumulative base roll setpoint, rad (unwrapped).
+
+    Rate
+    ----
+    250 Hz (period 4 ms, set by the scenario), the seed's host-to-robot setpoint link.
+
+    Parameters
+    ----------
+    max_insertion_mm : float
+        Insertion limit, mm (default 120).
+    max_insertion_speed_mm_per_s : float
+        Commanded insertion speeds are clipped to +- this, mm/s (default 10).
+    max_rotation_speed_rad_per_s : float
+        Commanded rotation rates are clipped to +- this, rad/s (default 4 pi).
+    """
+
+    INPUTS = (PortSpec("command", COMMAND_FIELDS, "NeedleCommand", None, "velocity command, held"),)
+    OUTPUTS = (
+        PortSpec("insertion_mm", ("insertion_mm",), "Scalar", None, "insertion setpoint, mm"),
+        PortSpec("base_roll_rad", ("roll_rad",), "Scalar", None, "base roll setpoint, rad"),
+    )
+    PARAMETERS = (
+        ParamSpec("max_insertion_mm", 120.0, "float", "mm", "insertion limit"),
+        ParamSpec("max_insertion_speed_mm_per_s", 10.0, "float", "mm/s", "insertion speed limit"),
+        ParamSpec(
+            "max_rotation_speed_rad_per_s", 4.0 * np.pi, "float", "rad/s", "rotation rate limit"
+        ),
+    )
+
+    def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
+        resolved, problems = resolve_parameters(self.describe(), params, name)
+        for spec in self.PARAMETERS:
+            if spec.name in resolved and not resolved[spec.name] >= 0.0:
+                problems.append(
+                    f"{name}.{spec.name}: expected a number >= 0, got {resolved[spec.name]!r}"
+                )
+        if problems:
+            raise ScenarioError(f"component {name}", [Problem(p) for p in problems])
+        super().__init__(name, period_ns, resolved, ctx)
+        self.dt_s = period_ns / 1e9
+        self.insertion_mm = 0.0
+        self.roll_rad = 0.0
+        self.reached_max = False
+
+    def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
+        self.insertion_mm = 0.0
+        self.roll_rad = 0.0
+        self.reached_max = False
+        return {}
+
+    def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
+        speed, rate = np.asarray(inputs["command"], dtype=float)
+        if not (np.isfinite(speed) and np.isfinite(rate)):
+            self.ctx.abort(f"{self.name}: expected a finite command, got ({speed}, {rate})")
+            return {}
+        v_max = self.params["max_insertion_speed_mm_per_s"]
+        omega_max = self.params["max_rotation_speed_rad_per_s"]
+        max_insertion = self.params["max_insertion_mm"]
+        speed = float(np.clip(speed, -v_max, v_max))
+        rate = float(np.clip(rate, -omega_max, omega_max))
+        self.insertion_mm = min(max(self.insertion_mm + speed * self.dt_s, 0.0), max_insertion)
+        self.roll_rad += rate * self.dt_s
+        if not self.reached_max and self.insertion_mm >= max_insertion:
+            self.reached_max = True
+            self.ctx.raise_event("max_insertion", insertion_mm=self.insertion_mm)
+        return {"insertion_mm": [self.insertion_mm], "base_roll_rad": [self.roll_rad]}
+
+    def metrics(self) -> dict[str, float]:
+        return {"insertion_mm": self.insertion_mm, "roll_rad": self.roll_rad}

@@ -1,0 +1,54 @@
+# A steer in a 10 % gelatin phantom (seed section 3.8.1): 6DOF EM feedback at 40 Hz, continuous
+# sliding-mode control (lambda1 5 mm/s, lambda2 2*pi rad/s), target drawn by the seed from the
+# reachable workspace (insertion 40-75 mm inside the 200 mm bounding-radius cone).
+name: gelatin-6dof-smc
+description: Gelatin phantom, 6DOF Aurora feedback, continuous sliding-mode control
+duration: 30 s
+seed: 1
+
+components:
+  target:
+    class: components.planning:TargetSource
+    period: 25 ms
+    parameters: {mode: reachable_cone, insertion_mm: [40, 75], bounding_radius_mm: 200}
+  setpoint:
+    class: components.needle.setpoint:SetpointGenerator
+    period: 4 ms
+  torsion:
+    fmu: ../fmus/build/torsion.fmu
+    period: 4 ms
+    parameters: {model: 0}
+  needle:
+    fmu: ../fmus/build/needle.fmu
+    period: 4 ms
+    parameters: {model: 0, radius_mm: 100}
+  tracker:
+    class: components.tracking:AuroraTracker
+    period: 25 ms
+    parameters: {sensor: 6dof, noise_std_mm: 0.1, noise_std_deg: 0.2}
+  monitor:
+    class: components.needle.monitor:SteerMonitor
+    period: 4 ms
+
+services:
+  controller:
+    class: components.controllers:SlidingModeController
+    period: 25 ms
+    parameters: {insertion_speed_mm_per_s: 5.0, rotation_speed_rad_per_s: 6.283185307179586}
+
+connections:
+  - target.target -> controller.target
+  - tracker.measured_tip2em -> controller.tip2em
+  - controller.command -> setpoint.command: {delay: 1 ms}
+  - setpoint.insertion_mm -> needle.insertion_mm
+  - setpoint.base_roll_rad -> torsion.base_roll_rad
+  - torsion.tip_roll_rad -> needle.roll_rad
+  - needle.tip2em -> tracker.true_tip2em
+  - needle.tip2em -> monitor.tip2em
+  - target.target -> monitor.target
+  - setpoint.insertion_mm -> monitor.insertion_mm
+
+phases:
+  - {name: steer, until: monitor.steer_finished}
+
+record: {path: "runs/{name}-{seed}.mcap"}

@@ -1,0 +1,56 @@
+"""Toy components for framework tests (importable as ``toys:Name`` once tests/ is on sys.path)."""
+
+from __future__ import annotations
+
+from twin.component import Component, ParamSpec, PortSpec
+
+SCALAR = ("value",)
+
+
+class Counter(Component):
+    """Outputs how many steps it has taken. Outputs: count (value). Parameters: start."""
+
+    OUTPUTS = (PortSpec("count", SCALAR, "Scalar"),)
+    PARAMETERS = (ParamSpec("start", 0.0),)
+
+    def initialize(self, start_ns):
+        self.n = self.params["start"]
+        return {}
+
+    def step(self, t_ns, inputs):
+        self.n += 1
+        return {"count": [self.n]}
+
+
+class AddOne(Component):
+    """y = x + 1, with direct feedthrough. Inputs: x. Outputs: y."""
+
+    INPUTS = (PortSpec("x", SCALAR, "Scalar"),)
+    OUTPUTS = (PortSpec("y", SCALAR, "Scalar"),)
+
+    def step(self, t_ns, inputs):
+        return {"y": [inputs["x"][0] + 1.0]}
+
+
+class Noise(Component):
+    """A seeded Gaussian draw per step. Outputs: sample (value)."""
+
+    OUTPUTS = (PortSpec("sample", SCALAR, "Scalar"),)
+
+    def step(self, t_ns, inputs):
+        return {"sample": [self.ctx.rng.normal()]}
+
+
+class FinishAt(Component):
+    """Raises 'done' when its input reaches a threshold, or aborts when asked."""
+
+    INPUTS = (PortSpec("x", SCALAR, "Scalar"),)
+    PARAMETERS = (ParamSpec("threshold", 3.0), ParamSpec("abort", False, kind="bool"))
+
+    def step(self, t_ns, inputs):
+        if inputs["x"][0] >= self.params["threshold"]:
+            if self.params["abort"]:
+                self.ctx.abort("threshold crossed")
+            else:
+                self.ctx.raise_event("done", x=float(inputs["x"][0]))
+        return {}

@@ -1,0 +1,354 @@
+"""The multi-rate master: exact instants, sample and hold, topological order, lock-step services.
+
+Each component steps at ``offset + n * period``. A step at ``t`` reads, for each input, the latest
+value its producer published at or before ``t - delay``; outputs are held until the next publish.
+Within one instant components step in the scenario's topological order. An FMU's outputs after
+``doStep(t, h)`` describe ``t + h`` and are stamped so.
+
+Services live behind the bus: at their instants the master sends a tick naming, for each input,
+the exact stamp to use, and waits (with a deadline) for the outputs stamped ``t`` and the ack.
+Every published value and event is handed to the recorder in this schedule order, so two runs
+with the same scenario and seed record the same messages in the same order.
+"""
+
+from __future__ import annotations
+
+import heapq
+from bisect import bisect_right
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from twin.component import ABORT_EVENT, ComponentContext, Event, PortSpec, as_port_value
+from twin.errors import BusError, RunAborted, TwinError
+from twin.messages import (
+    EVENT_SCHEMA,
+    PHASE_SCHEMA,
+    encode_event,
+    encode_json,
+    encode_value,
+    port_schema,
+)
+from twin.scenario import ComponentDecl, Scenario
+
+EVENTS_TOPIC = "events"
+PHASE_TOPIC = "runner/phase"
+
+
+class Sink(Protocol):
+    """Where the master sends what it records (the MCAP recorder, or a list in tests)."""
+
+    def add_channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> int: ...
+
+    def write(self, channel_id: int, log_time_ns: int, payload: bytes) -> None: ...
+
+
+class Bus(Protocol):
+    """The master's side of the lock-step bus (``twin.bus.BusMaster``)."""
+
+    def publish(self, component: str, port: PortSpec, stamp_ns: int, value: np.ndarray) -> None: ...
+
+    def tick(
+        self, name: str, t_ns: int, phase: str, expect: Mapping[str, int | None]
+    ) -> None: ...
+
+    def wait(
+        self, name: str, t_ns: int, deadline_s: float
+    ) -> tuple[dict[str, np.ndarray], list[tuple[str, dict[str, Any]]]]: ...
+
+
+@dataclass
+class Signal:
+    """The published history of one output: stamps (ns, increasing) and values."""
+
+    component: str
+    port: PortSpec
+    channel: int = -1
+    to_bus: bool = False
+    stamps: list[int] = field(default_factory=list)
+    values: list[np.ndarray] = field(default_factory=list)
+    keep_ns: int = 0
+
+    def at(self, t_ns: int) -> tuple[int | None, np.ndarray]:
+        """The value published at or before ``t_ns`` and its stamp (None: the port's initial)."""
+        i = bisect_right(self.stamps, t_ns) - 1
+        if i < 0:
+            return None, self.port.initial_value()
+        return self.stamps[i], self.values[i]
+
+    def append(self, stamp_ns: int, value: np.ndarray) -> None:
+        if self.stamps and stamp_ns <= self.stamps[-1]:
+            # A producer republished at an earlier or equal stamp: keep history increasing.
+            if stamp_ns == self.stamps[-1]:
+                self.values[-1] = value
+                return
+            raise RunAborted(
+                f"{self.component}.{self.port.name}: stamp {stamp_ns} ns is before "
+                f"the previous {self.stamps[-1]} ns"
+            )
+        self.stamps.append(stamp_ns)
+        self.values.append(value)
+        if len(self.stamps) > 64:
+            self._prune(stamp_ns)
+
+    def _prune(self, now_ns: int) -> None:
+        # Keep the newest value at or before the oldest instant any consumer may still ask for.
+        i = bisect_right(self.stamps, now_ns - self.keep_ns) - 2
+        if i > 0:
+            del self.stamps[:i]
+            del self.values[:i]
+
+
+@dataclass
+class Binding:
+    """One input of a node: which signal feeds it, with what delay."""
+
+    port: str
+    signal: Signal
+    delay_ns: int
+
+
+class Node:
+    """A schedulable unit: a local component or a remote service."""
+
+    def __init__(self, decl: ComponentDecl, index: int):
+        self.decl = decl
+        self.name = decl.name
+        self.index = index
+        self.bindings: list[Binding] = []
+        self.outputs: dict[str, Signal] = {}
+        self.stamp_offset_ns = decl.interface.output_delay_periods * decl.period_ns
+
+
+class LocalNode(Node):
+    def __init__(self, decl: ComponentDecl, index: int, component: Any, ctx: ComponentContext):
+        super().__init__(decl, index)
+        self.component = component
+        self.ctx = ctx
+        self._inputs: dict[str, np.ndarray] = {}
+
+
+class RemoteNode(Node):
+    pass
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """How the master's loop ended."""
+
+    status: str  # "completed" or "aborted"
+    reason: str
+    end_ns: int
+    events: tuple[Event, ...]
+    steps: int
+
+
+class Master:
+    """Runs a scenario's nodes over ``[start, duration)`` in exact, deterministic order.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The validated scenario (its ``order`` is the in-instant topological order).
+    components : mapping
+        ``name -> (component, ctx)`` for every component hosted in this process.
+    bus : Bus or None
+        Needed when the scenario has services.
+    sink : Sink or None
+        Receives every published value, event and phase change.
+    deadline_s : float
+        How long to wait for a service's reply at one instant (sim mode: a miss aborts).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        components: Mapping[str, tuple[Any, ComponentContext]],
+        bus: Bus | None = None,
+        sink: Sink | None = None,
+        deadline_s: float | None = None,
+    ):
+        self.scenario = scenario
+        self.bus = bus
+        self.sink = sink
+        self.deadline_s = deadline_s if deadline_s is not None else scenario.deadline_ns / 1e9
+        self.events: list[Event] = []
+        self.phase_index = 0
+        self.nodes: dict[str, Node] = {}
+        order = {name: i for i, name in enumerate(scenario.order)}
+        for decl in scenario.components:
+            if decl.host == "service":
+                self.nodes[decl.name] = RemoteNode(decl, order[decl.name])
+            else:
+                component, ctx = components[decl.name]
+                self.nodes[decl.name] = LocalNode(decl, order[decl.name], component, ctx)
+        if any(isinstance(n, RemoteNode) for n in self.nodes.values()) and bus is None:
+            raise ValueError("the scenario has services but no bus was given")
+        self._wire()
+        self._event_channel = self._phase_channel = -1
+        if sink is not None:
+            for node in self.nodes.values():
+                for signal in node.outputs.values():
+                    signal.channel = sink.add_channel(
+                        f"{signal.component}/{signal.port.name}",
+                        f"twin.{signal.port.msg_type}",
+                        port_schema(signal.port),
+                    )
+            self._event_channel = sink.add_channel(EVENTS_TOPIC, "twin.Event", EVENT_SCHEMA)
+            self._phase_channel = sink.add_channel(PHASE_TOPIC, "twin.Phase", PHASE_SCHEMA)
+
+    @property
+    def phase(self) -> str:
+        phases = self.scenario.phases
+        return phases[min(self.phase_index, len(phases) - 1)].name
+
+    def _wire(self) -> None:
+        for node in self.nodes.values():
+            for port in node.decl.interface.outputs:
+                node.outputs[port.name] = Signal(node.name, port)
+        for conn in self.scenario.connections:
+            signal = self.nodes[conn.src].outputs[conn.src_port]
+            consumer = self.nodes[conn.dst]
+            consumer.bindings.append(Binding(conn.dst_port, signal, conn.delay_ns))
+            signal.keep_ns = max(signal.keep_ns, conn.delay_ns + consumer.decl.period_ns)
+            if isinstance(consumer, RemoteNode):
+                signal.to_bus = True
+
+    def _publish(self, node: Node, stamp_ns: int, outputs: Mapping[str, Any]) -> None:
+        for port_name, raw in outputs.items():
+            signal = node.outputs.get(port_name)
+            if signal is None:
+                raise RunAborted(f"{node.name} returned unknown output '{port_name}'")
+            value = as_port_value(signal.port, raw, node.name)
+            signal.append(stamp_ns, value)
+            if self.sink is not None:
+                self.sink.write(signal.channel, stamp_ns, encode_value(signal.port, stamp_ns, value))
+            if signal.to_bus and self.bus is not None and isinstance(node, LocalNode):
+                self.bus.publish(node.name, signal.port, stamp_ns, value)
+
+    def _enter_phase(self, t_ns: int, reason: str) -> None:
+        if self.sink is not None:
+            payload = encode_json({"stamp_ns": t_ns, "phase": self.phase, "reason": reason})
+            self.sink.write(self._phase_channel, t_ns, payload)
+        for node in self.nodes.values():
+            if isinstance(node, LocalNode):
+                node.ctx.phase = self.phase
+
+    def _handle_events(
+        self, node: Node, t_ns: int, raised: list[tuple[str, dict[str, Any]]]
+    ) -> str | None:
+        """Record events; return a reason when the run should stop after this instant."""
+        stop: str | None = None
+        for name, data in raised:
+            event = Event(t_ns, node.name, name, data)
+            self.events.append(event)
+            if self.sink is not None:
+                self.sink.write(self._event_channel, t_ns, encode_event(event))
+            if name == ABORT_EVENT:
+                raise RunAborted(f"{node.name}: {data.get('reason', 'aborted')}")
+            phases = self.scenario.phases
+            current = phases[self.phase_index] if self.phase_index < len(phases) else None
+            if current is not None and current.until == (node.name, name):
+                self.phase_index += 1
+                reason = f"{node.name}.{name}"
+                if self.phase_index >= len(phases):
+                    stop = reason
+                else:
+                    self._enter_phase(t_ns, reason)
+        return stop
+
+    def initialize(self, start_ns: int = 0) -> None:
+        """Initialize local components and publish the initial outputs they report."""
+        self._enter_phase(start_ns, "start")
+        for name in self.scenario.order:
+            node = self.nodes[name]
+            if isinstance(node, LocalNode):
+                initial = node.component.initialize(start_ns) or {}
+                self._publish(node, start_ns, initial)
+                self._handle_events(node, start_ns, node.ctx.drain_events())
+
+    def _step_local(self, node: LocalNode, t_ns: int) -> list[tuple[str, dict[str, Any]]]:
+        inputs = node._inputs
+        for b in node.bindings:
+            inputs[b.port] = b.signal.at(t_ns - b.delay_ns)[1]
+        try:
+            outputs = node.component.step(t_ns, inputs)
+        except RunAborted:
+            raise
+        except TwinError as exc:
+            raise RunAborted(f"{node.name} failed at t={t_ns / 1e9:.3f} s: {exc}") from exc
+        self._publish(node, t_ns + node.stamp_offset_ns, outputs or {})
+        return node.ctx.drain_events()
+
+    def _step_remote(self, node: RemoteNode, t_ns: int) -> list[tuple[str, dict[str, Any]]]:
+        assert self.bus is not None
+        expect = {b.port: b.signal.at(t_ns - b.delay_ns)[0] for b in node.bindings}
+        try:
+            self.bus.tick(node.name, t_ns, self.phase, expect)
+            outputs, events = self.bus.wait(node.name, t_ns, self.deadline_s)
+        except BusError as exc:
+            raise RunAborted(str(exc)) from exc
+        self._publish(node, t_ns, outputs)
+        return events
+
+    def run(
+        self,
+        start_ns: int = 0,
+        progress: Callable[[int], None] | None = None,
+        progress_every_ns: int = 100_000_000,
+    ) -> Outcome:
+        """Step every node until the duration, the last phase's event, or an abort."""
+        end_ns = start_ns + self.scenario.duration_ns
+        heap: list[tuple[int, int, str]] = []
+        counters: dict[str, int] = {}
+        for node in self.nodes.values():
+            first = node.decl.offset_ns
+            n = 0
+            while first + n * node.decl.period_ns < start_ns:
+                n += 1
+            counters[node.name] = n
+            heapq.heappush(heap, (first + n * node.decl.period_ns, node.index, node.name))
+        steps = 0
+        next_progress = start_ns
+        t_ns = start_ns
+        try:
+            while heap and heap[0][0] < end_ns:
+                t_ns = heap[0][0]
+                stop: str | None = None
+                while heap and heap[0][0] == t_ns:
+                    _, _, name = heapq.heappop(heap)
+                    node = self.nodes[name]
+                    if isinstance(node, LocalNode):
+                        raised = self._step_local(node, t_ns)
+                    else:
+                        raised = self._step_remote(node, t_ns)
+                    steps += 1
+                    if raised:
+                        stop = self._handle_events(node, t_ns, raised) or stop
+                    counters[name] += 1
+                    decl = node.decl
+                    nxt = decl.offset_ns + counters[name] * decl.period_ns
+                    heapq.heappush(heap, (nxt, node.index, name))
+                if progress is not None and t_ns >= next_progress:
+                    progress(t_ns)
+                    next_progress = t_ns + progress_every_ns
+                if stop is not None:
+                    return Outcome("completed", stop, t_ns, tuple(self.events), steps)
+        except RunAborted as exc:
+            self._record_abort(t_ns, exc.reason)
+            return Outcome("aborted", exc.reason, t_ns, tuple(self.events), steps)
+        return Outcome(
+            "completed",
+            f"duration {self.scenario.duration_ns / 1e9:g} s reached",
+            end_ns,
+            tuple(self.events),
+            steps,
+        )
+
+    def _record_abort(self, t_ns: int, reason: str) -> None:
+        event = Event(t_ns, "master", ABORT_EVENT, {"reason": reason})
+        self.events.append(event)
+        if self.sink is not None:
+            self.sink.write(self._event_channel, t_ns, encode_event(event))
