@@ -50,7 +50,7 @@ class BuildResult:
 
 def fmi_include_dir() -> Path:
     """FMPy's bundled FMI headers (``fmi2Functions.h`` ...)."""
-    import fmpy
+    import fmpy  # type: ignore[import-untyped]
 
     return Path(os.path.dirname(fmpy.__file__)) / "c-code"
 
@@ -65,7 +65,7 @@ def fmu_sha256(path: Path | str) -> str:
 
 
 def discover(fmus_dir: Path | str) -> list[Path]:
-    """Source folders under ``fmus_dir``: those with ``modelDescription.xml`` and ``sources/*.c``."""
+    """Source folders under ``fmus_dir``: with ``modelDescription.xml`` and ``sources/*.c``."""
     root = Path(fmus_dir)
     return sorted(
         d
@@ -177,9 +177,7 @@ def build_one(source: Path | str, out_dir: Path | str, force: bool = False) -> B
         binary = _compile(source, identifier, work)
         entries = [("modelDescription.xml", source / "modelDescription.xml", 0o644)]
         entries.append((f"binaries/{PLATFORM}/{identifier}.so", binary, 0o755))
-        entries += [
-            (f"sources/{f.name}", f, 0o644) for f in _source_files(source)[1:]
-        ]
+        entries += [(f"sources/{f.name}", f, 0o644) for f in _source_files(source)[1:]]
         _write_zip(tmp, entries, _DIGEST_PREFIX + digest.encode("ascii"))
         problems = check_fmu(tmp)
         if problems:
@@ -272,7 +270,7 @@ def check_fmu(path: Path | str) -> list[str]:
     FMPy's validation (schema, names, model structure, units), our duplicate-valueReference
     check, and, for a ``.fmu`` file, the presence of the linux64 binary.
     """
-    from fmpy.validation import validate_fmu
+    from fmpy.validation import validate_fmu  # type: ignore[import-untyped]
 
     path = Path(path)
     problems = list(validate_fmu(str(path)))

@@ -149,7 +149,7 @@ class NeedleModel:
         return np.asarray(self._step(x, u, h_s, self._p)).reshape(STATE_SIZE)
 
     def jacobians(self, x: np.ndarray, u: np.ndarray, h_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Jacobians of :meth:`step`: ``A = d x_next / d x`` (7, 7), ``B = d x_next / d u`` (7, 2)."""
+        """Jacobians of :meth:`step`: ``A = dx_next/dx`` (7, 7) and ``B = dx_next/du`` (7, 2)."""
         a = np.asarray(self._jac_x(x, u, h_s, self._p))
         b = np.asarray(self._jac_u(x, u, h_s, self._p))
         return a, b
