@@ -38,6 +38,14 @@ def _vec3(v: ArrayLike) -> np.ndarray:
     return array
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # np.cross moves axes and checks shapes: several times slower on the single vectors that
+    # 250 Hz components pass.
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def quat_normalize(q: ArrayLike) -> np.ndarray:
     """Unit quaternion(s) of the same direction; shape ``(..., 4)``.
 
@@ -77,7 +85,7 @@ def quat_multiply(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     qa, qb = np.broadcast_arrays(_quat(a), _quat(b))
     va, wa = qa[..., :3], qa[..., 3:]
     vb, wb = qb[..., :3], qb[..., 3:]
-    vector = wa * vb + wb * va + np.cross(va, vb)
+    vector = wa * vb + wb * va + _cross(va, vb)
     scalar = wa * wb - np.sum(va * vb, axis=-1, keepdims=True)
     return np.concatenate([vector, scalar], axis=-1)
 
@@ -87,8 +95,8 @@ def rotate_vector(q: ArrayLike, v: ArrayLike) -> np.ndarray:
     quat = _quat(q)
     vec = _vec3(v)
     u, w = quat[..., :3], quat[..., 3:]
-    t = 2.0 * np.cross(u, vec)
-    return vec + w * t + np.cross(u, t)
+    t = 2.0 * _cross(u, vec)
+    return vec + w * t + _cross(u, t)
 
 
 def quat_to_matrix(q: ArrayLike) -> np.ndarray:

@@ -27,6 +27,11 @@ class SteerMonitor(Component):
     ``targeting_error_mm`` and ``insertion_mm``; later steps raise nothing more. At 250 Hz and
     5 mm/s the tip moves 0.02 mm between steps, the bound on what the missing interpolation costs.
 
+    The plane rule applies only once the monitor has seen the target ahead of the tip (depth > 0)
+    at some step: the tip must *pass* the plane. Otherwise a target port still holding its
+    initial zeros at the first instant (the tip at the origin, depth 0) would end the steer at
+    once with a perfect, fake score.
+
     Inputs
     ------
     tip2em : Pose (x_mm, y_mm, z_mm, qx, qy, qz, qw)
@@ -81,6 +86,7 @@ class SteerMonitor(Component):
         self.targeting_error_mm = float("nan")
         self.insertion_mm = float("nan")
         self.tip_mm = np.full(3, np.nan)
+        self.target_was_ahead = False
 
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
         self._reset()
@@ -96,7 +102,8 @@ class SteerMonitor(Component):
         if not self.finished:
             self.insertion_mm = insertion
             self.tip_mm = position.copy()
-            behind = depth <= 0.0
+            behind = self.target_was_ahead and depth <= 0.0
+            self.target_was_ahead = self.target_was_ahead or depth > 0.0
             if behind or insertion >= self.params["max_insertion_mm"]:
                 self.finished = True
                 self.reason = REASON_PLANE if behind else REASON_MAX_INSERTION

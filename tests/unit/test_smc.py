@@ -156,11 +156,14 @@ def steer(seed, noise_std_mm=0.0, noise_std_deg=0.0, duration_s=40.0):
     for component in (tracker, controller, setpoints, monitor):
         component.initialize(0)
     transform = np.eye(4)
+    true_pose = pose_of_transform(transform)
     command = np.zeros(2)
     insertion, roll = 0.0, 0.0
+    # Exact instants of both rates (25 ms is not a multiple of 4 ms), in schedule order: the
+    # controller's command at t reaches the setpoint generator at t; the plant's pose at t + h
+    # comes from its step at t.
     for tick in range(int(duration_s * 1e9) // TICK_NS):
         t = tick * TICK_NS
-        true_pose = pose_of_transform(transform)
         if t % CONTROL_PERIOD_NS == 0:
             measured = tracker.step(t, {"true_tip2em": true_pose})["measured_tip2em"]
             command = controller.step(t, {"tip2em": measured, "target": target})["command"]
@@ -173,6 +176,7 @@ def steer(seed, noise_std_mm=0.0, noise_std_deg=0.0, duration_s=40.0):
                 assert [name for name, _ in events] == ["steer_finished"]
                 return events[0][1], target, monitor.metrics()
             transform = arc_step(transform, new_insertion - insertion, new_roll - roll)
+            true_pose = pose_of_transform(transform)
             insertion, roll = new_insertion, new_roll
     raise AssertionError(f"seed {seed}: the steer did not finish in {duration_s} s")
 
