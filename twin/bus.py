@@ -18,8 +18,10 @@ Keys, all under ``twin/<run>/``:
   after a stop ``{"t_ns": null, "stopped": true, "metrics": {...}}``;
 - ``@alive/<name>``: liveliness tokens of the master (``master``) and of each service.
 
-Zenoh callbacks only copy the payload into a queue; all decoding and waiting happens in the
-caller's thread, which wakes as soon as anything arrives (no polling of many channels).
+Zenoh callbacks only copy the payload into one unbounded queue per endpoint (nothing to leave
+undrained, nothing that can stall the session); all decoding, stepping and waiting happens in
+the owner's loop, which wakes as soon as anything arrives and looks at the clock at least every
+``POLL_S``, so a dropped liveliness token ends a wait within milliseconds.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ import re
 import socket
 import time
 import uuid
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -48,6 +50,8 @@ MASTER = "master"
 JSON_ENCODING = "application/json"
 POLL_S = 0.05
 """Longest a wait blocks without looking at the clock again."""
+STOP_GRACE_S = 1.0
+"""How long a stopping service's final ack may trail the drop of its liveliness token."""
 
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
 
@@ -67,7 +71,7 @@ def check_name(kind: str, name: str) -> str:
     return name
 
 
-def port_key(run_id: str, component: str, port: str) -> str:
+def source_key(run_id: str, component: str, port: str) -> str:
     return f"twin/{run_id}/{component}/{port}"
 
 
@@ -141,9 +145,7 @@ def open_session(listen: bool, connect: Sequence[str] = ()) -> tuple[zenoh.Sessi
     try:
         return zenoh.open(_config("client", [], list(connect))), ""
     except zenoh.ZError as exc:
-        raise BusError(
-            f"cannot connect to {', '.join(connect)}: {_zenoh_reason(exc)}"
-        ) from None
+        raise BusError(f"cannot connect to {', '.join(connect)}: {_zenoh_reason(exc)}") from None
 
 
 def declare_value_publisher(session: zenoh.Session, key: str, port: PortSpec) -> zenoh.Publisher:
@@ -168,13 +170,31 @@ def declare_json_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
 Inbox = queue.SimpleQueue  # items: (tag, key, kind, payload bytes)
 
 
-def enqueue(inbox: Inbox, tag: Any) -> Callable[[zenoh.Sample], None]:
-    """A zenoh callback that only copies the sample into ``inbox``, tagged, and returns."""
+def enqueue(inbox: Inbox, tag: Any) -> zenoh.handlers.Callback:
+    """A zenoh callback that only copies the sample into ``inbox``, tagged, and returns.
+
+    It runs on zenoh's own thread (``indirect=False``): it never blocks (an unbounded queue) and
+    calls no zenoh API, so it cannot stall the session, and it halves the tick round trip
+    against a relay through a per-subscriber Python thread (measured 100 vs 250 us median).
+    """
 
     def callback(sample: zenoh.Sample) -> None:
         inbox.put((tag, str(sample.key_expr), sample.kind, sample.payload.to_bytes()))
 
-    return callback
+    return zenoh.handlers.Callback(callback, indirect=False)
+
+
+def _host_ended(host: Any) -> str:
+    """How a service host ended (``"exited with status 1"``), or "" while it runs."""
+    if host is None:
+        return ""
+    if hasattr(host, "poll"):
+        status = host.poll()
+        return "" if status is None else f"exited with status {status}"
+    if not host.is_alive():
+        error = getattr(host, "error", None)
+        return f"ended ({error})" if error is not None else "ended"
+    return ""
 
 
 @dataclass
@@ -185,7 +205,8 @@ class _Service:
     acks: dict[int, dict[str, Any]] = field(default_factory=dict)
     outputs: dict[str, dict[int, np.ndarray]] = field(default_factory=dict)
     final: dict[str, Any] | None = None
-    lost: bool = False
+    lost_at: float | None = None
+    """When its liveliness token dropped (monotonic s), before any final ack."""
 
 
 class BusMaster:
@@ -221,8 +242,8 @@ class BusMaster:
         self.close()
 
     def publish(self, component: str, port: PortSpec, stamp_ns: int, value: np.ndarray) -> None:
-        """Publish an in-master output on ``twin/<run>/<component>/<port>``, stamped ``stamp_ns``."""
-        key = port_key(self.run_id, component, port.name)
+        """Publish an in-master output on ``twin/<run>/<component>/<port>`` stamped ``stamp_ns``."""
+        key = source_key(self.run_id, component, port.name)
         publisher = self._publishers.get(key)
         if publisher is None:
             publisher = declare_value_publisher(self.session, key, port)
@@ -234,30 +255,39 @@ class BusMaster:
         check_name("service name", name)
         if name in self._services:
             raise BusError(f"service '{name}' is registered twice")
-        outputs = {port_key(self.run_id, name, p.name): p for p in interface.outputs}
-        service = _Service(name, interface, outputs, outputs={p.name: {} for p in interface.outputs})
+        outputs = {source_key(self.run_id, name, p.name): p for p in interface.outputs}
+        service = _Service(
+            name, interface, outputs, outputs={p.name: {} for p in interface.outputs}
+        )
         self._services[name] = service
         for key in outputs:
-            self._declared.append(
-                self.session.declare_subscriber(key, enqueue(self._inbox, name))
-            )
+            self._declared.append(self.session.declare_subscriber(key, enqueue(self._inbox, name)))
         self._declared.append(
-            self.session.declare_subscriber(
-                ack_key(self.run_id, name), enqueue(self._inbox, name)
-            )
+            self.session.declare_subscriber(ack_key(self.run_id, name), enqueue(self._inbox, name))
         )
         self._publishers[tick_key(self.run_id, name)] = declare_json_publisher(
             self.session, tick_key(self.run_id, name)
         )
 
-    def wait_alive(self, names: Iterable[str], timeout_s: float) -> None:
-        """Return once every named service's liveliness token is seen; BusError naming the rest."""
+    def wait_alive(
+        self, names: Iterable[str], timeout_s: float, hosts: Mapping[str, Any] | None = None
+    ) -> None:
+        """Return once every named service's liveliness token is seen; BusError naming the rest.
+
+        ``hosts`` maps names to their hosts (``subprocess.Popen`` or
+        :class:`twin.service.ServiceThread`): one that ends before its token appears fails the
+        wait at once, with its exit status or error, instead of at the timeout.
+        """
         wanted = list(names)
         deadline = time.monotonic() + timeout_s
         while True:
             missing = [n for n in wanted if n not in self._alive]
             if not missing:
                 return
+            for name in missing:
+                ended = _host_ended((hosts or {}).get(name))
+                if ended:
+                    raise BusError(f"service '{name}' {ended} before appearing on the bus")
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 raise BusError(
@@ -300,7 +330,7 @@ class BusMaster:
                 outputs = {port: values[t_ns] for port, values in service.outputs.items()}
                 self._forget_until(service, t_ns)
                 return outputs, [(str(e[0]), dict(e[1])) for e in ack.get("events", [])]
-            if service.lost:
+            if service.lost_at is not None:
                 raise BusError(
                     f"service '{name}' lost (liveliness token dropped) at {sim_time(t_ns)}"
                 )
@@ -317,17 +347,16 @@ class BusMaster:
         self._publishers[tick_key(self.run_id, name)].put(encode_json({"stop": True}))
         deadline = time.monotonic() + timeout_s
         while service.final is None:
-            if service.lost:
+            now = time.monotonic()
+            # The token's drop is a declaration and may overtake the final ack (data): grace.
+            if service.lost_at is not None and now > service.lost_at + STOP_GRACE_S:
                 raise BusError(f"service '{name}' lost (liveliness token dropped) while stopping")
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
+            if now > deadline:
                 raise BusError(f"service '{name}' did not stop within {timeout_s:g} s")
-            self._pump(remaining)
+            self._pump(deadline - now)
+        if service.final.get("error"):
+            raise BusError(f"service '{name}' failed while stopping: {service.final['error']}")
         return {str(k): float(v) for k, v in (service.final.get("metrics") or {}).items()}
-
-    def is_alive(self, name: str) -> bool:
-        self._drain()
-        return name in self._alive
 
     def close(self) -> None:
         """Drop the master's token (services then exit) and close the session; idempotent."""
@@ -376,7 +405,7 @@ class BusMaster:
             self._alive.discard(name)
             service = self._services.get(name)
             if service is not None and service.final is None:
-                service.lost = True
+                service.lost_at = time.monotonic()
             return
         service = self._services[tag]
         if key.endswith("/@ack"):

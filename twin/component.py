@@ -11,13 +11,14 @@ units: ``x_mm``, ``roll_rad``). A connection joins an output to an input with th
 from __future__ import annotations
 
 import hashlib
+import importlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
-from twin.errors import PortError
+from twin.errors import PortError, TwinError
 
 
 @dataclass(frozen=True)
@@ -263,3 +264,22 @@ def as_port_value(port: PortSpec, value: Sequence[float], owner: str) -> np.ndar
             f"got {array.shape[0]}"
         )
     return array
+
+
+def load_class(path: str) -> type[Component]:
+    """Import ``package.module:Class``; raise TwinError saying what was expected."""
+    if not isinstance(path, str) or ":" not in path:
+        raise TwinError(f"expected a class path 'package.module:Class', got {path!r}")
+    module_name, _, attr = path.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise TwinError(
+            f"unknown component class '{path}': cannot import {module_name} ({exc})"
+        ) from None
+    cls = getattr(module, attr, None)
+    if cls is None:
+        raise TwinError(f"unknown component class '{path}': {module_name} has no '{attr}'")
+    if not (isinstance(cls, type) and issubclass(cls, Component)):
+        raise TwinError(f"'{path}' is not a twin.component.Component subclass")
+    return cls

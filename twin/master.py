@@ -50,9 +50,7 @@ class Bus(Protocol):
 
     def publish(self, component: str, port: PortSpec, stamp_ns: int, value: np.ndarray) -> None: ...
 
-    def tick(
-        self, name: str, t_ns: int, phase: str, expect: Mapping[str, int | None]
-    ) -> None: ...
+    def tick(self, name: str, t_ns: int, phase: str, expect: Mapping[str, int | None]) -> None: ...
 
     def wait(
         self, name: str, t_ns: int, deadline_s: float
@@ -224,7 +222,9 @@ class Master:
             value = as_port_value(signal.port, raw, node.name)
             signal.append(stamp_ns, value)
             if self.sink is not None:
-                self.sink.write(signal.channel, stamp_ns, encode_value(signal.port, stamp_ns, value))
+                self.sink.write(
+                    signal.channel, stamp_ns, encode_value(signal.port, stamp_ns, value)
+                )
             if signal.to_bus and self.bus is not None and isinstance(node, LocalNode):
                 self.bus.publish(node.name, signal.port, stamp_ns, value)
 

@@ -289,7 +289,8 @@ class Runner:
                     hosts.append(proc)
                 else:
                     hosts.append(start_service_thread(spec))
-            bus.wait_alive([d.name for d in services], timeout_s=60.0)
+            names = [d.name for d in services]
+            bus.wait_alive(names, timeout_s=60.0, hosts=dict(zip(names, hosts, strict=True)))
         except BaseException:
             bus.close()
             for host in hosts:

@@ -6,7 +6,6 @@ Paths inside a scenario resolve relative to the scenario file.
 
 from __future__ import annotations
 
-import importlib
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -15,7 +14,7 @@ from typing import Any
 
 import yaml
 
-from twin.component import Component, Interface, PortSpec, resolve_parameters
+from twin.component import Interface, PortSpec, load_class, resolve_parameters
 from twin.errors import Problem, ScenarioError, TwinError
 from twin.timebase import parse_duration
 
@@ -127,13 +126,16 @@ def _construct(
                 continue
             child = (*path, key)
             if key in out:
-                problems.append(Problem(f"duplicate key '{key}'", line=key_node.start_mark.line + 1))
+                problems.append(
+                    Problem(f"duplicate key '{key}'", line=key_node.start_mark.line + 1)
+                )
             lines.by_path[child] = key_node.start_mark.line + 1
             out[key] = _construct(loader, value_node, child, lines, problems)
         return out
     if isinstance(node, yaml.SequenceNode):
         return [
-            _construct(loader, item, (*path, i), lines, problems) for i, item in enumerate(node.value)
+            _construct(loader, item, (*path, i), lines, problems)
+            for i, item in enumerate(node.value)
         ]
     return loader.construct_object(node, deep=True)
 
@@ -164,23 +166,6 @@ def parse_yaml(text: str, source: str) -> tuple[Any, _Lines]:
     if problems:
         raise ScenarioError(source, problems)
     return data, lines
-
-
-def load_class(path: str) -> type:
-    """Import ``package.module:Class``; raise TwinError saying what was expected."""
-    if not isinstance(path, str) or ":" not in path:
-        raise TwinError(f"expected a class path 'package.module:Class', got {path!r}")
-    module_name, _, attr = path.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise TwinError(f"unknown component class '{path}': cannot import {module_name} ({exc})")
-    cls = getattr(module, attr, None)
-    if cls is None:
-        raise TwinError(f"unknown component class '{path}': {module_name} has no '{attr}'")
-    if not (isinstance(cls, type) and issubclass(cls, Component)):
-        raise TwinError(f"'{path}' is not a twin.component.Component subclass")
-    return cls
 
 
 def _describe_fmu(path: Path) -> Interface:
@@ -223,9 +208,7 @@ def find_loop(nodes: list[str], edges: list[Connection]) -> list[Connection] | N
         state[node] = 1
         for edge in graph[node]:
             if state[edge.dst] == 1:
-                start = next(
-                    (i for i, e in enumerate(stack) if e.src == edge.dst), len(stack)
-                )
+                start = next((i for i, e in enumerate(stack) if e.src == edge.dst), len(stack))
                 return [*stack[start:], edge]
             if state[edge.dst] == 0:
                 stack.append(edge)
@@ -314,7 +297,9 @@ def load_scenario(
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise ScenarioError(source, [Problem(f"cannot read the scenario: {exc.strerror}")]) from None
+        raise ScenarioError(
+            source, [Problem(f"cannot read the scenario: {exc.strerror}")]
+        ) from None
     data, lines = parse_yaml(text, source)
     return _validate(path, text, data, lines, seed=seed, overrides=overrides or {})
 
@@ -419,8 +404,11 @@ def _validate(
                 problem(f"record: unknown key '{key}' (expected: path)", "record", key)
         record_path = record.get("path", record_path)
         if not isinstance(record_path, str) or not record_path.endswith(".mcap"):
-            problem(f"record.path must be a string ending in .mcap, got {record_path!r}",
-                    "record", "path")
+            problem(
+                f"record.path must be a string ending in .mcap, got {record_path!r}",
+                "record",
+                "path",
+            )
             record_path = "runs/{name}-{seed}.mcap"
 
     deadline_ns = DEFAULT_DEADLINE_NS
@@ -479,7 +467,9 @@ def _component(
     ok = True
     for key in spec:
         if key not in COMPONENT_KEYS:
-            problem(f"{name}: unknown key '{key}' (expected: {', '.join(COMPONENT_KEYS)})", *at, key)
+            problem(
+                f"{name}: unknown key '{key}' (expected: {', '.join(COMPONENT_KEYS)})", *at, key
+            )
             ok = False
     has_class, has_fmu = "class" in spec, "fmu" in spec
     if has_class == has_fmu:
@@ -637,7 +627,9 @@ def _phases(raw: Any, known: Mapping[str, ComponentDecl], problem: Any) -> tuple
     if raw is None:
         return (PhaseDecl("run"),)
     if not isinstance(raw, list) or not raw:
-        problem("'phases' must be a non-empty list of {name: ..., until: component.event}", "phases")
+        problem(
+            "'phases' must be a non-empty list of {name: ..., until: component.event}", "phases"
+        )
         return (PhaseDecl("run"),)
     phases: list[PhaseDecl] = []
     for i, item in enumerate(raw):

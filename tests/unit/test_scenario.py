@@ -70,8 +70,9 @@ def test_missing_fmu(tmp_path):
 
 
 def test_loop_without_delay_prints_the_loop(tmp_path):
-    text = GOOD.replace("src: {class: \"toys:Counter\", period: 4 ms}",
-                        "src: {class: \"toys:AddOne\", period: 4 ms}")
+    text = GOOD.replace(
+        'src: {class: "toys:Counter", period: 4 ms}', 'src: {class: "toys:AddOne", period: 4 ms}'
+    )
     text = text.replace("  - src.count -> inc.x\n", "  - src.y -> inc.x\n  - inc.y -> src.x\n")
     (p,) = problems_of(write(tmp_path, text)).problems
     assert p.line == 8
@@ -99,7 +100,12 @@ def test_all_problems_reported_at_once(tmp_path):
 
 
 def test_parameter_type_and_overrides(tmp_path):
-    path = write(tmp_path, GOOD.replace('toys:Counter", period: 4 ms', 'toys:Counter", period: 4 ms, parameters: {start: "x"}'))
+    path = write(
+        tmp_path,
+        GOOD.replace(
+            'toys:Counter", period: 4 ms', 'toys:Counter", period: 4 ms, parameters: {start: "x"}'
+        ),
+    )
     (p,) = problems_of(path).problems
     assert p.line == 5 and "src.start: expected a number" in p.message
     scenario = load_scenario(write(tmp_path, GOOD), overrides=parse_overrides(["src.start=5"]))
@@ -140,42 +146,77 @@ def test_twin_validate_ok(tmp_path, capsys):
 # --- property: malformed scenarios give ScenarioError, never anything else ------------------
 
 yaml_scalars = st.one_of(
-    st.none(), st.booleans(), st.integers(-5, 10**6), st.floats(allow_nan=True),
-    st.text(max_size=12), st.sampled_from(["4 ms", "-1 s", "0 s", "1 parsec", "toys:AddOne",
-                                           "a.b -> c.d", "src.count -> inc.x", "x:y"]),
+    st.none(),
+    st.booleans(),
+    st.integers(-5, 10**6),
+    st.floats(allow_nan=True),
+    st.text(max_size=12),
+    st.sampled_from(
+        [
+            "4 ms",
+            "-1 s",
+            "0 s",
+            "1 parsec",
+            "toys:AddOne",
+            "a.b -> c.d",
+            "src.count -> inc.x",
+            "x:y",
+        ]
+    ),
 )
 yaml_values = st.recursive(
     yaml_scalars,
-    lambda kids: st.one_of(st.lists(kids, max_size=4),
-                           st.dictionaries(st.text(max_size=8), kids, max_size=4)),
+    lambda kids: st.one_of(
+        st.lists(kids, max_size=4), st.dictionaries(st.text(max_size=8), kids, max_size=4)
+    ),
     max_leaves=12,
 )
 PATHS = [
-    ("name",), ("duration",), ("seed",), ("components",), ("components", "src"),
-    ("components", "src", "period"), ("components", "src", "class"),
-    ("components", "inc", "parameters"), ("connections",), ("connections", 0),
-    ("phases",), ("record",), ("bus",), ("services",), ("unknown_key",),
+    ("name",),
+    ("duration",),
+    ("seed",),
+    ("components",),
+    ("components", "src"),
+    ("components", "src", "period"),
+    ("components", "src", "class"),
+    ("components", "inc", "parameters"),
+    ("connections",),
+    ("connections", 0),
+    ("phases",),
+    ("record",),
+    ("bus",),
+    ("services",),
+    ("unknown_key",),
 ]
 
 
 def _mutate(doc, path, value):
     node = doc
     for key in path[:-1]:
-        if isinstance(node, dict) and key in node:
-            node = node[key]
-        elif isinstance(node, list) and isinstance(key, int) and key < len(node):
+        if (
+            isinstance(node, dict)
+            and key in node
+            or isinstance(node, list)
+            and isinstance(key, int)
+            and key < len(node)
+        ):
             node = node[key]
         else:
             return doc
     last = path[-1]
-    if isinstance(node, dict):
-        node[last] = value
-    elif isinstance(node, list) and isinstance(last, int) and last < len(node):
+    if (
+        isinstance(node, dict)
+        or isinstance(node, list)
+        and isinstance(last, int)
+        and last < len(node)
+    ):
         node[last] = value
     return doc
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(edits=st.lists(st.tuples(st.sampled_from(PATHS), yaml_values), min_size=1, max_size=3))
 def test_malformed_structures_give_scenario_error(tmp_path, edits):
     doc = yaml.safe_load(GOOD)
@@ -189,7 +230,9 @@ def test_malformed_structures_give_scenario_error(tmp_path, edits):
         assert all(p.message for p in exc.problems)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(cut=st.integers(0, len(GOOD)), junk=st.text(max_size=20))
 def test_malformed_text_gives_scenario_error(tmp_path, cut, junk):
     text = GOOD[:cut] + junk + GOOD[cut:]

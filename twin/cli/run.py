@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.errors import TwinError
-from twin.runner import SERVICE_MODES, RunOptions, RunResult, Runner
+from twin.runner import SERVICE_MODES, Runner, RunOptions, RunResult
 from twin.scenario import load_scenario, parse_overrides
 
 PROGRESS_AFTER_S = 2.0

@@ -1,4 +1,4 @@
-"""``twin validate SCENARIO``: check a scenario; print every problem with its line; exit 1 if any."""
+"""``twin validate SCENARIO``: check a scenario; print every problem with its line, exit 1."""
 
 from __future__ import annotations
 

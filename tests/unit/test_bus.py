@@ -1,0 +1,233 @@
+"""The lock-step bus, over real loopback zenoh sessions: services in threads and in processes."""
+
+from __future__ import annotations
+
+import signal
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import helpers_bus  # noqa: E402
+
+from twin.bus import BusMaster, new_run_id, source_key  # noqa: E402
+from twin.cli import main as twin_main  # noqa: E402
+from twin.component import PortSpec  # noqa: E402
+from twin.errors import BusError  # noqa: E402
+from twin.service import (  # noqa: E402
+    ServiceSpec,
+    spawn_service_process,
+    start_service_thread,
+)
+
+X = PortSpec("x", ("x",))
+DOUBLER = "helpers_bus:Doubler"
+ALIVE_S = 20.0
+DEADLINE_S = 5.0
+
+
+@pytest.fixture
+def master():
+    bus = BusMaster(new_run_id())
+    yield bus
+    bus.close()
+
+
+def spec_for(bus: BusMaster, name: str, class_path: str = DOUBLER, **inputs: str) -> ServiceSpec:
+    if not inputs and class_path == DOUBLER:
+        inputs = {"x": source_key(bus.run_id, "src", "x")}
+    return ServiceSpec(
+        run_id=bus.run_id,
+        endpoint=bus.endpoint,
+        name=name,
+        class_path=class_path,
+        params={"gain": 2.0},
+        period_ns=25_000_000,
+        seed=7,
+        inputs=inputs,
+    )
+
+
+def interface_of(class_path: str):
+    return getattr(helpers_bus, class_path.partition(":")[2]).describe()
+
+
+def start(bus: BusMaster, spec: ServiceSpec, host: str, tmp_path: Path | None = None):
+    bus.register_service(spec.name, interface_of(spec.class_path))
+    if host == "thread":
+        handle = start_service_thread(spec)
+    else:
+        assert tmp_path is not None
+        handle = spawn_service_process(spec, log=tmp_path / f"{spec.name}.log")
+    bus.wait_alive([spec.name], timeout_s=ALIVE_S)
+    return handle
+
+
+def lock_step(bus: BusMaster, name: str, xs: list[float]) -> tuple[list[np.ndarray], list]:
+    outputs, events = [], []
+    for n, x in enumerate(xs):
+        t_ns = n * 25_000_000
+        bus.publish("src", X, t_ns, np.array([x]))
+        bus.tick(name, t_ns, "steer", {"x": t_ns})
+        out, ev = bus.wait(name, t_ns, DEADLINE_S)
+        outputs.append(np.concatenate([out["y"], out["noise"]]))
+        events += ev
+    return outputs, events
+
+
+XS = [0.1 * n - 0.5 for n in range(12)]
+
+
+def run_lock_step(host: str, tmp_path: Path) -> tuple[list[np.ndarray], list, dict]:
+    with BusMaster(new_run_id()) as bus:
+        handle = start(bus, spec_for(bus, "doubler"), host, tmp_path)
+        try:
+            outputs, events = lock_step(bus, "doubler", XS)
+            metrics = bus.stop("doubler", timeout_s=DEADLINE_S)
+        finally:
+            if host == "process":
+                handle.wait(timeout=DEADLINE_S)
+        return outputs, events, metrics
+
+
+def test_lock_step_in_a_thread_and_in_a_process_gives_identical_outputs(tmp_path):
+    in_thread = run_lock_step("thread", tmp_path)
+    in_process = run_lock_step("process", tmp_path)
+
+    outputs, events, metrics = in_thread
+    assert [o[0] for o in outputs] == [2.0 * x for x in XS]
+    assert np.array_equal(np.array(outputs), np.array(in_process[0]))
+    assert events == in_process[1]
+    assert events[0] == ("negative", {"x": -0.5})
+    assert metrics == in_process[2] == {"steps": float(len(XS))}
+
+
+def test_an_input_never_published_uses_the_ports_initial_value(master):
+    start(master, spec_for(master, "doubler"), "thread")
+    master.tick("doubler", 0, "steer", {"x": None})
+    outputs, _ = master.wait("doubler", 0, DEADLINE_S)
+    assert outputs["y"].tolist() == [1.0]
+
+
+def test_a_chain_inside_one_instant_waits_for_the_upstream_output(master):
+    start(master, spec_for(master, "a"), "thread")
+    start(
+        master,
+        spec_for(master, "b", "helpers_bus:AddOne", y=source_key(master.run_id, "a", "y")),
+        "thread",
+    )
+    t_ns = 1_225_000_000
+    master.publish("src", X, t_ns, np.array([3.0]))
+    master.tick("b", t_ns, "steer", {"y": t_ns})
+    with pytest.raises(BusError, match="service 'b' missed its 0.2 s deadline at t=1.225 s"):
+        master.wait("b", t_ns, 0.2)
+
+    master.tick("a", t_ns, "steer", {"x": t_ns})
+    assert master.wait("a", t_ns, DEADLINE_S)[0]["y"].tolist() == [6.0]
+    assert master.wait("b", t_ns, DEADLINE_S)[0]["z"].tolist() == [7.0]
+
+
+def test_a_missed_deadline_names_the_service_and_the_sim_time(master):
+    start(master, spec_for(master, "controller"), "thread")
+    master.tick("controller", 1_225_000_000, "steer", {"x": 1_000_000_000})
+    with pytest.raises(BusError) as info:
+        master.wait("controller", 1_225_000_000, 0.3)
+    assert str(info.value) == "service 'controller' missed its 0.3 s deadline at t=1.225 s"
+    assert master.stop("controller", timeout_s=DEADLINE_S) == {"steps": 0.0}
+
+
+def test_a_killed_service_process_is_reported_lost(master, tmp_path):
+    proc = start(master, spec_for(master, "controller"), "process", tmp_path)
+    try:
+        master.tick("controller", 50_000_000, "steer", {"x": 25_000_000})
+        proc.send_signal(signal.SIGKILL)
+        with pytest.raises(BusError) as info:
+            master.wait("controller", 50_000_000, 30.0)
+        assert str(info.value) == (
+            "service 'controller' lost (liveliness token dropped) at t=0.05 s"
+        )
+    finally:
+        proc.kill()
+        proc.wait(timeout=DEADLINE_S)
+
+
+def test_an_exception_in_a_step_surfaces_with_its_message(master):
+    start(master, spec_for(master, "doubler"), "thread")
+    master.publish("src", X, 0, np.array([13.0]))
+    master.tick("doubler", 0, "steer", {"x": 0})
+    with pytest.raises(BusError) as info:
+        master.wait("doubler", 0, DEADLINE_S)
+    assert str(info.value) == (
+        "service 'doubler' failed at t=0 s: ZeroDivisionError: unlucky input 13 "
+        "(in helpers_bus:Doubler.step)"
+    )
+
+
+def test_two_masters_with_the_same_run_id_do_not_hear_each_other():
+    run_id = new_run_id()
+    with BusMaster(run_id) as one, BusMaster(run_id) as two:
+        assert one.endpoint != two.endpoint
+        start(one, spec_for(one, "doubler"), "thread")
+        start(two, spec_for(two, "doubler"), "thread")
+        for n in range(5):
+            t_ns = n * 25_000_000
+            one.publish("src", X, t_ns, np.array([1.0 + n]))
+            two.publish("src", X, t_ns, np.array([100.0 + n]))
+            one.tick("doubler", t_ns, "steer", {"x": t_ns})
+            two.tick("doubler", t_ns, "steer", {"x": t_ns})
+            assert one.wait("doubler", t_ns, DEADLINE_S)[0]["y"].tolist() == [2.0 * (1.0 + n)]
+            assert two.wait("doubler", t_ns, DEADLINE_S)[0]["y"].tolist() == [2.0 * (100.0 + n)]
+        assert one.stop("doubler", DEADLINE_S) == two.stop("doubler", DEADLINE_S) == {"steps": 5.0}
+
+
+def test_wait_alive_names_the_services_that_never_appeared(master):
+    start(master, spec_for(master, "tracker"), "thread")
+    with pytest.raises(BusError) as info:
+        master.wait_alive(["tracker", "estimator", "controller"], timeout_s=0.2)
+    assert str(info.value) == (
+        "services 'estimator', 'controller' never appeared on the bus within 0.2 s"
+    )
+
+
+def test_a_service_that_cannot_start_fails_wait_alive_at_once(master, tmp_path):
+    spec = spec_for(master, "controller", "helpers_bus:Nothing")
+    master.register_service("controller", interface_of(DOUBLER))
+    thread = start_service_thread(spec)
+    proc = spawn_service_process(spec, log=tmp_path / "controller.log")
+    with pytest.raises(BusError) as info:
+        master.wait_alive(["controller"], ALIVE_S, hosts={"controller": thread})
+    assert str(info.value) == (
+        "service 'controller' ended (unknown component class 'helpers_bus:Nothing': "
+        "helpers_bus has no 'Nothing') before appearing on the bus"
+    )
+    with pytest.raises(BusError, match="service 'controller' exited with status 1 before"):
+        master.wait_alive(["controller"], ALIVE_S, hosts={"controller": proc})
+    assert (
+        "TwinError: unknown component class 'helpers_bus:Nothing'"
+        in (tmp_path / "controller.log").read_text()
+    )
+
+
+def test_a_service_thread_ends_when_the_master_closes():
+    bus = BusMaster(new_run_id())
+    thread = start(bus, spec_for(bus, "doubler"), "thread")
+    bus.close()
+    thread.join(timeout=DEADLINE_S)
+    assert not thread.is_alive()
+    assert "the master's liveliness token dropped" in str(thread.error)
+
+
+def test_spec_json_round_trips():
+    spec = ServiceSpec("r1", "tcp/127.0.0.1:1", "c", DOUBLER, {"gain": 3.0}, 25, 7, {"x": "k"})
+    assert ServiceSpec.from_json(spec.to_json()) == spec
+
+
+def test_serve_with_a_bad_spec_exits_1(capsys):
+    assert twin_main(["serve", "--spec-json", '{"name": "c"}']) == 1
+    assert capsys.readouterr().err.strip() == (
+        "BusError: service spec: expected keys run_id, endpoint, name, class_path, params, "
+        "period_ns, seed, inputs; missing: run_id, endpoint, class_path; unknown: none"
+    )
