@@ -37,6 +37,7 @@ import numpy as np
 from twin.component import ComponentContext, Interface, ParamSpec, PortSpec, convert_parameter
 from twin.errors import FmuError
 from twin.fmubuild import ensure_built, fmu_sha256
+from twin.messages import infer_msg_type
 
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 _PARAM_KINDS = {"Real": "float", "Integer": "int", "Boolean": "bool", "String": "str"}
@@ -114,6 +115,7 @@ def _group_ports(variables: list[Any], causality: str, source: str) -> tuple[_Po
         spec = PortSpec(
             name=name,
             fields=fields,
+            msg_type=infer_msg_type(fields),
             initial=initial,
             description=descriptions[0]
             if len(members) == 1 and descriptions

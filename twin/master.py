@@ -14,6 +14,7 @@ with the same scenario and seed record the same messages in the same order.
 from __future__ import annotations
 
 import heapq
+import time
 from bisect import bisect_right
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -141,6 +142,7 @@ class Outcome:
     end_ns: int
     events: tuple[Event, ...]
     steps: int
+    ended_perf_s: float = 0.0  # time.perf_counter() when the loop ended (fault-detection figures)
 
 
 class Master:
@@ -335,17 +337,16 @@ class Master:
                     progress(t_ns)
                     next_progress = t_ns + progress_every_ns
                 if stop is not None:
-                    return Outcome("completed", stop, t_ns, tuple(self.events), steps)
+                    return self._outcome("completed", stop, t_ns, steps)
         except RunAborted as exc:
+            ended = time.perf_counter()
             self._record_abort(t_ns, exc.reason)
-            return Outcome("aborted", exc.reason, t_ns, tuple(self.events), steps)
-        return Outcome(
-            "completed",
-            f"duration {self.scenario.duration_ns / 1e9:g} s reached",
-            end_ns,
-            tuple(self.events),
-            steps,
-        )
+            return Outcome("aborted", exc.reason, t_ns, tuple(self.events), steps, ended)
+        reason = f"duration {self.scenario.duration_ns / 1e9:g} s reached"
+        return self._outcome("completed", reason, end_ns, steps)
+
+    def _outcome(self, status: str, reason: str, end_ns: int, steps: int) -> Outcome:
+        return Outcome(status, reason, end_ns, tuple(self.events), steps, time.perf_counter())
 
     def _record_abort(self, t_ns: int, reason: str) -> None:
         event = Event(t_ns, "master", ABORT_EVENT, {"reason": reason})

@@ -17,6 +17,19 @@ import numpy as np
 from twin.component import Event, PortSpec
 
 ENCODING = "json"
+
+KNOWN_TYPES: dict[tuple[str, ...], str] = {
+    ("x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw"): "Pose",
+    ("x_mm", "y_mm", "z_mm"): "Point",
+}
+"""Message types recognised from a port's fields, for ports that do not name one (FMU ports)."""
+
+
+def infer_msg_type(fields: tuple[str, ...]) -> str:
+    """``Pose``/``Point`` for their exact fields, ``Scalar`` for one field, else ``Vector``."""
+    if fields in KNOWN_TYPES:
+        return KNOWN_TYPES[fields]
+    return "Scalar" if len(fields) == 1 else "Vector"
 _encoder = msgspec.json.Encoder()
 _decoder = msgspec.json.Decoder()
 

@@ -161,6 +161,7 @@ class Runner:
         )
         self.service_pids: dict[str, int] = {}
         self.master: Master | None = None
+        self.outcome: Outcome | None = None
 
     def run(self) -> RunResult:
         from twin.fmubuild import ensure_built, fmu_sha256
@@ -245,6 +246,7 @@ class Runner:
                 )
                 recorder.close()
         assert outcome is not None
+        self.outcome = outcome
         return RunResult(
             scenario=scenario.name,
             seed=scenario.seed,

@@ -1,0 +1,65 @@
+"""Run one scenario over a range of seeds and print a table of results and their means.
+
+Example::
+
+    python tools/seed_table.py scenarios/gelatin-6dof-smc.yaml --seeds 1-20
+    python tools/seed_table.py scenarios/gelatin-6dof-smc.yaml --seeds 1-20 \
+        --set tracker.noise_std_mm=0 --set tracker.noise_std_deg=0
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+from twin.runner import RunOptions, run_scenario
+from twin.scenario import parse_overrides
+
+
+def seed_range(text: str) -> list[int]:
+    first, _, last = text.partition("-")
+    return list(range(int(first), int(last or first) + 1))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("scenario", type=Path)
+    parser.add_argument("--seeds", type=seed_range, default=seed_range("1-20"))
+    parser.add_argument("--set", dest="overrides", action="append", default=[])
+    parser.add_argument("--services", default="inprocess", choices=("inprocess", "process"))
+    args = parser.parse_args()
+    overrides = parse_overrides(args.overrides)
+    errors, rtfs = [], []
+    print(f"{'seed':>4} {'status':>10} {'error_mm':>9} {'sim_s':>7} {'wall_s':>7} {'rtf':>6}")
+    with tempfile.TemporaryDirectory() as out:
+        for seed in args.seeds:
+            r = run_scenario(
+                args.scenario,
+                RunOptions(
+                    seed=seed, overrides=overrides, out_dir=Path(out), services=args.services
+                ),
+            )
+            err = r.targeting_error_mm
+            if err is not None:
+                errors.append(err)
+            rtfs.append(r.real_time_factor)
+            shown = f"{err:9.3f}" if err is not None else "      n/a"
+            print(
+                f"{seed:4d} {r.status:>10} {shown} {r.sim_time_s:7.2f} {r.wall_time_s:7.2f} "
+                f"{r.real_time_factor:6.1f}",
+                flush=True,
+            )
+    if errors:
+        print(
+            f"mean targeting error {statistics.fmean(errors):.3f} mm, "
+            f"max {max(errors):.3f} mm over {len(errors)} runs; "
+            f"mean real-time factor {statistics.fmean(rtfs):.1f}"
+        )
+    return 0 if len(errors) == len(args.seeds) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
