@@ -253,13 +253,28 @@ class Master:
             phases = self.scenario.phases
             current = phases[self.phase_index] if self.phase_index < len(phases) else None
             if current is not None and current.until == (node.name, name):
-                self.phase_index += 1
-                reason = f"{node.name}.{name}"
-                if self.phase_index >= len(phases):
-                    stop = reason
-                else:
-                    self._enter_phase(t_ns, reason)
+                stop = self._advance_phase(t_ns, f"{node.name}.{name}") or stop
         return stop
+
+    def _advance_phase(self, t_ns: int, reason: str) -> str | None:
+        """Leave the current phase; return a stop reason when it was the last one."""
+        self.phase_index += 1
+        if self.phase_index >= len(self.scenario.phases):
+            return reason
+        self._enter_phase(t_ns, reason)
+        return None
+
+    def _check_signal_phase(self, t_ns: int) -> str | None:
+        phases = self.scenario.phases
+        if self.phase_index >= len(phases):
+            return None
+        condition = phases[self.phase_index].until_signal
+        if condition is None:
+            return None
+        signal = self.nodes[condition.component].outputs[condition.port]
+        if not condition.holds(float(signal.at(t_ns)[1][0])):
+            return None
+        return self._advance_phase(t_ns, condition.text)
 
     def initialize(self, start_ns: int = 0) -> None:
         """Initialize local components and publish the initial outputs they report."""
@@ -333,6 +348,7 @@ class Master:
                     decl = node.decl
                     nxt = decl.offset_ns + counters[name] * decl.period_ns
                     heapq.heappush(heap, (nxt, node.index, name))
+                stop = self._check_signal_phase(t_ns) or stop
                 if progress is not None and t_ns >= next_progress:
                     progress(t_ns)
                     next_progress = t_ns + progress_every_ns

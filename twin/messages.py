@@ -30,6 +30,8 @@ def infer_msg_type(fields: tuple[str, ...]) -> str:
     if fields in KNOWN_TYPES:
         return KNOWN_TYPES[fields]
     return "Scalar" if len(fields) == 1 else "Vector"
+
+
 _encoder = msgspec.json.Encoder()
 _decoder = msgspec.json.Decoder()
 

@@ -69,11 +69,42 @@ class Connection:
 
 
 @dataclass(frozen=True)
+class SignalCondition:
+    """``component.port <op> threshold`` on the first field of a port's latest value."""
+
+    component: str
+    port: str
+    op: str
+    threshold: float
+
+    @property
+    def text(self) -> str:
+        return f"{self.component}.{self.port} {self.op} {self.threshold:g}"
+
+    def holds(self, value: float) -> bool:
+        return bool(_OPS[self.op](value, self.threshold))
+
+
+_OPS = {
+    ">=": lambda a, b: a >= b,
+    "<=": lambda a, b: a <= b,
+    ">": lambda a, b: a > b,
+    "<": lambda a, b: a < b,
+    "==": lambda a, b: a == b,
+}
+CONDITION_RE = re.compile(
+    r"^\s*([A-Za-z_]\w*)\.([A-Za-z_]\w*)\s*(>=|<=|==|>|<)\s*([-+]?[0-9.]+(?:[eE][-+]?[0-9]+)?)\s*$"
+)
+
+
+@dataclass(frozen=True)
 class PhaseDecl:
-    """A named phase that lasts until a ``component.event`` is raised (or the run ends)."""
+    """A named phase that lasts until a ``component.event`` is raised, or until a signal
+    condition such as ``transmission.homed >= 1`` holds (or the run ends)."""
 
     name: str
     until: tuple[str, str] | None = None
+    until_signal: SignalCondition | None = None
 
 
 @dataclass(frozen=True)
@@ -642,13 +673,41 @@ def _phases(raw: Any, known: Mapping[str, ComponentDecl], problem: Any) -> tuple
                 problem(f"phase: unknown key '{key}' (expected: name, until)", *at, key)
         until = item.get("until")
         parsed: tuple[str, str] | None = None
+        condition: SignalCondition | None = None
         if until is not None:
-            comp, dot, event = str(until).partition(".")
-            if not dot or not event:
-                problem(f"phase until: expected 'component.event', got {until!r}", *at, "until")
-            elif comp not in known:
-                problem(f"phase until: unknown component '{comp}'", *at, "until", where=until)
+            text = str(until)
+            match = CONDITION_RE.match(text)
+            if match:
+                comp, port, op, number = match.groups()
+                decl = known.get(comp)
+                spec = decl.interface.output(port) if decl else None
+                if decl is None:
+                    problem(f"phase until: unknown component '{comp}'", *at, "until", where=text)
+                elif spec is None:
+                    names = ", ".join(p.name for p in decl.interface.outputs) or "none"
+                    problem(
+                        f"phase until: {comp} has no output '{port}' (outputs: {names})",
+                        *at,
+                        "until",
+                        where=text,
+                    )
+                else:
+                    try:
+                        condition = SignalCondition(comp, port, op, float(number))
+                    except ValueError:
+                        problem(f"phase until: bad number in {text!r}", *at, "until")
             else:
-                parsed = (comp, event)
-        phases.append(PhaseDecl(item["name"], parsed))
+                comp, dot, event = text.partition(".")
+                if not dot or not event:
+                    problem(
+                        "phase until: expected 'component.event' or "
+                        f"'component.port >= number', got {until!r}",
+                        *at,
+                        "until",
+                    )
+                elif comp not in known:
+                    problem(f"phase until: unknown component '{comp}'", *at, "until", where=text)
+                else:
+                    parsed = (comp, event)
+        phases.append(PhaseDecl(item["name"], parsed, condition))
     return tuple(phases) or (PhaseDecl("run"),)

@@ -160,3 +160,40 @@ def test_component_context_streams_are_stable_across_processes():
     assert a.tolist() != c.tolist()
     # pinned: the stream depends only on (seed, sha256(name)), never on Python's hash()
     assert a[0] == pytest.approx(ComponentContext("tracker", 7).rng.normal(), abs=0)
+
+
+def test_signal_condition_moves_to_the_next_phase(tmp_path):
+    body = """
+        name: signal-phase
+        duration: 1 s
+        components:
+          src: {class: "toys:Counter", period: 10 ms}
+        phases:
+          - {name: warmup, until: "src.count >= 3"}
+          - {name: work, until: "src.count > 6"}
+    """
+    master, sink = build(tmp_path, body)
+    master.initialize(0)
+    outcome = master.run(0)
+    phases = [(t, m["phase"], m["reason"]) for t, m in sink.on("runner/phase")]
+    assert phases == [(0, "warmup", "start"), (20_000_000, "work", "src.count >= 3")]
+    assert outcome.reason == "src.count > 6" and outcome.end_ns == 60_000_000
+
+
+def test_signal_condition_names_unknown_port(tmp_path):
+    from twin.errors import ScenarioError
+
+    body = """
+        name: signal-phase
+        duration: 1 s
+        components:
+          src: {class: "toys:Counter", period: 10 ms}
+        phases:
+          - {name: warmup, until: "src.nope >= 3"}
+    """
+    with pytest.raises(
+        ScenarioError,
+        match=r"line 7: 'src.nope >= 3': phase until: src has no "
+        r"output 'nope' \(outputs: count\)",
+    ):
+        build(tmp_path, body)
