@@ -12,17 +12,16 @@ import time
 import uuid
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
 
 from twin.component import ComponentContext
 from twin.errors import TwinError
 from twin.master import Master, Outcome
+from twin.recorder import result_metadata
 from twin.scenario import ComponentDecl, Scenario, load_class, load_scenario
 
 SERVICE_MODES = ("inprocess", "process")
-PACKAGES = ("needle-twin", "numpy", "scipy", "fmpy", "casadi", "eclipse-zenoh", "mcap", "msgspec")
 RESULT_KEYS = (
     "scenario",
     "seed",
@@ -93,16 +92,6 @@ def _json_number(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
-
-
-def package_versions() -> dict[str, str]:
-    versions = {}
-    for name in PACKAGES:
-        try:
-            versions[name] = importlib_metadata.version(name)
-        except importlib_metadata.PackageNotFoundError:
-            versions[name] = "not installed"
-    return versions
 
 
 def recording_path(scenario: Scenario, run_id: str, out_dir: Path | None) -> Path:
@@ -180,21 +169,22 @@ class Runner:
         wall_start = time.perf_counter()
         try:
             if self.mcap_path is not None:
-                from twin.recorder import Recorder
+                from twin.recorder import Recorder, run_metadata
 
                 recorder = Recorder(
                     self.mcap_path,
-                    metadata={
-                        "scenario_name": scenario.name,
-                        "scenario_path": str(scenario.path),
-                        "scenario_text": scenario.text,
-                        "seed": str(scenario.seed),
-                        "run_id": self.run_id,
-                        "services": self.options.services,
-                        "overrides": repr(dict(self.options.overrides)),
-                        **{f"version.{k}": v for k, v in package_versions().items()},
-                        **{f"fmu_sha256.{k}": v for k, v in fmu_hashes.items()},
-                    },
+                    metadata=run_metadata(
+                        scenario_name=scenario.name,
+                        scenario_text=scenario.text,
+                        seed=scenario.seed,
+                        run_id=self.run_id,
+                        fmu_sha256=fmu_hashes,
+                        extra={
+                            "scenario_path": str(scenario.path),
+                            "services": self.options.services,
+                            "overrides": repr(dict(self.options.overrides)),
+                        },
+                    ),
                 )
             for decl in scenario.components:
                 if decl.host == "master":
@@ -231,18 +221,16 @@ class Runner:
                 _reap(host)
             wall = time.perf_counter() - wall_start
             if recorder is not None:
-                status = outcome.status if outcome else "aborted"
-                reason = outcome.reason if outcome else "error"
                 recorder.add_metadata(
                     "twin.result",
-                    {
-                        "status": status,
-                        "reason": reason,
-                        "sim_time_s": repr(outcome.end_ns / 1e9 if outcome else 0.0),
-                        "wall_time_s": repr(wall),
-                        "targeting_error_mm": repr(_targeting_error(metrics)),
-                        **{k: repr(v) for k, v in metrics.items()},
-                    },
+                    result_metadata(
+                        outcome.status if outcome else "aborted",
+                        outcome.reason if outcome else "error",
+                        sim_time_s=outcome.end_ns / 1e9 if outcome else 0.0,
+                        wall_time_s=wall,
+                        targeting_error_mm=repr(_targeting_error(metrics)),
+                        **metrics,
+                    ),
                 )
                 recorder.close()
         assert outcome is not None
