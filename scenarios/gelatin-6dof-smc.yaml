@@ -17,11 +17,11 @@ components:
   torsion:
     fmu: ../fmus/build/torsion.fmu
     period: 4 ms
-    parameters: {model: 0}
+    parameters: {model: rigid}
   needle:
     fmu: ../fmus/build/needle.fmu
     period: 4 ms
-    parameters: {model: 0, radius_mm: 100}
+    parameters: {model: unicycle, radius_mm: 100}
   tracker:
     class: components.tracking:AuroraTracker
     period: 25 ms

@@ -222,6 +222,8 @@ def resolve_parameters(
 def convert_parameter(spec: ParamSpec, value: Any) -> Any:
     """Check one parameter value against its spec and convert it."""
     unit = f" ({spec.unit})" if spec.unit else ""
+    if spec.choices is not None and value not in spec.choices:
+        raise ValueError(f"expected one of {', '.join(map(str, spec.choices))}, got {value!r}")
     if spec.kind == "float":
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ValueError(f"expected a number{unit}, got {value!r}")
@@ -250,8 +252,6 @@ def convert_parameter(spec: ParamSpec, value: Any) -> Any:
         out = dict(value)
     else:
         raise ValueError(f"unknown parameter kind {spec.kind!r}")
-    if spec.choices is not None and out not in spec.choices:
-        raise ValueError(f"expected one of {', '.join(map(str, spec.choices))}, got {value!r}")
     return out
 
 

@@ -25,6 +25,14 @@
     <Unit name="s"><BaseUnit s="1"/></Unit>
     <Unit name="1"/>
   </UnitDefinitions>
+  <TypeDefinitions>
+    <SimpleType name="NeedleModel" description="Kinematic model of the needle tip">
+      <Enumeration>
+        <Item name="unicycle" value="0" description="Unicycle: the tip moves on a circle of radius r (eqs 4.2-4.4)"/>
+        <Item name="bicycle" value="1" description="Bicycle: the tip leads the circle by the wheel distance l (eqs 4.5-4.6)"/>
+      </Enumeration>
+    </SimpleType>
+  </TypeDefinitions>
   <DefaultExperiment startTime="0" stepSize="0.004"/>
   <ModelVariables>
     <!-- 1 --><ScalarVariable name="insertion_mm" valueReference="0" causality="input" variability="continuous" description="Cumulative insertion depth at the needle base; speed = change over each communication step / step size"><Real unit="mm" start="0"/></ScalarVariable>
@@ -36,7 +44,7 @@
     <!-- 7 --><ScalarVariable name="tip2em.qy" valueReference="6" causality="output" variability="continuous" initial="calculated" description="Tip orientation quaternion y (Hamilton, scalar-last, tip to start frame)"><Real unit="1"/></ScalarVariable>
     <!-- 8 --><ScalarVariable name="tip2em.qz" valueReference="7" causality="output" variability="continuous" initial="calculated" description="Tip orientation quaternion z (Hamilton, scalar-last, tip to start frame)"><Real unit="1"/></ScalarVariable>
     <!-- 9 --><ScalarVariable name="tip2em.qw" valueReference="8" causality="output" variability="continuous" initial="calculated" description="Tip orientation quaternion w, the scalar part (Hamilton, scalar-last, tip to start frame)"><Real unit="1"/></ScalarVariable>
-    <!-- 10 --><ScalarVariable name="model" valueReference="19" causality="parameter" variability="fixed" description="Kinematic model: 0 unicycle (eqs 4.2-4.4), 1 bicycle (eqs 4.5-4.6)"><Integer start="0" min="0" max="1"/></ScalarVariable>
+    <!-- 10 --><ScalarVariable name="model" valueReference="19" causality="parameter" variability="fixed" description="Kinematic model: unicycle (eqs 4.2-4.4) or bicycle (eqs 4.5-4.6)"><Enumeration declaredType="NeedleModel" start="0"/></ScalarVariable>
     <!-- 11 --><ScalarVariable name="radius_mm" valueReference="9" causality="parameter" variability="fixed" description="Radius of curvature r (eq 4.4)"><Real unit="mm" start="100" min="0"/></ScalarVariable>
     <!-- 12 --><ScalarVariable name="bicycle_length_mm" valueReference="10" causality="parameter" variability="fixed" description="Bicycle wheel distance l (eq 4.5); unused by the unicycle"><Real unit="mm" start="2"/></ScalarVariable>
     <!-- 13 --><ScalarVariable name="max_step_s" valueReference="11" causality="parameter" variability="fixed" description="Largest RK4 sub-step; each communication step is split into equal sub-steps no longer than this"><Real unit="s" start="0.001" min="0"/></ScalarVariable>

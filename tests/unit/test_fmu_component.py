@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 from components.needle import NeedleModel
 from twin.component import ComponentContext
 from twin.errors import FmuError
-from twin.fmu import FmuComponent
+from twin.fmu import FmuComponent, _describe_file
 
 ROOT = Path(__file__).resolve().parents[2]
 PERIOD_NS = 4_000_000  # 250 Hz host link
@@ -30,7 +30,8 @@ def test_ports_and_parameters_come_from_the_model_description(built_fmus):
     ]
     assert interface.output_delay_periods == 1
     kinds = {p.name: (p.kind, p.default, p.unit) for p in interface.parameters}
-    assert kinds["model"] == ("int", 0, "")
+    assert kinds["model"] == ("str", "unicycle", "")
+    assert interface.parameter("model").choices == ("unicycle", "bicycle")
     assert kinds["radius_mm"] == ("float", 100.0, "mm")
     assert kinds["max_step_s"] == ("float", 0.001, "s")
     assert kinds["start.qw"] == ("float", 1.0, "1")
@@ -87,6 +88,53 @@ def test_third_party_names_group_into_ports_in_declaration_order(tmp_path):
     ]
 
 
+def test_an_enumeration_parameter_is_a_choice_of_item_names_set_by_item_value(tmp_path):
+    path = tmp_path / "modelDescription.xml"
+    path.write_text(
+        '<?xml version="1.0"?><fmiModelDescription fmiVersion="2.0" modelName="m" guid="{1}">'
+        '<CoSimulation modelIdentifier="m"/><TypeDefinitions><SimpleType name="Gear">'
+        '<Enumeration><Item name="low" value="3"/><Item name="high" value="7"/></Enumeration>'
+        "</SimpleType></TypeDefinitions><ModelVariables>"
+        '<ScalarVariable name="gear" valueReference="4" causality="parameter" '
+        'variability="fixed"><Enumeration declaredType="Gear" start="7"/></ScalarVariable>'
+        "</ModelVariables><ModelStructure/></fmiModelDescription>"
+    )
+    (param,) = _describe_file(path).parameters
+    assert (param.spec.kind, param.spec.default, param.spec.choices) == (
+        "str",
+        "high",
+        ("low", "high"),
+    )
+    # Enumeration values travel through fmi2SetInteger as the item's value, not its position.
+    assert (param.fmi_type, param.value_reference, dict(param.enum_values)) == (
+        "Integer",
+        4,
+        {"low": 3, "high": 7},
+    )
+
+
+def test_a_wrong_enumeration_value_lists_the_choices(built_fmus):
+    with pytest.raises(
+        FmuError, match=r"^needle.model: expected one of unicycle, bicycle, got 'tricycle'$"
+    ):
+        make(built_fmus["needle"].path, model="tricycle")
+
+
+def test_the_enumeration_reaches_the_fmu(built_fmus):
+    """Same steer, unicycle vs bicycle with l > 0: the bicycle's path is shifted along -y."""
+    tips = {}
+    for kind in ("unicycle", "bicycle"):
+        fmu = make(built_fmus["needle"].path, model=kind, bicycle_length_mm=3.0)
+        try:
+            fmu.initialize(0)
+            out = fmu.step(0, {"insertion_mm": np.array([0.02]), "roll_rad": np.array([0.0])})
+        finally:
+            fmu.terminate()
+        tips[kind] = out["tip2em"]
+    assert tips["unicycle"][1] == pytest.approx(-(0.02**2) / 200, rel=1e-3)
+    assert tips["bicycle"][1] == pytest.approx(tips["unicycle"][1] - 3.0 * 0.02 / 100, rel=1e-3)
+
+
 def test_non_real_inputs_are_refused_clearly(tmp_path):
     path = write_description(tmp_path, [("enable", 0, "input", "discrete", "Boolean", "false")])
     with pytest.raises(FmuError, match="input 'enable' is Boolean; only Real inputs and outputs"):
@@ -104,8 +152,8 @@ def steer_profile(n_steps, h_s):
 @pytest.mark.parametrize(
     ("kind", "params"),
     [
-        ("unicycle", {"model": 0, "radius_mm": 100.0}),
-        ("bicycle", {"model": 1, "radius_mm": 60.0, "bicycle_length_mm": 3.0}),
+        ("unicycle", {"model": "unicycle", "radius_mm": 100.0}),
+        ("bicycle", {"model": "bicycle", "radius_mm": 60.0, "bicycle_length_mm": 3.0}),
     ],
 )
 def test_fmu_matches_the_python_step_function_over_a_whole_steer(built_fmus, kind, params):

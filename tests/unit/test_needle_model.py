@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from components.needle import NeedleModel, step_functions, substep_count
+from components.needle import KINDS, NeedleModel, step_functions, substep_count
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -135,3 +135,17 @@ def test_committed_generated_c_is_up_to_date(tmp_path):
             f"{committed} is stale (components/needle/model.py changed): "
             "run python tools/gen_needle_c.py"
         )
+
+
+def test_the_fmu_model_enumeration_names_the_kinds_in_the_c_order():
+    """fmu_needle.c runs needle_bicycle_step for item value 1, the unicycle otherwise."""
+    from fmpy import read_model_description
+
+    md = read_model_description(str(ROOT / "fmus/needle/modelDescription.xml"), validate=False)
+    (model,) = [v for v in md.modelVariables if v.name == "model"]
+    assert model.type == "Enumeration"
+    items = {item.name: int(item.value) for item in model.declaredType.items}
+    assert (
+        items == {kind: index for index, kind in enumerate(KINDS)} == {"unicycle": 0, "bicycle": 1}
+    )
+    assert int(model.start) == items["unicycle"]

@@ -1,8 +1,10 @@
 """The torsion FMU: rigid, and the static symmetric deadband (seed section 2.3.2, 2C = 30 deg)."""
 
 import numpy as np
+import pytest
 
 from twin.component import ComponentContext
+from twin.errors import FmuError
 from twin.fmu import FmuComponent
 
 PERIOD_NS = 4_000_000
@@ -26,7 +28,7 @@ def run_torsion(fmu_path, base_deg, **params):
 
 def test_rigid_tip_follows_the_base_exactly(built_fmus):
     base = np.random.default_rng(0).uniform(-720, 720, 200)
-    initial, tip = run_torsion(built_fmus["torsion"].path, base, model=0)
+    initial, tip = run_torsion(built_fmus["torsion"].path, base, model="rigid")
     assert initial == 0.0
     np.testing.assert_allclose(tip, base, rtol=0, atol=1e-12)
 
@@ -35,7 +37,9 @@ def test_deadband_hysteresis_loop_is_30_deg_wide_and_remembers(built_fmus):
     up = np.linspace(0, 90, 91)
     down = np.linspace(90, -90, 181)
     back = np.linspace(-90, 0, 91)
-    _, tip = run_torsion(built_fmus["torsion"].path, np.concatenate([up, down, back]), model=1)
+    _, tip = run_torsion(
+        built_fmus["torsion"].path, np.concatenate([up, down, back]), model="deadband"
+    )
     tip_up, tip_down, tip_back = tip[:91], tip[91:272], tip[272:]
     # Going up from rest: the tip waits for the first C = 15 deg, then lags by 15 deg.
     np.testing.assert_allclose(tip_up, np.maximum(up - 15, 0), atol=1e-9)
@@ -55,10 +59,24 @@ def test_deadband_hysteresis_loop_is_30_deg_wide_and_remembers(built_fmus):
 
 def test_small_motions_inside_the_deadband_never_reach_the_tip(built_fmus):
     base = 14.0 * np.sin(np.linspace(0, 20, 300))
-    _, tip = run_torsion(built_fmus["torsion"].path, base, model=1)
+    _, tip = run_torsion(built_fmus["torsion"].path, base, model="deadband")
     np.testing.assert_array_equal(tip, 0.0)
 
 
+def test_the_model_is_a_named_choice_rigid_by_default(built_fmus):
+    interface = FmuComponent.describe({"fmu": str(built_fmus["torsion"].path)})
+    model = interface.parameter("model")
+    assert (model.kind, model.default, model.choices) == ("str", "rigid", ("rigid", "deadband"))
+    _, tip = run_torsion(built_fmus["torsion"].path, [10.0, -5.0])
+    np.testing.assert_allclose(tip, [10.0, -5.0], atol=1e-12)
+    with pytest.raises(
+        FmuError, match=r"^torsion.model: expected one of rigid, deadband, got 'backlash'$"
+    ):
+        run_torsion(built_fmus["torsion"].path, [0.0], model="backlash")
+
+
 def test_deadband_width_is_a_parameter(built_fmus):
-    _, tip = run_torsion(built_fmus["torsion"].path, [100.0, 70.0, 39.0], model=1, deadband_deg=60)
+    _, tip = run_torsion(
+        built_fmus["torsion"].path, [100.0, 70.0, 39.0], model="deadband", deadband_deg=60
+    )
     np.testing.assert_allclose(tip, [70.0, 70.0, 69.0], atol=1e-9)

@@ -27,7 +27,7 @@ enum {
     VR_START_X = 12, /* 12..18: x, y, z, qx, qy, qz, qw */
     N_REAL = 19
 };
-enum { VR_MODEL = 19 }; /* Integer */
+enum { VR_MODEL = 19 }; /* Enumeration NeedleModel, via fmi2Set/GetInteger: 0 unicycle, 1 bicycle */
 
 typedef enum { M_INSTANTIATED, M_INIT, M_STEP, M_TERMINATED, M_ERROR } Mode;
 

@@ -1,9 +1,10 @@
 /* Torsion between needle base and tip: FMI 2.0 co-simulation FMU.
  *
- * model 0 (rigid): tip = base. model 1 (static symmetric deadband, seed section 2.3.2, Fig 2.17):
- * Coulomb-friction backlash of width 2C with memory: the tip stays until |base - tip| exceeds C,
- * then is dragged at distance C, tip = min(max(tip, base - C), base + C). Evaluated at the end of
- * each communication step with the input held; the tip starts at the base angle.
+ * model rigid (item value 0): tip = base. model deadband (1; static symmetric deadband, seed
+ * section 2.3.2, Fig 2.17): Coulomb-friction backlash of width 2C with memory: the tip stays
+ * until |base - tip| exceeds C, then is dragged at distance C,
+ * tip = min(max(tip, base - C), base + C). Evaluated at the end of each communication step with
+ * the input held; the tip starts at the base angle.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -17,7 +18,7 @@
 #define DEG2RAD 0.017453292519943295
 
 enum { VR_BASE = 0, VR_TIP = 1, VR_DEADBAND = 2, N_REAL = 3 };
-enum { VR_MODEL = 3 }; /* Integer */
+enum { VR_MODEL = 3 }; /* Enumeration TorsionModel, via fmi2Set/GetInteger: 0 rigid, 1 deadband */
 
 typedef enum { M_INSTANTIATED, M_INIT, M_STEP, M_TERMINATED } Mode;
 
