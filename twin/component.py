@@ -18,7 +18,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from twin.errors import PortError, TwinError
+from twin.errors import PortError, Problem, ScenarioError, TwinError
 
 
 @dataclass(frozen=True)
@@ -67,7 +67,8 @@ class ParamSpec:
     """One parameter, with its default, unit and a line of description.
 
     ``kind`` is one of ``float``, ``int``, ``str``, ``bool``, ``list`` (a list of numbers) or
-    ``dict``; values from YAML are checked and converted against it.
+    ``dict``; values from YAML are checked and converted against it, and against ``minimum``
+    (numbers, and every element of a list) and ``size`` (the length of a list).
     """
 
     name: str
@@ -76,6 +77,8 @@ class ParamSpec:
     unit: str = ""
     description: str = ""
     choices: tuple[Any, ...] | None = None
+    minimum: float | None = None
+    size: int | None = None
 
 
 @dataclass(frozen=True)
@@ -166,15 +169,29 @@ class Component:
     PARAMETERS: ClassVar[tuple[ParamSpec, ...]] = ()
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
+        resolved, problems = resolve_parameters(self.describe(), params, name)
+        if not problems:
+            problems = [f"{name}.{p}" for p in self.check_parameters(resolved)]
+        if problems:
+            raise ScenarioError(f"component {name}", [Problem(p) for p in problems])
         self.name = name
         self.period_ns = period_ns
-        self.params = dict(params)
+        self.params = resolved
         self.ctx = ctx
 
     @classmethod
     def describe(cls, spec: Mapping[str, Any] | None = None) -> Interface:
         """The interface, known before any instance exists (for validation)."""
         return Interface(inputs=cls.INPUTS, outputs=cls.OUTPUTS, parameters=cls.PARAMETERS)
+
+    @classmethod
+    def check_parameters(cls, params: Mapping[str, Any]) -> list[str]:
+        """Checks across parameters beyond each one's kind and bounds, run at validation time.
+
+        Returns one message per problem, each starting with the parameter's name
+        (``"insertion_mm: expected ..."``); the caller prefixes the component's name.
+        """
+        return []
 
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
         """Prepare for the first step; return output values that differ from the ports' initials."""
@@ -246,12 +263,18 @@ def convert_parameter(spec: ParamSpec, value: Any) -> Any:
         ):
             raise ValueError(f"expected a list of numbers{unit}, got {value!r}")
         out = [float(v) for v in value]
+        if spec.size is not None and len(out) != spec.size:
+            raise ValueError(f"expected {spec.size} numbers{unit}, got {value!r}")
     elif spec.kind == "dict":
         if not isinstance(value, Mapping):
             raise ValueError(f"expected a mapping, got {value!r}")
         out = dict(value)
     else:
         raise ValueError(f"unknown parameter kind {spec.kind!r}")
+    if spec.minimum is not None and spec.kind in ("float", "int", "list"):
+        values = out if isinstance(out, list) else [out]
+        if not all(v >= spec.minimum for v in values):
+            raise ValueError(f"expected a number >= {spec.minimum:g}{unit}, got {value!r}")
     return out
 
 

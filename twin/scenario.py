@@ -529,9 +529,11 @@ def _component(
             problem(f"{name}.offset: {exc}", *at, "offset")
             ok = False
     try:
+        cls = None
         if has_class:
             kind, source = "class", spec["class"]
-            interface = load_class(source).describe(spec)
+            cls = load_class(source)
+            interface = cls.describe(spec)
         else:
             kind = "fmu"
             raw = spec["fmu"]
@@ -549,6 +551,8 @@ def _component(
         return None
     merged = {**given, **overrides.get(name, {})}
     params, param_problems = resolve_parameters(interface, merged, name)
+    if not param_problems and cls is not None:
+        param_problems = [f"{name}.{p}" for p in cls.check_parameters(params)]
     for message in param_problems:
         key = message.split("'")[1] if "has no parameter" in message else message.split(":")[0]
         key = key.split(".")[-1]

@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
 
 import numpy as np
 
 from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY, point_in_frame
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec, resolve_parameters
-from twin.errors import Problem, ScenarioError
+from twin.component import Component, ParamSpec, PortSpec
 
 COMMAND_FIELDS: tuple[str, ...] = ("insertion_speed_mm_per_s", "rotation_speed_rad_per_s")
 """Fields of a ``NeedleCommand`` port: insertion speed (mm/s) and base rotation rate (rad/s)."""
@@ -107,20 +105,23 @@ class SlidingModeController(Component):
         ),
     )
     PARAMETERS = (
-        ParamSpec("insertion_speed_mm_per_s", 5.0, "float", "mm/s", "lambda1, insertion speed"),
         ParamSpec(
-            "rotation_speed_rad_per_s", 2.0 * np.pi, "float", "rad/s", "lambda2, rotation rate"
+            "insertion_speed_mm_per_s",
+            5.0,
+            "float",
+            "mm/s",
+            "lambda1, insertion speed",
+            minimum=0.0,
+        ),
+        ParamSpec(
+            "rotation_speed_rad_per_s",
+            2.0 * np.pi,
+            "float",
+            "rad/s",
+            "lambda2, rotation rate",
+            minimum=0.0,
         ),
     )
-
-    def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
-        resolved, problems = resolve_parameters(self.describe(), params, name)
-        for key in ("insertion_speed_mm_per_s", "rotation_speed_rad_per_s"):
-            if key in resolved and not resolved[key] >= 0.0:
-                problems.append(f"{name}.{key}: expected a number >= 0, got {resolved[key]!r}")
-        if problems:
-            raise ScenarioError(f"component {name}", [Problem(p) for p in problems])
-        super().__init__(name, period_ns, resolved, ctx)
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
         command = sliding_mode_command(

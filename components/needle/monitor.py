@@ -8,8 +8,7 @@ from typing import Any
 import numpy as np
 
 from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY, rotate_vector, split_pose
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec, resolve_parameters
-from twin.errors import Problem, ScenarioError
+from twin.component import Component, ComponentContext, ParamSpec, PortSpec
 
 REASON_PLANE = "target reached plane"
 REASON_MAX_INSERTION = "maximum insertion"
@@ -71,13 +70,12 @@ class SteerMonitor(Component):
             "distance to the target and its depth along the tip axis, mm",
         ),
     )
-    PARAMETERS = (ParamSpec("max_insertion_mm", 120.0, "float", "mm", "insertion limit"),)
+    PARAMETERS = (
+        ParamSpec("max_insertion_mm", 120.0, "float", "mm", "insertion limit", minimum=0.0),
+    )
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
-        resolved, problems = resolve_parameters(self.describe(), params, name)
-        if problems:
-            raise ScenarioError(f"component {name}", [Problem(p) for p in problems])
-        super().__init__(name, period_ns, resolved, ctx)
+        super().__init__(name, period_ns, params, ctx)
         self._reset()
 
     def _reset(self) -> None:

@@ -8,8 +8,7 @@ from typing import Any
 import numpy as np
 
 from components.controllers.smc import COMMAND_FIELDS
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec, resolve_parameters
-from twin.errors import Problem, ScenarioError
+from twin.component import Component, ComponentContext, ParamSpec, PortSpec
 
 
 class SetpointGenerator(Component):
@@ -55,23 +54,27 @@ class SetpointGenerator(Component):
         PortSpec("base_roll_rad", ("roll_rad",), "Scalar", None, "base roll setpoint, rad"),
     )
     PARAMETERS = (
-        ParamSpec("max_insertion_mm", 120.0, "float", "mm", "insertion limit"),
-        ParamSpec("max_insertion_speed_mm_per_s", 10.0, "float", "mm/s", "insertion speed limit"),
+        ParamSpec("max_insertion_mm", 120.0, "float", "mm", "insertion limit", minimum=0.0),
         ParamSpec(
-            "max_rotation_speed_rad_per_s", 4.0 * np.pi, "float", "rad/s", "rotation rate limit"
+            "max_insertion_speed_mm_per_s",
+            10.0,
+            "float",
+            "mm/s",
+            "insertion speed limit",
+            minimum=0.0,
+        ),
+        ParamSpec(
+            "max_rotation_speed_rad_per_s",
+            4.0 * np.pi,
+            "float",
+            "rad/s",
+            "rotation rate limit",
+            minimum=0.0,
         ),
     )
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
-        resolved, problems = resolve_parameters(self.describe(), params, name)
-        for spec in self.PARAMETERS:
-            if spec.name in resolved and not resolved[spec.name] >= 0.0:
-                problems.append(
-                    f"{name}.{spec.name}: expected a number >= 0, got {resolved[spec.name]!r}"
-                )
-        if problems:
-            raise ScenarioError(f"component {name}", [Problem(p) for p in problems])
-        super().__init__(name, period_ns, resolved, ctx)
+        super().__init__(name, period_ns, params, ctx)
         self.dt_s = period_ns / 1e9
         self.insertion_mm = 0.0
         self.roll_rad = 0.0

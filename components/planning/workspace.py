@@ -9,8 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from components.rotations import POINT_FIELDS
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec, resolve_parameters
-from twin.errors import Problem, ScenarioError
+from twin.component import Component, ComponentContext, ParamSpec, PortSpec
 
 
 def lateral_reach_mm(depth_mm: ArrayLike, bounding_radius_mm: float) -> np.ndarray:
@@ -138,23 +137,22 @@ class TargetSource(Component):
             "target choice",
             choices=("point", "reachable_cone"),
         ),
-        ParamSpec("point_mm", [0.0, 0.0, 60.0], "list", "mm", "target in point mode"),
-        ParamSpec("insertion_mm", [40.0, 75.0], "list", "mm", "workspace depth interval"),
+        ParamSpec("point_mm", [0.0, 0.0, 60.0], "list", "mm", "target in point mode", size=3),
+        ParamSpec("insertion_mm", [40.0, 75.0], "list", "mm", "workspace depth interval", size=2),
         ParamSpec("bounding_radius_mm", 200.0, "float", "mm", "workspace bounding radius"),
     )
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
-        resolved, problems = resolve_parameters(self.describe(), params, name)
-        if len(resolved["point_mm"]) != 3:
-            problems.append(f"{name}.point_mm: expected 3 numbers, got {resolved['point_mm']!r}")
+        super().__init__(name, period_ns, params, ctx)
+        self.target_mm = np.asarray(self.params["point_mm"], dtype=float)
+
+    @classmethod
+    def check_parameters(cls, params: Mapping[str, Any]) -> list[str]:
         try:
-            _checked_range(resolved["insertion_mm"], resolved["bounding_radius_mm"])
+            _checked_range(params["insertion_mm"], params["bounding_radius_mm"])
         except (TypeError, ValueError) as exc:
-            problems.append(f"{name}.insertion_mm: {exc}")
-        if problems:
-            raise ScenarioError(f"component {name}", [Problem(p) for p in problems])
-        super().__init__(name, period_ns, resolved, ctx)
-        self.target_mm = np.asarray(resolved["point_mm"], dtype=float)
+            return [f"insertion_mm: {exc}"]
+        return []
 
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
         if self.params["mode"] == "reachable_cone":

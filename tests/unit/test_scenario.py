@@ -240,3 +240,25 @@ def test_malformed_text_gives_scenario_error(tmp_path, cut, junk):
         load_scenario(write(tmp_path, text))
     except ScenarioError as exc:
         assert exc.problems
+
+
+def test_parameter_bounds_and_cross_checks_are_found_at_validation(tmp_path):
+    text = """\
+name: bounds
+duration: 1 s
+components:
+  target:
+    class: components.planning:TargetSource
+    period: 25 ms
+    parameters: {insertion_mm: [75, 40]}
+  setpoint:
+    class: components.needle.setpoint:SetpointGenerator
+    period: 4 ms
+    parameters: {max_insertion_mm: -1}
+"""
+    err = problems_of(write(tmp_path, text))
+    assert [(p.line, p.message.split(":")[0]) for p in err.problems] == [
+        (7, "target.insertion_mm"),
+        (11, "setpoint.max_insertion_mm"),
+    ]
+    assert "expected a number >= 0 (mm), got -1" in err.problems[1].message
