@@ -66,8 +66,8 @@ class PortSpec:
 class ParamSpec:
     """One parameter, with its default, unit and a line of description.
 
-    ``kind`` is one of ``float``, ``int``, ``str``, ``bool``, ``list`` (a list of numbers) or
-    ``dict``; values from YAML are checked and converted against it, and against ``minimum``
+    ``kind`` is one of ``float``, ``int``, ``str``, ``bool``, ``list`` (a list of numbers),
+    ``names`` (a list of strings) or ``dict``; values from YAML are checked and converted against it, and against ``minimum``
     (numbers, and every element of a list) and ``size`` (the length of a list).
     """
 
@@ -265,6 +265,10 @@ def convert_parameter(spec: ParamSpec, value: Any) -> Any:
         out = [float(v) for v in value]
         if spec.size is not None and len(out) != spec.size:
             raise ValueError(f"expected {spec.size} numbers{unit}, got {value!r}")
+    elif spec.kind == "names":
+        if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+            raise ValueError(f"expected a list of names, got {value!r}")
+        out = [str(v) for v in value]
     elif spec.kind == "dict":
         if not isinstance(value, Mapping):
             raise ValueError(f"expected a mapping, got {value!r}")

@@ -46,6 +46,9 @@ class SetpointGenerator(Component):
         Commanded insertion speeds are clipped to +- this, mm/s (default 10).
     max_rotation_speed_rad_per_s : float
         Commanded rotation rates are clipped to +- this, rad/s (default 4 pi).
+    active_phases : list of str
+        Phases in which commands move the setpoints (empty, the default: every phase). Outside
+        them the setpoints hold, e.g. while the transmission homes.
     """
 
     INPUTS = (PortSpec("command", COMMAND_FIELDS, "NeedleCommand", None, "velocity command, held"),)
@@ -71,6 +74,7 @@ class SetpointGenerator(Component):
             "rotation rate limit",
             minimum=0.0,
         ),
+        ParamSpec("active_phases", [], "names", "", "phases in which commands move setpoints"),
     )
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
@@ -87,6 +91,9 @@ class SetpointGenerator(Component):
         return {}
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
+        active = self.params["active_phases"]
+        if active and self.ctx.phase not in active:
+            return {"insertion_mm": [self.insertion_mm], "base_roll_rad": [self.roll_rad]}
         speed, rate = np.asarray(inputs["command"], dtype=float)
         if not (np.isfinite(speed) and np.isfinite(rate)):
             self.ctx.abort(f"{self.name}: expected a finite command, got ({speed}, {rate})")

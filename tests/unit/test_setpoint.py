@@ -81,3 +81,16 @@ def test_a_non_finite_command_aborts_and_holds():
 def test_negative_limits_are_refused():
     with pytest.raises(ScenarioError, match="max_insertion_mm: expected a number >= 0"):
         make(max_insertion_mm=-1.0)
+
+
+def test_setpoints_hold_outside_the_active_phases():
+    ctx = ComponentContext("setpoint", 0)
+    gen = SetpointGenerator("setpoint", 4_000_000, {"active_phases": ["steer"]}, ctx)
+    gen.initialize(0)
+    command = {"command": np.array([5.0, 1.0])}
+    ctx.phase = "homing"
+    assert gen.step(0, command) == {"insertion_mm": [0.0], "base_roll_rad": [0.0]}
+    ctx.phase = "steer"
+    out = gen.step(4_000_000, command)
+    assert out["insertion_mm"][0] == pytest.approx(0.02)
+    assert out["base_roll_rad"][0] == pytest.approx(0.004)
