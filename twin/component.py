@@ -67,8 +67,9 @@ class ParamSpec:
     """One parameter, with its default, unit and a line of description.
 
     ``kind`` is one of ``float``, ``int``, ``str``, ``bool``, ``list`` (a list of numbers),
-    ``names`` (a list of strings) or ``dict``; values from YAML are checked and converted against it, and against ``minimum``
-    (numbers, and every element of a list) and ``size`` (the length of a list).
+    ``names`` (a list of strings) or ``dict``; values from YAML are checked and converted
+    against it, and against ``minimum`` (numbers, and every element of a list) and ``size``
+    (the length of a list).
     """
 
     name: str
