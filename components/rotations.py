@@ -211,3 +211,49 @@ def pose_error(
     distance = np.linalg.norm(p_est - p_true, axis=-1)
     position_error = float(distance) if np.ndim(distance) == 0 else distance
     return position_error, quat_angle_between(q_true, q_est)
+
+
+def quat_about_z(angle_rad: ArrayLike) -> np.ndarray:
+    """Unit quaternion(s) of a rotation by ``angle_rad`` about the z axis; shape ``(..., 4)``."""
+    half = 0.5 * np.asarray(angle_rad, dtype=float)[..., None]
+    zeros = np.zeros_like(half)
+    return np.concatenate([zeros, zeros, np.sin(half), np.cos(half)], axis=-1)
+
+
+def quat_z_axis(q: ArrayLike) -> np.ndarray:
+    """The frame's z axis in the reference frame: ``R(q) @ e_z``, shape ``(..., 3)``.
+
+    The third column of :func:`quat_to_matrix`, without building the matrix.
+    """
+    quat = _quat(q)
+    x, y, z, w = (quat[..., i] for i in range(4))
+    return np.stack([2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)], axis=-1)
+
+
+def quat_from_z_axis(axis: ArrayLike) -> np.ndarray:
+    """The minimal rotation taking ``e_z`` onto the direction ``axis``; shape ``(..., 4)``.
+
+    A pure function of the direction (the input is normalized first). The rotation turns about
+    ``e_z x axis``, which lies in the xy plane, so the result has ``qz = 0`` and ``qw >= 0``:
+    ``q = normalize([-a_y, a_x, 0, 1 + a_z])``. Where ``a_z < 0``, ``1 + a_z`` is computed as
+    ``(a_x^2 + a_y^2) / (1 - a_z)`` to keep precision near the antipode. The antipode itself
+    (``axis`` along ``-e_z``), where the minimal rotation is not unique, gets the half turn about
+    the x axis, ``[1, 0, 0, 0]``.
+
+    Raises
+    ------
+    ValueError
+        If an axis has zero (or non-finite) length.
+    """
+    vec = _vec3(axis)
+    length = np.linalg.norm(vec, axis=-1, keepdims=True)
+    if not np.all(np.isfinite(length)) or np.any(length == 0.0):
+        raise ValueError(f"Expected axes with a finite non-zero length, got {vec!r}")
+    a = vec / length
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    one_plus_z = np.where(az >= 0.0, 1.0 + az, (ax * ax + ay * ay) / (1.0 - np.minimum(az, 0.0)))
+    quat = np.stack([-ay, ax, np.zeros_like(ax), one_plus_z], axis=-1)
+    norm = np.linalg.norm(quat, axis=-1, keepdims=True)
+    antipode = norm == 0.0
+    half_turn_about_x = np.array([1.0, 0.0, 0.0, 0.0])
+    return np.where(antipode, half_turn_about_x, quat / np.where(antipode, 1.0, norm))

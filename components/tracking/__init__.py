@@ -1,5 +1,5 @@
 """Tracking: electromagnetic tracker models (the first hardware swap)."""
 
-from components.tracking.aurora import AuroraTracker
+from components.tracking.aurora import NOISE_PRESETS, SENSOR_DOF, AuroraTracker, NoisePreset
 
-__all__ = ["AuroraTracker"]
+__all__ = ["NOISE_PRESETS", "SENSOR_DOF", "AuroraTracker", "NoisePreset"]

@@ -1,0 +1,147 @@
+"""The quaternion and pose helpers of components.rotations, against scipy."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from components.rotations import (
+    join_pose,
+    point_in_frame,
+    pose_error,
+    quat_about_z,
+    quat_angle_between,
+    quat_canonical,
+    quat_conjugate,
+    quat_from_rotvec,
+    quat_from_z_axis,
+    quat_multiply,
+    quat_normalize,
+    quat_to_matrix,
+    quat_to_rotvec,
+    quat_z_axis,
+    rotate_vector,
+    split_pose,
+)
+
+RNG_SEED = 20240613
+
+
+@pytest.fixture
+def rotations():
+    rng = np.random.default_rng(RNG_SEED)
+    return Rotation.random(200, random_state=rng), Rotation.random(200, random_state=rng), rng
+
+
+# --- components.rotations against scipy -----------------------------------------------------
+
+
+def test_multiply_matches_scipy_composition(rotations):
+    a, b, _ = rotations
+    product = quat_multiply(a.as_quat(), b.as_quat())
+    expected = (a * b).as_quat()
+    assert np.allclose(quat_canonical(product), quat_canonical(expected), atol=1e-12)
+
+
+def test_conjugate_is_scipy_inverse(rotations):
+    a, _, _ = rotations
+    assert np.allclose(quat_conjugate(a.as_quat()), a.inv().as_quat(), atol=1e-15)
+
+
+def test_rotate_vector_matches_scipy_apply(rotations):
+    a, _, rng = rotations
+    vectors = rng.normal(size=(200, 3))
+    assert np.allclose(rotate_vector(a.as_quat(), vectors), a.apply(vectors), atol=1e-12)
+
+
+def test_matrix_and_rotvec_match_scipy(rotations):
+    a, _, _ = rotations
+    assert np.allclose(quat_to_matrix(a.as_quat()), a.as_matrix(), atol=1e-12)
+    assert np.allclose(quat_to_rotvec(a.as_quat()), a.as_rotvec(), atol=1e-10)
+    rotvecs = a.as_rotvec()
+    assert np.allclose(
+        quat_canonical(quat_from_rotvec(rotvecs)), quat_canonical(a.as_quat()), atol=1e-12
+    )
+
+
+def test_small_rotvec_round_trip_keeps_precision():
+    rotvec = np.array([1e-9, -2e-9, 3e-10])
+    quat = quat_from_rotvec(rotvec)
+    assert np.allclose(quat, Rotation.from_rotvec(rotvec).as_quat(), rtol=1e-12, atol=0)
+    assert np.allclose(quat_to_rotvec(quat), rotvec, rtol=1e-9, atol=0)
+
+
+def test_angle_between_matches_scipy_and_ignores_sign(rotations):
+    a, b, _ = rotations
+    expected = (a.inv() * b).magnitude()
+    qa, qb = a.as_quat(), b.as_quat()
+    assert np.allclose(quat_angle_between(qa, qb), expected, atol=1e-12)
+    assert np.allclose(quat_angle_between(-qa, qb), expected, atol=1e-12)
+    assert np.allclose(quat_angle_between(qa, -qa), 0.0, atol=1e-12)
+    assert quat_angle_between([0, 0, 0, 1], quat_from_rotvec([0, 0, 1e-8])) == pytest.approx(
+        1e-8, rel=1e-9
+    )
+
+
+def test_pose_helpers(rotations):
+    a, b, rng = rotations
+    positions = rng.normal(scale=50.0, size=(200, 3))
+    poses = join_pose(positions, a.as_quat())
+    p, q = split_pose(poses)
+    assert np.array_equal(p, positions) and np.array_equal(q, a.as_quat())
+    points = rng.normal(scale=50.0, size=(200, 3))
+    assert np.allclose(point_in_frame(poses, points), a.inv().apply(points - positions))
+    other = join_pose(positions + [3.0, 4.0, 0.0], -b.as_quat())
+    distance, angle = pose_error(other, poses)
+    assert np.allclose(distance, 5.0)
+    assert np.allclose(angle, (a.inv() * b).magnitude(), atol=1e-12)
+
+
+def test_helpers_name_bad_shapes():
+    with pytest.raises(ValueError, match=r"Expected a quaternion \[x, y, z, w\]"):
+        quat_multiply([1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])
+    with pytest.raises(ValueError, match="Expected a pose"):
+        split_pose(np.zeros(6))
+    with pytest.raises(ValueError, match="non-zero norm"):
+        quat_normalize(np.zeros(4))
+
+
+def test_about_z_matches_scipy():
+    angles = np.linspace(-7.0, 7.0, 29)
+    expected = Rotation.from_rotvec(np.outer(angles, [0.0, 0.0, 1.0])).as_quat()
+    assert np.allclose(quat_about_z(angles), expected, atol=1e-15)
+    assert np.array_equal(quat_about_z(0.0), [0.0, 0.0, 0.0, 1.0])
+
+
+def test_z_axis_is_the_third_matrix_column(rotations):
+    a, _, _ = rotations
+    assert np.allclose(quat_z_axis(a.as_quat()), a.as_matrix()[:, :, 2], atol=1e-15)
+
+
+def test_from_z_axis_is_the_minimal_rotation_onto_the_axis(rotations):
+    _, _, rng = rotations
+    axes = rng.normal(size=(500, 3))
+    axes[:3] = [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.3, -0.2, -0.9]]
+    unit = axes / np.linalg.norm(axes, axis=-1, keepdims=True)
+    quat = quat_from_z_axis(axes)
+    assert np.allclose(np.linalg.norm(quat, axis=-1), 1.0, atol=1e-15)
+    assert np.allclose(quat_z_axis(quat), unit, atol=1e-15)
+    # Minimal: it turns about an axis in the xy plane, by the angle between e_z and the axis.
+    assert np.all(quat[:, 2] == 0.0) and np.all(quat[:, 3] >= 0.0)
+    angles = Rotation.from_quat(quat).magnitude()
+    assert np.allclose(angles, np.arccos(np.clip(unit[:, 2], -1.0, 1.0)), atol=1e-7)
+    # A pure function of the direction, not the length.
+    assert np.allclose(quat_from_z_axis(3.5 * axes), quat, atol=1e-15)
+    assert np.array_equal(quat_from_z_axis([0.0, 0.0, 2.0]), [0.0, 0.0, 0.0, 1.0])
+
+
+def test_from_z_axis_handles_the_antipode():
+    assert np.array_equal(quat_from_z_axis([0.0, 0.0, -1.0]), [1.0, 0.0, 0.0, 0.0])
+    # Near the antipode the result stays accurate (1 + a_z is not formed by cancellation).
+    for tiny in (1e-6, 1e-9, 1e-12):
+        axis = np.array([tiny, -0.5 * tiny, -1.0])
+        axis /= np.linalg.norm(axis)
+        assert np.allclose(quat_z_axis(quat_from_z_axis(axis)), axis, rtol=0, atol=1e-15)
+        expected = Rotation.align_vectors([axis], [[0.0, 0.0, 1.0]])[0].as_quat()
+        assert quat_angle_between(quat_from_z_axis(axis), expected) < 1e-6
+    with pytest.raises(ValueError, match="non-zero length"):
+        quat_from_z_axis(np.zeros(3))
