@@ -1,6 +1,8 @@
 # A steer in a 10 % gelatin phantom (seed section 3.8.1): 6DOF EM feedback at 40 Hz, continuous
 # sliding-mode control (lambda1 5 mm/s, lambda2 2*pi rad/s), target drawn by the seed from the
-# reachable workspace (insertion 40-75 mm inside the 200 mm bounding-radius cone).
+# reachable workspace (insertion 40-75 mm inside the 200 mm bounding-radius cone). The robot
+# transmission homes first; its needle carriage then follows the host's 250 Hz setpoints and
+# drives the torsion and needle FMUs.
 name: gelatin-6dof-smc
 description: Gelatin phantom, 6DOF Aurora feedback, continuous sliding-mode control
 duration: 30 s
@@ -14,6 +16,12 @@ components:
   setpoint:
     class: components.needle.setpoint:SetpointGenerator
     period: 4 ms
+    parameters: {active_phases: [steer]}
+  transmission:
+    fmu: ../fmus/build/transmission.fmu
+    period: 4 ms
+    # the needle carriage powers up at its home sensor; its roll finds the mark during homing
+    parameters: {start_offset_needle_insertion: 0.0}
   torsion:
     fmu: ../fmus/build/torsion.fmu
     period: 4 ms
@@ -40,15 +48,19 @@ connections:
   - target.target -> controller.target
   - tracker.measured_tip2em -> controller.tip2em
   - controller.command -> setpoint.command: {delay: 1 ms}
-  - setpoint.insertion_mm -> needle.insertion_mm
-  - setpoint.base_roll_rad -> torsion.base_roll_rad
+  - setpoint.insertion_mm -> transmission.needle_insertion_setpoint_mm
+  - setpoint.base_roll_rad -> transmission.needle_roll_setpoint_rad
+  - setpoint.heartbeat -> transmission.host_heartbeat
+  - transmission.needle_insertion_mm -> needle.insertion_mm
+  - transmission.needle_roll_rad -> torsion.base_roll_rad
   - torsion.tip_roll_rad -> needle.roll_rad
   - needle.tip2em -> tracker.true_tip2em
   - needle.tip2em -> monitor.tip2em
   - target.target -> monitor.target
-  - setpoint.insertion_mm -> monitor.insertion_mm
+  - transmission.needle_insertion_mm -> monitor.insertion_mm
 
 phases:
+  - {name: homing, until: "transmission.homed >= 1"}
   - {name: steer, until: monitor.steer_finished}
 
 record: {path: "runs/{name}-{seed}.mcap"}

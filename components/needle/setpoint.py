@@ -33,6 +33,8 @@ class SetpointGenerator(Component):
         Cumulative insertion setpoint, mm, in ``[0, max_insertion_mm]``.
     base_roll_rad : Scalar (roll_rad,)
         Cumulative base roll setpoint, rad (unwrapped).
+    heartbeat : Scalar (count,)
+        Setpoint messages sent so far; the transmission holds when it stops changing.
 
     Rate
     ----
@@ -55,6 +57,7 @@ class SetpointGenerator(Component):
     OUTPUTS = (
         PortSpec("insertion_mm", ("insertion_mm",), "Scalar", None, "insertion setpoint, mm"),
         PortSpec("base_roll_rad", ("roll_rad",), "Scalar", None, "base roll setpoint, rad"),
+        PortSpec("heartbeat", ("count",), "Scalar", None, "setpoint messages sent (link check)"),
     )
     PARAMETERS = (
         ParamSpec("max_insertion_mm", 120.0, "float", "mm", "insertion limit", minimum=0.0),
@@ -83,17 +86,27 @@ class SetpointGenerator(Component):
         self.insertion_mm = 0.0
         self.roll_rad = 0.0
         self.reached_max = False
+        self.messages = 0
 
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
         self.insertion_mm = 0.0
         self.roll_rad = 0.0
         self.reached_max = False
+        self.messages = 0
         return {}
+
+    def _setpoints(self) -> dict[str, list[float]]:
+        self.messages += 1
+        return {
+            "insertion_mm": [self.insertion_mm],
+            "base_roll_rad": [self.roll_rad],
+            "heartbeat": [float(self.messages)],
+        }
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
         active = self.params["active_phases"]
         if active and self.ctx.phase not in active:
-            return {"insertion_mm": [self.insertion_mm], "base_roll_rad": [self.roll_rad]}
+            return self._setpoints()
         speed, rate = np.asarray(inputs["command"], dtype=float)
         if not (np.isfinite(speed) and np.isfinite(rate)):
             self.ctx.abort(f"{self.name}: expected a finite command, got ({speed}, {rate})")
@@ -108,7 +121,7 @@ class SetpointGenerator(Component):
         if not self.reached_max and self.insertion_mm >= max_insertion:
             self.reached_max = True
             self.ctx.raise_event("max_insertion", insertion_mm=self.insertion_mm)
-        return {"insertion_mm": [self.insertion_mm], "base_roll_rad": [self.roll_rad]}
+        return self._setpoints()
 
     def metrics(self) -> dict[str, float]:
         return {"insertion_mm": self.insertion_mm, "roll_rad": self.roll_rad}

@@ -89,8 +89,10 @@ def test_setpoints_hold_outside_the_active_phases():
     gen.initialize(0)
     command = {"command": np.array([5.0, 1.0])}
     ctx.phase = "homing"
-    assert gen.step(0, command) == {"insertion_mm": [0.0], "base_roll_rad": [0.0]}
+    held = gen.step(0, command)
+    assert held == {"insertion_mm": [0.0], "base_roll_rad": [0.0], "heartbeat": [1.0]}
     ctx.phase = "steer"
     out = gen.step(4_000_000, command)
     assert out["insertion_mm"][0] == pytest.approx(0.02)
     assert out["base_roll_rad"][0] == pytest.approx(0.004)
+    assert out["heartbeat"] == [2.0]  # the link stays alive while the setpoints hold
