@@ -1,7 +1,9 @@
-"""Generate the C of the needle model's RK4 step functions for the needle FMU.
+"""Generate the C of the needle model's RK4 step and output functions for the needle FMU.
 
 Writes ``fmus/needle/sources/needle_model.c`` and ``needle_model.h`` from
-:func:`components.needle.model.step_functions` (one function per model kind). The output is
+:func:`components.needle.model.step_functions`: ``needle_<kind>_step`` and
+``needle_<kind>_outputs`` for every kind in ``KINDS`` (unicycle, bicycle, kinked, flexure). The
+output is
 committed; ``tests/unit/test_needle_model.py`` fails when it is stale. Run after any change to
 ``components/needle/model.py``::
 
@@ -35,7 +37,9 @@ def generate(out_dir: Path = DEFAULT_OUT_DIR) -> list[Path]:
         f"{BASENAME}.c", {"with_header": True, "casadi_real": "double", "casadi_int": "long long"}
     )
     for kind in KINDS:
-        gen.add(step_functions(kind)[0])
+        functions = step_functions(kind)
+        gen.add(functions.step)
+        gen.add(functions.outputs)
     # CodeGenerator writes into the working directory: generate in a private one, then move.
     with tempfile.TemporaryDirectory() as tmp:
         cwd = os.getcwd()

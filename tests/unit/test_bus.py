@@ -44,7 +44,7 @@ def spec_for(bus: BusMaster, name: str, class_path: str = DOUBLER, **inputs: str
         endpoint=bus.endpoint,
         name=name,
         class_path=class_path,
-        params={"gain": 2.0},
+        params={"gain": 2.0} if class_path == DOUBLER else {},
         period_ns=25_000_000,
         seed=7,
         inputs=inputs,

@@ -95,7 +95,16 @@ def test_libcosim_sees_our_variables_but_not_the_enumeration(built_fmus):
         reference.terminate()
     assert "model" not in needle and "model" not in torsion
     assert set(needle) >= {"insertion_mm", "roll_rad", *TIP, *NEEDLE_PARAMS}
-    assert set(torsion) == {"base_roll_rad", "tip_roll_rad", "deadband_deg"}
+    torsion_reference = fmu_component(built_fmus["torsion"].path, "torsion")
+    try:
+        for name, vr in torsion.items():
+            assert torsion_reference.value_reference(name) == vr
+    finally:
+        torsion_reference.terminate()
+    assert {"base_roll_rad", "insertion_mm", "tip_roll_rad", "twist_rad", "deadband_deg"} <= set(
+        torsion
+    )
+    assert {n.split(".")[0] for n in torsion if "." in n} == {"asymmetric", "growing", "stick_slip"}
 
 
 def test_needle_tip_pose_matches_fmu_component_over_a_short_steer(built_fmus):

@@ -1,5 +1,7 @@
 """FmuComponent over real FMUs loaded by fmpy: interface, stepping, errors, cleanup."""
 
+import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -7,6 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from components.needle import NeedleModel
+from components.needle.model import FLEXURE_DEFAULTS, FLEXURE_PARAMS
 from twin.component import ComponentContext
 from twin.errors import FmuError
 from twin.fmu import FmuComponent, _describe_file
@@ -25,13 +28,19 @@ def test_ports_and_parameters_come_from_the_model_description(built_fmus):
         ("insertion_mm", ("value",)),
         ("roll_rad", ("value",)),
     ]
+    pose = ("x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw")
     assert [(p.name, p.fields) for p in interface.outputs] == [
-        ("tip2em", ("x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw"))
+        ("tip2em", pose),
+        ("base2em", pose),
+        ("hinge_angle_rad", ("value",)),
     ]
     assert interface.output_delay_periods == 1
     kinds = {p.name: (p.kind, p.default, p.unit) for p in interface.parameters}
     assert kinds["model"] == ("str", "unicycle", "")
-    assert interface.parameter("model").choices == ("unicycle", "bicycle")
+    assert interface.parameter("model").choices == ("unicycle", "bicycle", "kinked", "flexure")
+    assert {name: kinds[name][1] for name in FLEXURE_PARAMS} == FLEXURE_DEFAULTS
+    assert kinds["kinked_radius_mm"] == ("float", 110.0, "mm")
+    assert kinds["kink_deg"] == ("float", 20.0, "deg")
     assert kinds["radius_mm"] == ("float", 100.0, "mm")
     assert kinds["max_step_s"] == ("float", 0.001, "s")
     assert kinds["start.qw"] == ("float", 1.0, "1")
@@ -40,8 +49,11 @@ def test_ports_and_parameters_come_from_the_model_description(built_fmus):
 
 def test_describe_reads_an_unbuilt_model_description():
     interface = FmuComponent.describe({"fmu": str(ROOT / "fmus/torsion/modelDescription.xml")})
-    assert [(p.name, p.fields) for p in interface.inputs] == [("base_roll_rad", ("value",))]
-    assert [p.name for p in interface.outputs] == ["tip_roll_rad"]
+    assert [(p.name, p.fields) for p in interface.inputs] == [
+        ("base_roll_rad", ("value",)),
+        ("insertion_mm", ("value",)),
+    ]
+    assert [p.name for p in interface.outputs] == ["tip_roll_rad", "twist_rad"]
 
 
 def write_description(tmp_path, variables):
@@ -115,7 +127,8 @@ def test_an_enumeration_parameter_is_a_choice_of_item_names_set_by_item_value(tm
 
 def test_a_wrong_enumeration_value_lists_the_choices(built_fmus):
     with pytest.raises(
-        FmuError, match=r"^needle.model: expected one of unicycle, bicycle, got 'tricycle'$"
+        FmuError,
+        match=r"^needle.model: expected one of unicycle, bicycle, kinked, flexure, got 'tricycle'$",
     ):
         make(built_fmus["needle"].path, model="tricycle")
 
@@ -141,49 +154,111 @@ def test_non_real_inputs_are_refused_clearly(tmp_path):
         FmuComponent.describe({"fmu": str(path)})
 
 
-def steer_profile(n_steps, h_s):
-    """Cumulative insertion (mm) and roll (rad): insert, pause, spin, and both together."""
-    t = np.arange(n_steps + 1) * h_s
-    insertion = 5.0 * t - 2.0 * np.clip(t - 5.0, 0.0, 2.0)
-    roll = np.where(t < 3.0, 0.0, 1.5 * np.sin(0.8 * (t - 3.0)) + 0.6 * (t - 3.0))
-    return insertion, roll
+def steer_60mm(h_s):
+    """Cumulative insertion (mm) and roll (rad) of a 60 mm steer, sampled every ``h_s``: 5 mm/s
+    to 20 mm, a 180 deg flip in place, 8 mm/s to 40 mm, a slow 1.5 rad/s spin while inserting at
+    3 mm/s to 50 mm, a second 180 deg flip in place, 6 mm/s to 60 mm."""
+    knots_s = [0.0, 4.0, 4.5, 7.0, 10.3333333, 10.8333333, 12.5]
+    insertion_mm = [0.0, 20.0, 20.0, 40.0, 50.0, 50.0, 60.0]
+    roll_rad = [0.0, 0.0, np.pi, np.pi, np.pi + 5.0, 2 * np.pi + 5.0, 2 * np.pi + 5.0]
+    t = np.arange(round(knots_s[-1] / h_s) + 1) * h_s
+    return np.interp(t, knots_s, insertion_mm), np.interp(t, knots_s, roll_rad)
 
 
-@pytest.mark.parametrize(
-    ("kind", "params"),
-    [
-        ("unicycle", {"model": "unicycle", "radius_mm": 100.0}),
-        ("bicycle", {"model": "bicycle", "radius_mm": 60.0, "bicycle_length_mm": 3.0}),
-    ],
-)
-def test_fmu_matches_the_python_step_function_over_a_whole_steer(built_fmus, kind, params):
-    h_s, n_steps, max_step_s = PERIOD_NS / 1e9, 3750, 0.001  # 15 s, 4 RK4 sub-steps per step
+STEER_MODELS = [
+    ("unicycle", {"radius_mm": 100.0}, {}),
+    ("bicycle", {"radius_mm": 60.0, "bicycle_length_mm": 3.0}, {"length_mm": 3.0}),
+    ("kinked", {"kinked_radius_mm": 90.0, "kink_deg": 15.0}, {"kink_deg": 15.0}),
+    ("flexure", {}, {}),
+    ("flexure", {"c_p": 0.7, "c_t": 120.0, "k_y": 6.0, "b": 5.0}, {}),
+]
+
+
+def fmu_vs_python(fmu_path, kind, fmu_params, h_s=PERIOD_NS / 1e9, max_step_s=0.001):
+    """Worst |FMU - Python| over the 60 mm steer of every output (tip2em, base2em, hinge)."""
     start = Rotation.from_euler("xyz", [0.2, -0.5, 1.0])
     p0 = [1.0, 2.0, -3.0]
     start_params = dict(zip(["start.x_mm", "start.y_mm", "start.z_mm"], p0, strict=True))
     start_params.update(
         zip(["start.qx", "start.qy", "start.qz", "start.qw"], start.as_quat(), strict=True)
     )
-    fmu = make(built_fmus["needle"].path, **params, **start_params, max_step_s=max_step_s)
-    model = NeedleModel(kind, params["radius_mm"], params.get("bicycle_length_mm", 0.0))
-    insertion, roll = steer_profile(n_steps, h_s)
-    x = np.concatenate([p0, start.as_quat()])
+    fmu = make(fmu_path, model=kind, **fmu_params, **start_params, max_step_s=max_step_s)
+    python_params = {
+        ("radius_mm" if k in ("radius_mm", "kinked_radius_mm") else k): v
+        for k, v in fmu_params.items()
+        if k != "bicycle_length_mm"
+    }
+    if kind == "bicycle":
+        python_params["length_mm"] = fmu_params["bicycle_length_mm"]
+    model = NeedleModel(kind, **python_params)
+    insertion, roll = steer_60mm(h_s)
+    x = model.initial_state(p0, start.as_quat())
+    worst, hinge = 0.0, 0.0
     try:
-        initial = fmu.initialize(0)["tip2em"]
-        np.testing.assert_allclose(initial, x, rtol=0, atol=1e-15)
-        worst = 0.0
-        for n in range(n_steps):
+        initial = fmu.initialize(0)
+        expected = model.outputs(x)
+        np.testing.assert_allclose(initial["tip2em"], expected[0:7], rtol=0, atol=1e-15)
+        for n in range(len(insertion) - 1):
             out = fmu.step(
                 n * PERIOD_NS,
                 {"insertion_mm": insertion[n + 1 : n + 2], "roll_rad": roll[n + 1 : n + 2]},
-            )["tip2em"]
+            )
             u = [(insertion[n + 1] - insertion[n]) / h_s, (roll[n + 1] - roll[n]) / h_s]
             x = model.advance(x, u, h_s, max_step_s)
-            worst = max(worst, float(np.max(np.abs(out - x))))
+            got = np.concatenate([out["tip2em"], out["base2em"], out["hinge_angle_rad"]])
+            worst = max(worst, float(np.max(np.abs(got - model.outputs(x)))))
+            hinge = max(hinge, float(out["hinge_angle_rad"][0]))
     finally:
         fmu.terminate()
+    return worst, x, model, hinge
+
+
+@pytest.mark.parametrize(("kind", "fmu_params", "_"), STEER_MODELS)
+def test_fmu_matches_the_python_model_over_a_60_mm_steer_with_flips(
+    built_fmus, kind, fmu_params, _
+):
+    worst, x, model, hinge = fmu_vs_python(built_fmus["needle"].path, kind, fmu_params)
     assert worst < 1e-9
-    assert np.linalg.norm(x[:3] - p0) > 40.0  # it went somewhere: 71 mm of insertion
+    assert np.linalg.norm(x[:3] - [1.0, 2.0, -3.0]) > 45.0  # it went somewhere: 60 mm inserted
+    if kind == "flexure":
+        assert math.radians(10.0) < hinge <= model.params["theta_max_rad"]
+
+
+def test_the_fmu_reports_an_error_naming_the_hinge_angle_instead_of_clamping(built_fmus):
+    fmu = make(built_fmus["needle"].path, "flex", 100_000_000, model="flexure", max_step_s=0.1)
+    try:
+        fmu.initialize(0)
+        with pytest.raises(FmuError) as err:
+            for n in range(40):
+                fmu.step(
+                    n * 100_000_000,
+                    {"insertion_mm": np.array([2.0 * (n + 1)]), "roll_rad": np.array([0.0])},
+                )
+    finally:
+        fmu.terminate()
+    message = str(err.value)
+    assert message.startswith("flex: fmi2DoStep returned Error")
+    assert re.search(
+        r"doStep: flexure hinge angle 2\d\.\d+ deg passed theta_max 20 deg at t = [\d.]+ s in an "
+        r"RK4 sub-step of 0\.1 s \(the eq 4\.24 barrier changes sign there; the angle is never "
+        r"clamped\): use a smaller max_step_s",
+        message,
+    ), message
+
+
+def test_the_fmu_checks_the_flexure_and_kinked_parameters(built_fmus):
+    for params, expected in [
+        ({"model": "flexure", "c_p": 1.2}, "c_p: expected a value in [0, 1], got 1.2"),
+        ({"model": "flexure", "b": 0.0}, "b: expected > 0, got 0"),
+        ({"model": "flexure", "theta_max_rad": 2.0}, "theta_max_rad: expected a value in"),
+        ({"model": "kinked", "kinked_radius_mm": -5.0}, "kinked_radius_mm: expected > 0, got -5"),
+    ]:
+        fmu = make(built_fmus["needle"].path, **params)
+        try:
+            with pytest.raises(FmuError, match=re.escape(expected)):
+                fmu.initialize(0)
+        finally:
+            fmu.terminate()
 
 
 def test_outputs_describe_the_end_of_the_step(built_fmus):

@@ -93,7 +93,7 @@ def test_an_invalid_model_description_fails_the_build_and_writes_nothing(tmp_pat
     source = copy_source("torsion", tmp_path)
     md = source / "modelDescription.xml"
     md.write_text(md.read_text().replace('<Unit name="deg">', '<Unit name="degree">'))
-    with pytest.raises(FmuError, match="torsion: the built FMU has 1 problem"):
+    with pytest.raises(FmuError, match=r"torsion: the built FMU has 5 problem\(s\)"):
         build_all(tmp_path / "fmus")
     assert list((tmp_path / "fmus" / "build").iterdir()) == []
 

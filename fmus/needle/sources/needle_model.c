@@ -31,9 +31,18 @@ extern "C" {
 /* Add prefix to internal symbols */
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
+#define casadi_f2 CASADI_PREFIX(f2)
+#define casadi_f3 CASADI_PREFIX(f3)
+#define casadi_f4 CASADI_PREFIX(f4)
+#define casadi_f5 CASADI_PREFIX(f5)
+#define casadi_f6 CASADI_PREFIX(f6)
+#define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
+#define casadi_s3 CASADI_PREFIX(s3)
+#define casadi_s4 CASADI_PREFIX(s4)
+#define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_sq CASADI_PREFIX(sq)
 
 /* Symbol visibility in DLLs */
@@ -65,6 +74,9 @@ CASADI_SYMBOL_EXPORT int needle_model_casadi_real_size(void) { return (int) size
 static const casadi_int casadi_s0[3] = {7, 1, 1};
 static const casadi_int casadi_s1[3] = {2, 1, 1};
 static const casadi_int casadi_s2[3] = {1, 1, 1};
+static const casadi_int casadi_s3[3] = {15, 1, 1};
+static const casadi_int casadi_s4[3] = {11, 1, 1};
+static const casadi_int casadi_s5[3] = {9, 1, 1};
 
 /* needle_unicycle_step:(x[7],u[2],h,p[2])->(x_next[7]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -390,8 +402,110 @@ CASADI_SYMBOL_EXPORT int needle_unicycle_step_work_bytes(casadi_int *sz_arg, cas
   return 0;
 }
 
-/* needle_bicycle_step:(x[7],u[2],h,p[2])->(x_next[7]) */
+/* needle_unicycle_outputs:(x[7],p[2])->(y[15]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6;
+  a0=arg[0]? arg[0][0] : 0;
+  if (res[0]!=0) res[0][0]=a0;
+  a1=arg[0]? arg[0][1] : 0;
+  if (res[0]!=0) res[0][1]=a1;
+  a2=arg[0]? arg[0][2] : 0;
+  if (res[0]!=0) res[0][2]=a2;
+  a3=arg[0]? arg[0][3] : 0;
+  if (res[0]!=0) res[0][3]=a3;
+  a4=arg[0]? arg[0][4] : 0;
+  if (res[0]!=0) res[0][4]=a4;
+  a5=arg[0]? arg[0][5] : 0;
+  if (res[0]!=0) res[0][5]=a5;
+  a6=arg[0]? arg[0][6] : 0;
+  if (res[0]!=0) res[0][6]=a6;
+  if (res[0]!=0) res[0][7]=a0;
+  if (res[0]!=0) res[0][8]=a1;
+  if (res[0]!=0) res[0][9]=a2;
+  if (res[0]!=0) res[0][10]=a3;
+  if (res[0]!=0) res[0][11]=a4;
+  if (res[0]!=0) res[0][12]=a5;
+  if (res[0]!=0) res[0][13]=a6;
+  a6=0.;
+  if (res[0]!=0) res[0][14]=a6;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int needle_unicycle_outputs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f1(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int needle_unicycle_outputs_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void needle_unicycle_outputs_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void needle_unicycle_outputs_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void needle_unicycle_outputs_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int needle_unicycle_outputs_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int needle_unicycle_outputs_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real needle_unicycle_outputs_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* needle_unicycle_outputs_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* needle_unicycle_outputs_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "y";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* needle_unicycle_outputs_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* needle_unicycle_outputs_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int needle_unicycle_outputs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int needle_unicycle_outputs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* needle_bicycle_step:(x[7],u[2],h,p[2])->(x_next[7]) */
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -806,7 +920,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int needle_bicycle_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f1(arg, res, iw, w, mem);
+  return casadi_f2(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int needle_bicycle_step_checkout(void) {
@@ -876,6 +990,1938 @@ CASADI_SYMBOL_EXPORT int needle_bicycle_step_work(casadi_int *sz_arg, casadi_int
 
 CASADI_SYMBOL_EXPORT int needle_bicycle_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* needle_bicycle_outputs:(x[7],p[2])->(y[15]) */
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6;
+  a0=arg[0]? arg[0][0] : 0;
+  if (res[0]!=0) res[0][0]=a0;
+  a1=arg[0]? arg[0][1] : 0;
+  if (res[0]!=0) res[0][1]=a1;
+  a2=arg[0]? arg[0][2] : 0;
+  if (res[0]!=0) res[0][2]=a2;
+  a3=arg[0]? arg[0][3] : 0;
+  if (res[0]!=0) res[0][3]=a3;
+  a4=arg[0]? arg[0][4] : 0;
+  if (res[0]!=0) res[0][4]=a4;
+  a5=arg[0]? arg[0][5] : 0;
+  if (res[0]!=0) res[0][5]=a5;
+  a6=arg[0]? arg[0][6] : 0;
+  if (res[0]!=0) res[0][6]=a6;
+  if (res[0]!=0) res[0][7]=a0;
+  if (res[0]!=0) res[0][8]=a1;
+  if (res[0]!=0) res[0][9]=a2;
+  if (res[0]!=0) res[0][10]=a3;
+  if (res[0]!=0) res[0][11]=a4;
+  if (res[0]!=0) res[0][12]=a5;
+  if (res[0]!=0) res[0][13]=a6;
+  a6=0.;
+  if (res[0]!=0) res[0][14]=a6;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int needle_bicycle_outputs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f3(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int needle_bicycle_outputs_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void needle_bicycle_outputs_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void needle_bicycle_outputs_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void needle_bicycle_outputs_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int needle_bicycle_outputs_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int needle_bicycle_outputs_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real needle_bicycle_outputs_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* needle_bicycle_outputs_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* needle_bicycle_outputs_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "y";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* needle_bicycle_outputs_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* needle_bicycle_outputs_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int needle_bicycle_outputs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int needle_bicycle_outputs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* needle_kinked_step:(x[7],u[2],h,p[2])->(x_next[7]) */
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=arg[2]? arg[2][0] : 0;
+  a02=6.;
+  a02=(a01/a02);
+  a03=arg[1]? arg[1][0] : 0;
+  a04=arg[0]? arg[0][6] : 0;
+  a05=arg[0]? arg[0][4] : 0;
+  a06=(2.*a05);
+  a07=(a04*a06);
+  a08=arg[0]? arg[0][5] : 0;
+  a09=arg[0]? arg[0][3] : 0;
+  a10=(-a09);
+  a10=(2.*a10);
+  a11=(a08*a10);
+  a07=(a07-a11);
+  a07=(a03*a07);
+  a11=2.;
+  a12=(a01/a11);
+  a13=5.0000000000000000e-01;
+  a14=arg[3]? arg[3][0] : 0;
+  a15=(a03/a14);
+  a16=(a09*a15);
+  a17=arg[1]? arg[1][1] : 0;
+  a18=(a08*a17);
+  a16=(a16+a18);
+  a16=(a13*a16);
+  a18=(a12*a16);
+  a18=(a04-a18);
+  a19=(a08*a15);
+  a20=(a09*a17);
+  a19=(a19-a20);
+  a19=(a13*a19);
+  a20=(a12*a19);
+  a20=(a05+a20);
+  a21=(2.*a20);
+  a22=(a18*a21);
+  a23=(a04*a17);
+  a24=(a05*a15);
+  a23=(a23-a24);
+  a23=(a13*a23);
+  a24=(a12*a23);
+  a24=(a08+a24);
+  a15=(a04*a15);
+  a25=(a05*a17);
+  a15=(a15+a25);
+  a15=(a13*a15);
+  a12=(a12*a15);
+  a12=(a09+a12);
+  a25=(-a12);
+  a25=(2.*a25);
+  a26=(a24*a25);
+  a22=(a22-a26);
+  a22=(a03*a22);
+  a22=(2.*a22);
+  a07=(a07+a22);
+  a11=(a01/a11);
+  a22=(a03/a14);
+  a26=(a12*a22);
+  a27=(a24*a17);
+  a26=(a26+a27);
+  a26=(a13*a26);
+  a27=(a11*a26);
+  a27=(a04-a27);
+  a28=(a24*a22);
+  a29=(a12*a17);
+  a28=(a28-a29);
+  a29=(a13*a28);
+  a29=(a11*a29);
+  a29=(a05+a29);
+  a30=(2.*a29);
+  a31=(a27*a30);
+  a32=(a18*a17);
+  a33=(a20*a22);
+  a32=(a32-a33);
+  a33=(a13*a32);
+  a33=(a11*a33);
+  a33=(a08+a33);
+  a22=(a18*a22);
+  a34=(a20*a17);
+  a22=(a22+a34);
+  a34=(a13*a22);
+  a11=(a11*a34);
+  a11=(a09+a11);
+  a34=(-a11);
+  a34=(2.*a34);
+  a35=(a33*a34);
+  a31=(a31-a35);
+  a31=(a03*a31);
+  a31=(2.*a31);
+  a07=(a07+a31);
+  a31=(a03/a14);
+  a35=(a11*a31);
+  a36=(a33*a17);
+  a35=(a35+a36);
+  a35=(a13*a35);
+  a36=(a01*a35);
+  a36=(a04-a36);
+  a37=(a33*a31);
+  a38=(a11*a17);
+  a37=(a37-a38);
+  a38=(a13*a37);
+  a38=(a01*a38);
+  a38=(a05+a38);
+  a39=(2.*a38);
+  a40=(a36*a39);
+  a41=(a27*a17);
+  a42=(a29*a31);
+  a41=(a41-a42);
+  a42=(a13*a41);
+  a42=(a01*a42);
+  a42=(a08+a42);
+  a31=(a27*a31);
+  a43=(a29*a17);
+  a31=(a31+a43);
+  a43=(a13*a31);
+  a01=(a01*a43);
+  a01=(a09+a01);
+  a43=(-a01);
+  a43=(2.*a43);
+  a44=(a42*a43);
+  a40=(a40-a44);
+  a40=(a03*a40);
+  a07=(a07+a40);
+  a07=(a02*a07);
+  a00=(a00+a07);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[0]? arg[0][1] : 0;
+  a07=(a04*a10);
+  a40=(a08*a06);
+  a07=(a07+a40);
+  a07=(a03*a07);
+  a18=(a18*a25);
+  a24=(a24*a21);
+  a18=(a18+a24);
+  a18=(a03*a18);
+  a18=(2.*a18);
+  a07=(a07+a18);
+  a27=(a27*a34);
+  a33=(a33*a30);
+  a27=(a27+a33);
+  a27=(a03*a27);
+  a27=(2.*a27);
+  a07=(a07+a27);
+  a27=(a36*a43);
+  a33=(a42*a39);
+  a27=(a27+a33);
+  a27=(a03*a27);
+  a07=(a07+a27);
+  a07=(a02*a07);
+  a00=(a00+a07);
+  if (res[0]!=0) res[0][1]=a00;
+  a00=arg[0]? arg[0][2] : 0;
+  a07=1.;
+  a10=(a09*a10);
+  a06=(a05*a06);
+  a10=(a10-a06);
+  a10=(a07+a10);
+  a10=(a03*a10);
+  a12=(a12*a25);
+  a20=(a20*a21);
+  a12=(a12-a20);
+  a12=(a07+a12);
+  a12=(a03*a12);
+  a12=(2.*a12);
+  a10=(a10+a12);
+  a11=(a11*a34);
+  a29=(a29*a30);
+  a11=(a11-a29);
+  a11=(a07+a11);
+  a11=(a03*a11);
+  a11=(2.*a11);
+  a10=(a10+a11);
+  a43=(a01*a43);
+  a39=(a38*a39);
+  a43=(a43-a39);
+  a07=(a07+a43);
+  a07=(a03*a07);
+  a10=(a10+a07);
+  a10=(a02*a10);
+  a00=(a00+a10);
+  if (res[0]!=0) res[0][2]=a00;
+  a15=(a15+a22);
+  a15=(a15+a31);
+  a03=(a03/a14);
+  a14=(a36*a03);
+  a31=(a38*a17);
+  a14=(a14+a31);
+  a14=(a13*a14);
+  a15=(a15+a14);
+  a15=(a02*a15);
+  a09=(a09+a15);
+  a15=casadi_sq(a09);
+  a19=(a19+a28);
+  a19=(a19+a37);
+  a37=(a42*a03);
+  a28=(a01*a17);
+  a37=(a37-a28);
+  a37=(a13*a37);
+  a19=(a19+a37);
+  a19=(a02*a19);
+  a05=(a05+a19);
+  a19=casadi_sq(a05);
+  a15=(a15+a19);
+  a23=(a23+a32);
+  a23=(a23+a41);
+  a36=(a36*a17);
+  a38=(a38*a03);
+  a36=(a36-a38);
+  a36=(a13*a36);
+  a23=(a23+a36);
+  a23=(a02*a23);
+  a08=(a08+a23);
+  a23=casadi_sq(a08);
+  a15=(a15+a23);
+  a26=(-a26);
+  a26=(2.*a26);
+  a26=(a26-a16);
+  a35=(-a35);
+  a35=(2.*a35);
+  a26=(a26+a35);
+  a01=(a01*a03);
+  a42=(a42*a17);
+  a01=(a01+a42);
+  a13=(a13*a01);
+  a26=(a26-a13);
+  a02=(a02*a26);
+  a04=(a04+a02);
+  a02=casadi_sq(a04);
+  a15=(a15+a02);
+  a15=sqrt(a15);
+  a09=(a09/a15);
+  if (res[0]!=0) res[0][3]=a09;
+  a05=(a05/a15);
+  if (res[0]!=0) res[0][4]=a05;
+  a08=(a08/a15);
+  if (res[0]!=0) res[0][5]=a08;
+  a04=(a04/a15);
+  if (res[0]!=0) res[0][6]=a04;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int needle_kinked_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f4(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int needle_kinked_step_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void needle_kinked_step_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void needle_kinked_step_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void needle_kinked_step_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int needle_kinked_step_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int needle_kinked_step_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real needle_kinked_step_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* needle_kinked_step_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "u";
+    case 2: return "h";
+    case 3: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* needle_kinked_step_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* needle_kinked_step_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* needle_kinked_step_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int needle_kinked_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int needle_kinked_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* needle_kinked_outputs:(x[7],p[2])->(y[15]) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13;
+  a00=arg[0]? arg[0][0] : 0;
+  if (res[0]!=0) res[0][0]=a00;
+  a01=arg[0]? arg[0][1] : 0;
+  if (res[0]!=0) res[0][1]=a01;
+  a02=arg[0]? arg[0][2] : 0;
+  if (res[0]!=0) res[0][2]=a02;
+  a03=arg[0]? arg[0][6] : 0;
+  a04=8.7266462599716477e-03;
+  a05=arg[1]? arg[1][1] : 0;
+  a04=(a04*a05);
+  a05=sin(a04);
+  a06=(a03*a05);
+  a07=arg[0]? arg[0][3] : 0;
+  a04=cos(a04);
+  a08=(a07*a04);
+  a06=(a06+a08);
+  if (res[0]!=0) res[0][3]=a06;
+  a08=arg[0]? arg[0][4] : 0;
+  a09=(a08*a04);
+  a10=arg[0]? arg[0][5] : 0;
+  a11=(a10*a05);
+  a09=(a09+a11);
+  if (res[0]!=0) res[0][4]=a09;
+  a11=(a10*a04);
+  a12=(a08*a05);
+  a11=(a11-a12);
+  if (res[0]!=0) res[0][5]=a11;
+  a04=(a03*a04);
+  a05=(a07*a05);
+  a04=(a04-a05);
+  if (res[0]!=0) res[0][6]=a04;
+  if (res[0]!=0) res[0][7]=a00;
+  if (res[0]!=0) res[0][8]=a01;
+  if (res[0]!=0) res[0][9]=a02;
+  if (res[0]!=0) res[0][10]=a07;
+  if (res[0]!=0) res[0][11]=a08;
+  if (res[0]!=0) res[0][12]=a10;
+  if (res[0]!=0) res[0][13]=a03;
+  a02=(-a07);
+  a02=(2.*a02);
+  a01=(a03*a02);
+  a00=(2.*a08);
+  a05=(a10*a00);
+  a01=(a01+a05);
+  a05=1.;
+  a12=(-a06);
+  a12=(2.*a12);
+  a06=(a06*a12);
+  a13=(2.*a09);
+  a09=(a09*a13);
+  a06=(a06-a09);
+  a06=(a05+a06);
+  a09=(a01*a06);
+  a07=(a07*a02);
+  a08=(a08*a00);
+  a07=(a07-a08);
+  a05=(a05+a07);
+  a07=(a04*a12);
+  a08=(a11*a13);
+  a07=(a07+a08);
+  a08=(a05*a07);
+  a09=(a09-a08);
+  a09=casadi_sq(a09);
+  a04=(a04*a13);
+  a11=(a11*a12);
+  a04=(a04-a11);
+  a11=(a05*a04);
+  a03=(a03*a00);
+  a10=(a10*a02);
+  a03=(a03-a10);
+  a10=(a03*a06);
+  a11=(a11-a10);
+  a11=casadi_sq(a11);
+  a09=(a09+a11);
+  a11=(a03*a07);
+  a10=(a01*a04);
+  a11=(a11-a10);
+  a11=casadi_sq(a11);
+  a09=(a09+a11);
+  a09=sqrt(a09);
+  a03=(a03*a04);
+  a01=(a01*a07);
+  a03=(a03+a01);
+  a05=(a05*a06);
+  a03=(a03+a05);
+  a09=atan2(a09,a03);
+  if (res[0]!=0) res[0][14]=a09;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int needle_kinked_outputs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f5(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int needle_kinked_outputs_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void needle_kinked_outputs_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void needle_kinked_outputs_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void needle_kinked_outputs_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int needle_kinked_outputs_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int needle_kinked_outputs_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real needle_kinked_outputs_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* needle_kinked_outputs_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* needle_kinked_outputs_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "y";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* needle_kinked_outputs_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* needle_kinked_outputs_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int needle_kinked_outputs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int needle_kinked_outputs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* needle_flexure_step:(x[11],u[2],h,p[9])->(x_next[11]) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
+  casadi_real a84, a85, a86, a87;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=arg[2]? arg[2][0] : 0;
+  a02=6.;
+  a02=(a01/a02);
+  a03=arg[1]? arg[1][0] : 0;
+  a04=arg[3]? arg[3][0] : 0;
+  a05=arg[0]? arg[0][6] : 0;
+  a06=arg[0]? arg[0][4] : 0;
+  a07=(2.*a06);
+  a08=(a05*a07);
+  a09=arg[0]? arg[0][5] : 0;
+  a10=arg[0]? arg[0][3] : 0;
+  a11=(-a10);
+  a11=(2.*a11);
+  a12=(a09*a11);
+  a08=(a08-a12);
+  a12=(a04*a08);
+  a13=1.;
+  a14=(a13-a04);
+  a15=arg[0]? arg[0][10] : 0;
+  a16=arg[0]? arg[0][8] : 0;
+  a17=(2.*a16);
+  a18=(a15*a17);
+  a19=arg[0]? arg[0][9] : 0;
+  a20=arg[0]? arg[0][7] : 0;
+  a21=(-a20);
+  a21=(2.*a21);
+  a22=(a19*a21);
+  a18=(a18-a22);
+  a22=(a14*a18);
+  a12=(a12+a22);
+  a22=casadi_sq(a12);
+  a23=(a05*a11);
+  a24=(a09*a07);
+  a23=(a23+a24);
+  a24=(a04*a23);
+  a25=(a15*a21);
+  a26=(a19*a17);
+  a25=(a25+a26);
+  a26=(a14*a25);
+  a24=(a24+a26);
+  a26=casadi_sq(a24);
+  a22=(a22+a26);
+  a11=(a10*a11);
+  a07=(a06*a07);
+  a11=(a11-a07);
+  a11=(a13+a11);
+  a07=(a04*a11);
+  a21=(a20*a21);
+  a17=(a16*a17);
+  a21=(a21-a17);
+  a21=(a13+a21);
+  a14=(a14*a21);
+  a07=(a07+a14);
+  a14=casadi_sq(a07);
+  a22=(a22+a14);
+  a22=sqrt(a22);
+  a12=(a12/a22);
+  a14=(a03*a12);
+  a17=2.;
+  a26=(a01/a17);
+  a27=5.0000000000000000e-01;
+  a28=1.0000000000000000e-03;
+  a29=(a28*a03);
+  a30=arg[3]? arg[3][1] : 0;
+  a31=(a29*a30);
+  a32=(a23*a21);
+  a33=(a11*a25);
+  a32=(a32-a33);
+  a32=(a31*a32);
+  a33=arg[3]? arg[3][6] : 0;
+  a32=(a32/a33);
+  a34=arg[1]? arg[1][1] : 0;
+  a35=(a34*a08);
+  a32=(a32+a35);
+  a35=(a32*a10);
+  a36=(a11*a18);
+  a37=(a08*a21);
+  a36=(a36-a37);
+  a36=(a31*a36);
+  a36=(a36/a33);
+  a37=(a34*a23);
+  a36=(a36+a37);
+  a37=(a36*a06);
+  a35=(a35+a37);
+  a37=(a08*a25);
+  a38=(a23*a18);
+  a37=(a37-a38);
+  a31=(a31*a37);
+  a31=(a31/a33);
+  a37=(a34*a11);
+  a31=(a31+a37);
+  a37=(a31*a09);
+  a35=(a35+a37);
+  a35=(a27*a35);
+  a37=(a26*a35);
+  a37=(a05-a37);
+  a38=(a36*a05);
+  a39=(a32*a09);
+  a38=(a38-a39);
+  a39=(a31*a10);
+  a38=(a38+a39);
+  a38=(a27*a38);
+  a39=(a26*a38);
+  a39=(a06+a39);
+  a40=(2.*a39);
+  a41=(a37*a40);
+  a42=(a32*a06);
+  a43=(a36*a10);
+  a42=(a42-a43);
+  a43=(a31*a05);
+  a42=(a42+a43);
+  a42=(a27*a42);
+  a43=(a26*a42);
+  a43=(a09+a43);
+  a32=(a32*a05);
+  a36=(a36*a09);
+  a32=(a32+a36);
+  a31=(a31*a06);
+  a32=(a32-a31);
+  a32=(a27*a32);
+  a31=(a26*a32);
+  a31=(a10+a31);
+  a36=(-a31);
+  a36=(2.*a36);
+  a44=(a43*a36);
+  a41=(a41-a44);
+  a44=(a04*a41);
+  a45=(a13-a04);
+  a46=arg[3]? arg[3][4] : 0;
+  a47=(-a16);
+  a47=(2.*a47);
+  a48=(a16*a47);
+  a49=(2.*a19);
+  a50=(a19*a49);
+  a48=(a48-a50);
+  a48=(a13+a48);
+  a50=(a25*a11);
+  a51=(a21*a23);
+  a50=(a50-a51);
+  a51=(a48*a50);
+  a52=(a15*a49);
+  a53=(a20*a47);
+  a52=(a52-a53);
+  a53=(a21*a08);
+  a54=(a18*a11);
+  a53=(a53-a54);
+  a54=(a52*a53);
+  a51=(a51+a54);
+  a47=(a15*a47);
+  a49=(a20*a49);
+  a47=(a47+a49);
+  a49=(a18*a23);
+  a54=(a25*a08);
+  a49=(a49-a54);
+  a54=(a47*a49);
+  a51=(a51+a54);
+  a51=(a46*a51);
+  a54=(a51*a48);
+  a55=arg[3]? arg[3][5] : 0;
+  a56=(-a19);
+  a56=(2.*a56);
+  a57=(a15*a56);
+  a58=(2.*a20);
+  a59=(a16*a58);
+  a57=(a57+a59);
+  a59=(a57*a50);
+  a60=(a19*a56);
+  a61=(a20*a58);
+  a60=(a60-a61);
+  a60=(a13+a60);
+  a61=(a60*a53);
+  a59=(a59+a61);
+  a58=(a15*a58);
+  a56=(a16*a56);
+  a58=(a58-a56);
+  a56=(a58*a49);
+  a59=(a59+a56);
+  a59=(a55*a59);
+  a57=(a59*a57);
+  a54=(a54+a57);
+  a57=arg[3]? arg[3][2] : 0;
+  a56=(a29*a57);
+  a12=(a12*a18);
+  a24=(a24/a22);
+  a61=(a24*a25);
+  a12=(a12+a61);
+  a07=(a07/a22);
+  a22=(a07*a21);
+  a12=(a12+a22);
+  a56=(a56*a12);
+  a48=(a56*a48);
+  a54=(a54+a48);
+  a48=arg[3]? arg[3][3] : 0;
+  a29=(a29*a48);
+  a12=(a23*a21);
+  a22=(a11*a25);
+  a12=(a12-a22);
+  a12=(a29*a12);
+  a54=(a54+a12);
+  a12=arg[3]? arg[3][7] : 0;
+  a22=arg[3]? arg[3][8] : 0;
+  a61=sin(a22);
+  a61=casadi_sq(a61);
+  a62=casadi_sq(a50);
+  a63=casadi_sq(a53);
+  a62=(a62+a63);
+  a63=casadi_sq(a49);
+  a62=(a62+a63);
+  a61=(a61-a62);
+  a61=(a12/a61);
+  a50=(a61*a50);
+  a54=(a54+a50);
+  a54=(a54/a33);
+  a50=(a34*a18);
+  a54=(a54+a50);
+  a50=(a54*a20);
+  a62=(a51*a52);
+  a60=(a59*a60);
+  a62=(a62+a60);
+  a52=(a56*a52);
+  a62=(a62+a52);
+  a11=(a11*a18);
+  a52=(a08*a21);
+  a11=(a11-a52);
+  a11=(a29*a11);
+  a62=(a62+a11);
+  a53=(a61*a53);
+  a62=(a62+a53);
+  a62=(a62/a33);
+  a53=(a34*a25);
+  a62=(a62+a53);
+  a53=(a62*a16);
+  a50=(a50+a53);
+  a51=(a51*a47);
+  a59=(a59*a58);
+  a51=(a51+a59);
+  a56=(a56*a47);
+  a51=(a51+a56);
+  a08=(a08*a25);
+  a23=(a23*a18);
+  a08=(a08-a23);
+  a29=(a29*a08);
+  a51=(a51+a29);
+  a61=(a61*a49);
+  a51=(a51+a61);
+  a51=(a51/a33);
+  a21=(a34*a21);
+  a51=(a51+a21);
+  a21=(a51*a19);
+  a50=(a50+a21);
+  a50=(a27*a50);
+  a21=(a26*a50);
+  a21=(a15-a21);
+  a61=(a62*a15);
+  a49=(a54*a19);
+  a61=(a61-a49);
+  a49=(a51*a20);
+  a61=(a61+a49);
+  a61=(a27*a61);
+  a49=(a26*a61);
+  a49=(a16+a49);
+  a29=(2.*a49);
+  a08=(a21*a29);
+  a23=(a54*a16);
+  a18=(a62*a20);
+  a23=(a23-a18);
+  a18=(a51*a15);
+  a23=(a23+a18);
+  a23=(a27*a23);
+  a18=(a26*a23);
+  a18=(a19+a18);
+  a54=(a54*a15);
+  a62=(a62*a19);
+  a54=(a54+a62);
+  a51=(a51*a16);
+  a54=(a54-a51);
+  a54=(a27*a54);
+  a26=(a26*a54);
+  a26=(a20+a26);
+  a51=(-a26);
+  a51=(2.*a51);
+  a62=(a18*a51);
+  a08=(a08-a62);
+  a62=(a45*a08);
+  a44=(a44+a62);
+  a62=casadi_sq(a44);
+  a25=(a37*a36);
+  a56=(a43*a40);
+  a25=(a25+a56);
+  a56=(a04*a25);
+  a47=(a21*a51);
+  a59=(a18*a29);
+  a47=(a47+a59);
+  a59=(a45*a47);
+  a56=(a56+a59);
+  a59=casadi_sq(a56);
+  a62=(a62+a59);
+  a36=(a31*a36);
+  a40=(a39*a40);
+  a36=(a36-a40);
+  a36=(a13+a36);
+  a40=(a04*a36);
+  a51=(a26*a51);
+  a29=(a49*a29);
+  a51=(a51-a29);
+  a51=(a13+a51);
+  a45=(a45*a51);
+  a40=(a40+a45);
+  a45=casadi_sq(a40);
+  a62=(a62+a45);
+  a62=sqrt(a62);
+  a44=(a44/a62);
+  a45=(a03*a44);
+  a45=(2.*a45);
+  a14=(a14+a45);
+  a17=(a01/a17);
+  a45=(a28*a03);
+  a29=(a45*a30);
+  a59=(a25*a51);
+  a58=(a36*a47);
+  a59=(a59-a58);
+  a59=(a29*a59);
+  a59=(a59/a33);
+  a58=(a34*a41);
+  a59=(a59+a58);
+  a58=(a59*a31);
+  a53=(a36*a08);
+  a11=(a41*a51);
+  a53=(a53-a11);
+  a53=(a29*a53);
+  a53=(a53/a33);
+  a11=(a34*a25);
+  a53=(a53+a11);
+  a11=(a53*a39);
+  a58=(a58+a11);
+  a11=(a41*a47);
+  a52=(a25*a08);
+  a11=(a11-a52);
+  a29=(a29*a11);
+  a29=(a29/a33);
+  a11=(a34*a36);
+  a29=(a29+a11);
+  a11=(a29*a43);
+  a58=(a58+a11);
+  a58=(a27*a58);
+  a11=(a17*a58);
+  a11=(a05-a11);
+  a52=(a53*a37);
+  a60=(a59*a43);
+  a52=(a52-a60);
+  a60=(a29*a31);
+  a52=(a52+a60);
+  a60=(a27*a52);
+  a60=(a17*a60);
+  a60=(a06+a60);
+  a63=(2.*a60);
+  a64=(a11*a63);
+  a65=(a59*a39);
+  a31=(a53*a31);
+  a65=(a65-a31);
+  a31=(a29*a37);
+  a65=(a65+a31);
+  a31=(a27*a65);
+  a31=(a17*a31);
+  a31=(a09+a31);
+  a59=(a59*a37);
+  a53=(a53*a43);
+  a59=(a59+a53);
+  a29=(a29*a39);
+  a59=(a59-a29);
+  a29=(a27*a59);
+  a29=(a17*a29);
+  a29=(a10+a29);
+  a39=(-a29);
+  a39=(2.*a39);
+  a53=(a31*a39);
+  a64=(a64-a53);
+  a53=(a04*a64);
+  a43=(a13-a04);
+  a37=(-a49);
+  a37=(2.*a37);
+  a66=(a49*a37);
+  a67=(2.*a18);
+  a68=(a18*a67);
+  a66=(a66-a68);
+  a66=(a13+a66);
+  a68=(a47*a36);
+  a69=(a51*a25);
+  a68=(a68-a69);
+  a69=(a66*a68);
+  a70=(a21*a67);
+  a71=(a26*a37);
+  a70=(a70-a71);
+  a71=(a51*a41);
+  a72=(a08*a36);
+  a71=(a71-a72);
+  a72=(a70*a71);
+  a69=(a69+a72);
+  a37=(a21*a37);
+  a67=(a26*a67);
+  a37=(a37+a67);
+  a67=(a08*a25);
+  a72=(a47*a41);
+  a67=(a67-a72);
+  a72=(a37*a67);
+  a69=(a69+a72);
+  a69=(a46*a69);
+  a72=(a69*a66);
+  a73=(-a18);
+  a73=(2.*a73);
+  a74=(a21*a73);
+  a75=(2.*a26);
+  a76=(a49*a75);
+  a74=(a74+a76);
+  a76=(a74*a68);
+  a77=(a18*a73);
+  a78=(a26*a75);
+  a77=(a77-a78);
+  a77=(a13+a77);
+  a78=(a77*a71);
+  a76=(a76+a78);
+  a75=(a21*a75);
+  a73=(a49*a73);
+  a75=(a75-a73);
+  a73=(a75*a67);
+  a76=(a76+a73);
+  a76=(a55*a76);
+  a74=(a76*a74);
+  a72=(a72+a74);
+  a74=(a45*a57);
+  a44=(a44*a08);
+  a56=(a56/a62);
+  a73=(a56*a47);
+  a44=(a44+a73);
+  a40=(a40/a62);
+  a62=(a40*a51);
+  a44=(a44+a62);
+  a74=(a74*a44);
+  a66=(a74*a66);
+  a72=(a72+a66);
+  a45=(a45*a48);
+  a66=(a25*a51);
+  a44=(a36*a47);
+  a66=(a66-a44);
+  a66=(a45*a66);
+  a72=(a72+a66);
+  a66=sin(a22);
+  a66=casadi_sq(a66);
+  a44=casadi_sq(a68);
+  a62=casadi_sq(a71);
+  a44=(a44+a62);
+  a62=casadi_sq(a67);
+  a44=(a44+a62);
+  a66=(a66-a44);
+  a66=(a12/a66);
+  a68=(a66*a68);
+  a72=(a72+a68);
+  a72=(a72/a33);
+  a68=(a34*a08);
+  a72=(a72+a68);
+  a68=(a72*a26);
+  a44=(a69*a70);
+  a77=(a76*a77);
+  a44=(a44+a77);
+  a70=(a74*a70);
+  a44=(a44+a70);
+  a36=(a36*a08);
+  a70=(a41*a51);
+  a36=(a36-a70);
+  a36=(a45*a36);
+  a44=(a44+a36);
+  a71=(a66*a71);
+  a44=(a44+a71);
+  a44=(a44/a33);
+  a71=(a34*a47);
+  a44=(a44+a71);
+  a71=(a44*a49);
+  a68=(a68+a71);
+  a69=(a69*a37);
+  a76=(a76*a75);
+  a69=(a69+a76);
+  a74=(a74*a37);
+  a69=(a69+a74);
+  a41=(a41*a47);
+  a25=(a25*a08);
+  a41=(a41-a25);
+  a45=(a45*a41);
+  a69=(a69+a45);
+  a66=(a66*a67);
+  a69=(a69+a66);
+  a69=(a69/a33);
+  a51=(a34*a51);
+  a69=(a69+a51);
+  a51=(a69*a18);
+  a68=(a68+a51);
+  a68=(a27*a68);
+  a51=(a17*a68);
+  a51=(a15-a51);
+  a66=(a44*a21);
+  a67=(a72*a18);
+  a66=(a66-a67);
+  a67=(a69*a26);
+  a66=(a66+a67);
+  a67=(a27*a66);
+  a67=(a17*a67);
+  a67=(a16+a67);
+  a45=(2.*a67);
+  a41=(a51*a45);
+  a25=(a72*a49);
+  a26=(a44*a26);
+  a25=(a25-a26);
+  a26=(a69*a21);
+  a25=(a25+a26);
+  a26=(a27*a25);
+  a26=(a17*a26);
+  a26=(a19+a26);
+  a72=(a72*a21);
+  a44=(a44*a18);
+  a72=(a72+a44);
+  a69=(a69*a49);
+  a72=(a72-a69);
+  a69=(a27*a72);
+  a17=(a17*a69);
+  a17=(a20+a17);
+  a69=(-a17);
+  a69=(2.*a69);
+  a49=(a26*a69);
+  a41=(a41-a49);
+  a49=(a43*a41);
+  a53=(a53+a49);
+  a49=casadi_sq(a53);
+  a44=(a11*a39);
+  a18=(a31*a63);
+  a44=(a44+a18);
+  a18=(a04*a44);
+  a21=(a51*a69);
+  a08=(a26*a45);
+  a21=(a21+a08);
+  a08=(a43*a21);
+  a18=(a18+a08);
+  a08=casadi_sq(a18);
+  a49=(a49+a08);
+  a39=(a29*a39);
+  a63=(a60*a63);
+  a39=(a39-a63);
+  a39=(a13+a39);
+  a63=(a04*a39);
+  a69=(a17*a69);
+  a45=(a67*a45);
+  a69=(a69-a45);
+  a69=(a13+a69);
+  a43=(a43*a69);
+  a63=(a63+a43);
+  a43=casadi_sq(a63);
+  a49=(a49+a43);
+  a49=sqrt(a49);
+  a53=(a53/a49);
+  a43=(a03*a53);
+  a43=(2.*a43);
+  a14=(a14+a43);
+  a43=(a28*a03);
+  a45=(a43*a30);
+  a08=(a44*a69);
+  a47=(a39*a21);
+  a08=(a08-a47);
+  a08=(a45*a08);
+  a08=(a08/a33);
+  a47=(a34*a64);
+  a08=(a08+a47);
+  a47=(a08*a29);
+  a74=(a39*a41);
+  a37=(a64*a69);
+  a74=(a74-a37);
+  a74=(a45*a74);
+  a74=(a74/a33);
+  a37=(a34*a44);
+  a74=(a74+a37);
+  a37=(a74*a60);
+  a47=(a47+a37);
+  a37=(a64*a21);
+  a76=(a44*a41);
+  a37=(a37-a76);
+  a45=(a45*a37);
+  a45=(a45/a33);
+  a37=(a34*a39);
+  a45=(a45+a37);
+  a37=(a45*a31);
+  a47=(a47+a37);
+  a47=(a27*a47);
+  a37=(a01*a47);
+  a37=(a05-a37);
+  a76=(a74*a11);
+  a75=(a08*a31);
+  a76=(a76-a75);
+  a75=(a45*a29);
+  a76=(a76+a75);
+  a75=(a27*a76);
+  a75=(a01*a75);
+  a75=(a06+a75);
+  a71=(2.*a75);
+  a36=(a37*a71);
+  a70=(a08*a60);
+  a29=(a74*a29);
+  a70=(a70-a29);
+  a29=(a45*a11);
+  a70=(a70+a29);
+  a29=(a27*a70);
+  a29=(a01*a29);
+  a29=(a09+a29);
+  a08=(a08*a11);
+  a74=(a74*a31);
+  a08=(a08+a74);
+  a45=(a45*a60);
+  a08=(a08-a45);
+  a45=(a27*a08);
+  a45=(a01*a45);
+  a45=(a10+a45);
+  a60=(-a45);
+  a60=(2.*a60);
+  a74=(a29*a60);
+  a36=(a36-a74);
+  a74=(a04*a36);
+  a31=(a13-a04);
+  a11=(-a67);
+  a11=(2.*a11);
+  a77=(a67*a11);
+  a62=(2.*a26);
+  a73=(a26*a62);
+  a77=(a77-a73);
+  a77=(a13+a77);
+  a73=(a21*a39);
+  a78=(a69*a44);
+  a73=(a73-a78);
+  a78=(a77*a73);
+  a79=(a51*a62);
+  a80=(a17*a11);
+  a79=(a79-a80);
+  a80=(a69*a64);
+  a81=(a41*a39);
+  a80=(a80-a81);
+  a81=(a79*a80);
+  a78=(a78+a81);
+  a11=(a51*a11);
+  a62=(a17*a62);
+  a11=(a11+a62);
+  a62=(a41*a44);
+  a81=(a21*a64);
+  a62=(a62-a81);
+  a81=(a11*a62);
+  a78=(a78+a81);
+  a78=(a46*a78);
+  a81=(a78*a77);
+  a82=(-a26);
+  a82=(2.*a82);
+  a83=(a51*a82);
+  a84=(2.*a17);
+  a85=(a67*a84);
+  a83=(a83+a85);
+  a85=(a83*a73);
+  a86=(a26*a82);
+  a87=(a17*a84);
+  a86=(a86-a87);
+  a86=(a13+a86);
+  a87=(a86*a80);
+  a85=(a85+a87);
+  a84=(a51*a84);
+  a82=(a67*a82);
+  a84=(a84-a82);
+  a82=(a84*a62);
+  a85=(a85+a82);
+  a85=(a55*a85);
+  a83=(a85*a83);
+  a81=(a81+a83);
+  a83=(a43*a57);
+  a53=(a53*a41);
+  a18=(a18/a49);
+  a82=(a18*a21);
+  a53=(a53+a82);
+  a63=(a63/a49);
+  a49=(a63*a69);
+  a53=(a53+a49);
+  a83=(a83*a53);
+  a77=(a83*a77);
+  a81=(a81+a77);
+  a43=(a43*a48);
+  a77=(a44*a69);
+  a53=(a39*a21);
+  a77=(a77-a53);
+  a77=(a43*a77);
+  a81=(a81+a77);
+  a77=sin(a22);
+  a77=casadi_sq(a77);
+  a53=casadi_sq(a73);
+  a49=casadi_sq(a80);
+  a53=(a53+a49);
+  a49=casadi_sq(a62);
+  a53=(a53+a49);
+  a77=(a77-a53);
+  a77=(a12/a77);
+  a73=(a77*a73);
+  a81=(a81+a73);
+  a81=(a81/a33);
+  a73=(a34*a41);
+  a81=(a81+a73);
+  a73=(a81*a17);
+  a53=(a78*a79);
+  a86=(a85*a86);
+  a53=(a53+a86);
+  a79=(a83*a79);
+  a53=(a53+a79);
+  a39=(a39*a41);
+  a79=(a64*a69);
+  a39=(a39-a79);
+  a39=(a43*a39);
+  a53=(a53+a39);
+  a80=(a77*a80);
+  a53=(a53+a80);
+  a53=(a53/a33);
+  a80=(a34*a21);
+  a53=(a53+a80);
+  a80=(a53*a67);
+  a73=(a73+a80);
+  a78=(a78*a11);
+  a85=(a85*a84);
+  a78=(a78+a85);
+  a83=(a83*a11);
+  a78=(a78+a83);
+  a64=(a64*a21);
+  a44=(a44*a41);
+  a64=(a64-a44);
+  a43=(a43*a64);
+  a78=(a78+a43);
+  a77=(a77*a62);
+  a78=(a78+a77);
+  a78=(a78/a33);
+  a69=(a34*a69);
+  a78=(a78+a69);
+  a69=(a78*a26);
+  a73=(a73+a69);
+  a73=(a27*a73);
+  a69=(a01*a73);
+  a69=(a15-a69);
+  a77=(a53*a51);
+  a62=(a81*a26);
+  a77=(a77-a62);
+  a62=(a78*a17);
+  a77=(a77+a62);
+  a62=(a27*a77);
+  a62=(a01*a62);
+  a62=(a16+a62);
+  a43=(2.*a62);
+  a64=(a69*a43);
+  a44=(a81*a67);
+  a17=(a53*a17);
+  a44=(a44-a17);
+  a17=(a78*a51);
+  a44=(a44+a17);
+  a17=(a27*a44);
+  a17=(a01*a17);
+  a17=(a19+a17);
+  a81=(a81*a51);
+  a53=(a53*a26);
+  a81=(a81+a53);
+  a78=(a78*a67);
+  a81=(a81-a78);
+  a78=(a27*a81);
+  a01=(a01*a78);
+  a01=(a20+a01);
+  a78=(-a01);
+  a78=(2.*a78);
+  a67=(a17*a78);
+  a64=(a64-a67);
+  a67=(a31*a64);
+  a74=(a74+a67);
+  a67=casadi_sq(a74);
+  a53=(a37*a60);
+  a26=(a29*a71);
+  a53=(a53+a26);
+  a26=(a04*a53);
+  a51=(a69*a78);
+  a41=(a17*a43);
+  a51=(a51+a41);
+  a41=(a31*a51);
+  a26=(a26+a41);
+  a41=casadi_sq(a26);
+  a67=(a67+a41);
+  a60=(a45*a60);
+  a71=(a75*a71);
+  a60=(a60-a71);
+  a60=(a13+a60);
+  a04=(a04*a60);
+  a78=(a01*a78);
+  a43=(a62*a43);
+  a78=(a78-a43);
+  a78=(a13+a78);
+  a31=(a31*a78);
+  a04=(a04+a31);
+  a31=casadi_sq(a04);
+  a67=(a67+a31);
+  a67=sqrt(a67);
+  a74=(a74/a67);
+  a31=(a03*a74);
+  a14=(a14+a31);
+  a14=(a02*a14);
+  a00=(a00+a14);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[0]? arg[0][1] : 0;
+  a24=(a03*a24);
+  a56=(a03*a56);
+  a56=(2.*a56);
+  a24=(a24+a56);
+  a18=(a03*a18);
+  a18=(2.*a18);
+  a24=(a24+a18);
+  a26=(a26/a67);
+  a18=(a03*a26);
+  a24=(a24+a18);
+  a24=(a02*a24);
+  a00=(a00+a24);
+  if (res[0]!=0) res[0][1]=a00;
+  a00=arg[0]? arg[0][2] : 0;
+  a07=(a03*a07);
+  a40=(a03*a40);
+  a40=(2.*a40);
+  a07=(a07+a40);
+  a63=(a03*a63);
+  a63=(2.*a63);
+  a07=(a07+a63);
+  a04=(a04/a67);
+  a67=(a03*a04);
+  a07=(a07+a67);
+  a07=(a02*a07);
+  a00=(a00+a07);
+  if (res[0]!=0) res[0][2]=a00;
+  a32=(a32+a59);
+  a32=(a32+a08);
+  a28=(a28*a03);
+  a30=(a28*a30);
+  a03=(a53*a78);
+  a08=(a60*a51);
+  a03=(a03-a08);
+  a03=(a30*a03);
+  a03=(a03/a33);
+  a08=(a34*a36);
+  a03=(a03+a08);
+  a08=(a03*a37);
+  a59=(a60*a64);
+  a00=(a36*a78);
+  a59=(a59-a00);
+  a59=(a30*a59);
+  a59=(a59/a33);
+  a00=(a34*a53);
+  a59=(a59+a00);
+  a00=(a59*a29);
+  a08=(a08+a00);
+  a00=(a36*a51);
+  a07=(a53*a64);
+  a00=(a00-a07);
+  a30=(a30*a00);
+  a30=(a30/a33);
+  a00=(a34*a60);
+  a30=(a30+a00);
+  a00=(a30*a75);
+  a08=(a08-a00);
+  a08=(a27*a08);
+  a32=(a32+a08);
+  a32=(a02*a32);
+  a10=(a10+a32);
+  a32=casadi_sq(a10);
+  a38=(a38+a52);
+  a38=(a38+a76);
+  a76=(a59*a37);
+  a52=(a03*a29);
+  a76=(a76-a52);
+  a52=(a30*a45);
+  a76=(a76+a52);
+  a76=(a27*a76);
+  a38=(a38+a76);
+  a38=(a02*a38);
+  a06=(a06+a38);
+  a38=casadi_sq(a06);
+  a32=(a32+a38);
+  a42=(a42+a65);
+  a42=(a42+a70);
+  a70=(a03*a75);
+  a65=(a59*a45);
+  a70=(a70-a65);
+  a37=(a30*a37);
+  a70=(a70+a37);
+  a70=(a27*a70);
+  a42=(a42+a70);
+  a42=(a02*a42);
+  a09=(a09+a42);
+  a42=casadi_sq(a09);
+  a32=(a32+a42);
+  a58=(-a58);
+  a58=(2.*a58);
+  a58=(a58-a35);
+  a47=(-a47);
+  a47=(2.*a47);
+  a58=(a58+a47);
+  a03=(a03*a45);
+  a59=(a59*a75);
+  a03=(a03+a59);
+  a30=(a30*a29);
+  a03=(a03+a30);
+  a03=(a27*a03);
+  a58=(a58-a03);
+  a58=(a02*a58);
+  a05=(a05+a58);
+  a58=casadi_sq(a05);
+  a32=(a32+a58);
+  a32=sqrt(a32);
+  a10=(a10/a32);
+  if (res[0]!=0) res[0][3]=a10;
+  a06=(a06/a32);
+  if (res[0]!=0) res[0][4]=a06;
+  a09=(a09/a32);
+  if (res[0]!=0) res[0][5]=a09;
+  a05=(a05/a32);
+  if (res[0]!=0) res[0][6]=a05;
+  a54=(a54+a72);
+  a54=(a54+a81);
+  a81=(-a62);
+  a81=(2.*a81);
+  a72=(a62*a81);
+  a05=(2.*a17);
+  a32=(a17*a05);
+  a72=(a72-a32);
+  a72=(a13+a72);
+  a32=(a51*a60);
+  a09=(a78*a53);
+  a32=(a32-a09);
+  a09=(a72*a32);
+  a06=(a69*a05);
+  a10=(a01*a81);
+  a06=(a06-a10);
+  a10=(a78*a36);
+  a58=(a64*a60);
+  a10=(a10-a58);
+  a58=(a06*a10);
+  a09=(a09+a58);
+  a81=(a69*a81);
+  a05=(a01*a05);
+  a81=(a81+a05);
+  a05=(a64*a53);
+  a58=(a51*a36);
+  a05=(a05-a58);
+  a58=(a81*a05);
+  a09=(a09+a58);
+  a46=(a46*a09);
+  a09=(a46*a72);
+  a58=(-a17);
+  a58=(2.*a58);
+  a03=(a69*a58);
+  a30=(2.*a01);
+  a29=(a62*a30);
+  a03=(a03+a29);
+  a29=(a03*a32);
+  a59=(a17*a58);
+  a75=(a01*a30);
+  a59=(a59-a75);
+  a13=(a13+a59);
+  a59=(a13*a10);
+  a29=(a29+a59);
+  a30=(a69*a30);
+  a58=(a62*a58);
+  a30=(a30-a58);
+  a58=(a30*a05);
+  a29=(a29+a58);
+  a55=(a55*a29);
+  a03=(a55*a03);
+  a09=(a09+a03);
+  a57=(a28*a57);
+  a74=(a74*a64);
+  a26=(a26*a51);
+  a74=(a74+a26);
+  a04=(a04*a78);
+  a74=(a74+a04);
+  a57=(a57*a74);
+  a72=(a57*a72);
+  a09=(a09+a72);
+  a28=(a28*a48);
+  a48=(a53*a78);
+  a72=(a60*a51);
+  a48=(a48-a72);
+  a48=(a28*a48);
+  a09=(a09+a48);
+  a22=sin(a22);
+  a22=casadi_sq(a22);
+  a48=casadi_sq(a32);
+  a72=casadi_sq(a10);
+  a48=(a48+a72);
+  a72=casadi_sq(a05);
+  a48=(a48+a72);
+  a22=(a22-a48);
+  a12=(a12/a22);
+  a32=(a12*a32);
+  a09=(a09+a32);
+  a09=(a09/a33);
+  a32=(a34*a64);
+  a09=(a09+a32);
+  a32=(a09*a69);
+  a22=(a46*a06);
+  a13=(a55*a13);
+  a22=(a22+a13);
+  a06=(a57*a06);
+  a22=(a22+a06);
+  a60=(a60*a64);
+  a06=(a36*a78);
+  a60=(a60-a06);
+  a60=(a28*a60);
+  a22=(a22+a60);
+  a10=(a12*a10);
+  a22=(a22+a10);
+  a22=(a22/a33);
+  a10=(a34*a51);
+  a22=(a22+a10);
+  a10=(a22*a17);
+  a32=(a32+a10);
+  a46=(a46*a81);
+  a55=(a55*a30);
+  a46=(a46+a55);
+  a57=(a57*a81);
+  a46=(a46+a57);
+  a36=(a36*a51);
+  a53=(a53*a64);
+  a36=(a36-a53);
+  a28=(a28*a36);
+  a46=(a46+a28);
+  a12=(a12*a05);
+  a46=(a46+a12);
+  a46=(a46/a33);
+  a34=(a34*a78);
+  a46=(a46+a34);
+  a34=(a46*a62);
+  a32=(a32-a34);
+  a32=(a27*a32);
+  a54=(a54+a32);
+  a54=(a02*a54);
+  a20=(a20+a54);
+  a54=casadi_sq(a20);
+  a61=(a61+a66);
+  a61=(a61+a77);
+  a77=(a22*a69);
+  a66=(a09*a17);
+  a77=(a77-a66);
+  a66=(a46*a01);
+  a77=(a77+a66);
+  a77=(a27*a77);
+  a61=(a61+a77);
+  a61=(a02*a61);
+  a16=(a16+a61);
+  a61=casadi_sq(a16);
+  a54=(a54+a61);
+  a23=(a23+a25);
+  a23=(a23+a44);
+  a44=(a09*a62);
+  a25=(a22*a01);
+  a44=(a44-a25);
+  a69=(a46*a69);
+  a44=(a44+a69);
+  a44=(a27*a44);
+  a23=(a23+a44);
+  a23=(a02*a23);
+  a19=(a19+a23);
+  a23=casadi_sq(a19);
+  a54=(a54+a23);
+  a68=(-a68);
+  a68=(2.*a68);
+  a68=(a68-a50);
+  a73=(-a73);
+  a73=(2.*a73);
+  a68=(a68+a73);
+  a09=(a09*a01);
+  a22=(a22*a62);
+  a09=(a09+a22);
+  a46=(a46*a17);
+  a09=(a09+a46);
+  a27=(a27*a09);
+  a68=(a68-a27);
+  a02=(a02*a68);
+  a15=(a15+a02);
+  a02=casadi_sq(a15);
+  a54=(a54+a02);
+  a54=sqrt(a54);
+  a20=(a20/a54);
+  if (res[0]!=0) res[0][7]=a20;
+  a16=(a16/a54);
+  if (res[0]!=0) res[0][8]=a16;
+  a19=(a19/a54);
+  if (res[0]!=0) res[0][9]=a19;
+  a15=(a15/a54);
+  if (res[0]!=0) res[0][10]=a15;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int needle_flexure_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f6(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int needle_flexure_step_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void needle_flexure_step_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void needle_flexure_step_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void needle_flexure_step_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int needle_flexure_step_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int needle_flexure_step_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real needle_flexure_step_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* needle_flexure_step_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "u";
+    case 2: return "h";
+    case 3: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* needle_flexure_step_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* needle_flexure_step_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s4;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* needle_flexure_step_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int needle_flexure_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int needle_flexure_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* needle_flexure_outputs:(x[11],p[9])->(y[15]) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13;
+  a00=arg[0]? arg[0][0] : 0;
+  if (res[0]!=0) res[0][0]=a00;
+  a01=arg[0]? arg[0][1] : 0;
+  if (res[0]!=0) res[0][1]=a01;
+  a02=arg[0]? arg[0][2] : 0;
+  if (res[0]!=0) res[0][2]=a02;
+  a03=arg[0]? arg[0][7] : 0;
+  if (res[0]!=0) res[0][3]=a03;
+  a04=arg[0]? arg[0][8] : 0;
+  if (res[0]!=0) res[0][4]=a04;
+  a05=arg[0]? arg[0][9] : 0;
+  if (res[0]!=0) res[0][5]=a05;
+  a06=arg[0]? arg[0][10] : 0;
+  if (res[0]!=0) res[0][6]=a06;
+  if (res[0]!=0) res[0][7]=a00;
+  if (res[0]!=0) res[0][8]=a01;
+  if (res[0]!=0) res[0][9]=a02;
+  a02=arg[0]? arg[0][3] : 0;
+  if (res[0]!=0) res[0][10]=a02;
+  a01=arg[0]? arg[0][4] : 0;
+  if (res[0]!=0) res[0][11]=a01;
+  a00=arg[0]? arg[0][5] : 0;
+  if (res[0]!=0) res[0][12]=a00;
+  a07=arg[0]? arg[0][6] : 0;
+  if (res[0]!=0) res[0][13]=a07;
+  a08=(-a02);
+  a08=(2.*a08);
+  a09=(a07*a08);
+  a10=(2.*a01);
+  a11=(a00*a10);
+  a09=(a09+a11);
+  a11=1.;
+  a12=(-a03);
+  a12=(2.*a12);
+  a03=(a03*a12);
+  a13=(2.*a04);
+  a04=(a04*a13);
+  a03=(a03-a04);
+  a03=(a11+a03);
+  a04=(a09*a03);
+  a02=(a02*a08);
+  a01=(a01*a10);
+  a02=(a02-a01);
+  a11=(a11+a02);
+  a02=(a06*a12);
+  a01=(a05*a13);
+  a02=(a02+a01);
+  a01=(a11*a02);
+  a04=(a04-a01);
+  a04=casadi_sq(a04);
+  a06=(a06*a13);
+  a05=(a05*a12);
+  a06=(a06-a05);
+  a05=(a11*a06);
+  a07=(a07*a10);
+  a00=(a00*a08);
+  a07=(a07-a00);
+  a00=(a07*a03);
+  a05=(a05-a00);
+  a05=casadi_sq(a05);
+  a04=(a04+a05);
+  a05=(a07*a02);
+  a00=(a09*a06);
+  a05=(a05-a00);
+  a05=casadi_sq(a05);
+  a04=(a04+a05);
+  a04=sqrt(a04);
+  a07=(a07*a06);
+  a09=(a09*a02);
+  a07=(a07+a09);
+  a11=(a11*a03);
+  a07=(a07+a11);
+  a04=atan2(a04,a07);
+  if (res[0]!=0) res[0][14]=a04;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int needle_flexure_outputs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f7(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int needle_flexure_outputs_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void needle_flexure_outputs_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void needle_flexure_outputs_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void needle_flexure_outputs_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int needle_flexure_outputs_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int needle_flexure_outputs_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real needle_flexure_outputs_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* needle_flexure_outputs_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* needle_flexure_outputs_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "y";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* needle_flexure_outputs_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s4;
+    case 1: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* needle_flexure_outputs_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int needle_flexure_outputs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int needle_flexure_outputs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);

@@ -35,6 +35,24 @@ int needle_unicycle_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
 #define needle_unicycle_step_SZ_RES 1
 #define needle_unicycle_step_SZ_IW 0
 #define needle_unicycle_step_SZ_W 0
+int needle_unicycle_outputs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int needle_unicycle_outputs_checkout(void);
+void needle_unicycle_outputs_release(int mem);
+void needle_unicycle_outputs_incref(void);
+void needle_unicycle_outputs_decref(void);
+casadi_int needle_unicycle_outputs_n_in(void);
+casadi_int needle_unicycle_outputs_n_out(void);
+casadi_real needle_unicycle_outputs_default_in(casadi_int i);
+const char* needle_unicycle_outputs_name_in(casadi_int i);
+const char* needle_unicycle_outputs_name_out(casadi_int i);
+const casadi_int* needle_unicycle_outputs_sparsity_in(casadi_int i);
+const casadi_int* needle_unicycle_outputs_sparsity_out(casadi_int i);
+int needle_unicycle_outputs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int needle_unicycle_outputs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define needle_unicycle_outputs_SZ_ARG 2
+#define needle_unicycle_outputs_SZ_RES 1
+#define needle_unicycle_outputs_SZ_IW 0
+#define needle_unicycle_outputs_SZ_W 0
 int needle_bicycle_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int needle_bicycle_step_checkout(void);
 void needle_bicycle_step_release(int mem);
@@ -53,6 +71,96 @@ int needle_bicycle_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
 #define needle_bicycle_step_SZ_RES 1
 #define needle_bicycle_step_SZ_IW 0
 #define needle_bicycle_step_SZ_W 0
+int needle_bicycle_outputs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int needle_bicycle_outputs_checkout(void);
+void needle_bicycle_outputs_release(int mem);
+void needle_bicycle_outputs_incref(void);
+void needle_bicycle_outputs_decref(void);
+casadi_int needle_bicycle_outputs_n_in(void);
+casadi_int needle_bicycle_outputs_n_out(void);
+casadi_real needle_bicycle_outputs_default_in(casadi_int i);
+const char* needle_bicycle_outputs_name_in(casadi_int i);
+const char* needle_bicycle_outputs_name_out(casadi_int i);
+const casadi_int* needle_bicycle_outputs_sparsity_in(casadi_int i);
+const casadi_int* needle_bicycle_outputs_sparsity_out(casadi_int i);
+int needle_bicycle_outputs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int needle_bicycle_outputs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define needle_bicycle_outputs_SZ_ARG 2
+#define needle_bicycle_outputs_SZ_RES 1
+#define needle_bicycle_outputs_SZ_IW 0
+#define needle_bicycle_outputs_SZ_W 0
+int needle_kinked_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int needle_kinked_step_checkout(void);
+void needle_kinked_step_release(int mem);
+void needle_kinked_step_incref(void);
+void needle_kinked_step_decref(void);
+casadi_int needle_kinked_step_n_in(void);
+casadi_int needle_kinked_step_n_out(void);
+casadi_real needle_kinked_step_default_in(casadi_int i);
+const char* needle_kinked_step_name_in(casadi_int i);
+const char* needle_kinked_step_name_out(casadi_int i);
+const casadi_int* needle_kinked_step_sparsity_in(casadi_int i);
+const casadi_int* needle_kinked_step_sparsity_out(casadi_int i);
+int needle_kinked_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int needle_kinked_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define needle_kinked_step_SZ_ARG 4
+#define needle_kinked_step_SZ_RES 1
+#define needle_kinked_step_SZ_IW 0
+#define needle_kinked_step_SZ_W 0
+int needle_kinked_outputs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int needle_kinked_outputs_checkout(void);
+void needle_kinked_outputs_release(int mem);
+void needle_kinked_outputs_incref(void);
+void needle_kinked_outputs_decref(void);
+casadi_int needle_kinked_outputs_n_in(void);
+casadi_int needle_kinked_outputs_n_out(void);
+casadi_real needle_kinked_outputs_default_in(casadi_int i);
+const char* needle_kinked_outputs_name_in(casadi_int i);
+const char* needle_kinked_outputs_name_out(casadi_int i);
+const casadi_int* needle_kinked_outputs_sparsity_in(casadi_int i);
+const casadi_int* needle_kinked_outputs_sparsity_out(casadi_int i);
+int needle_kinked_outputs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int needle_kinked_outputs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define needle_kinked_outputs_SZ_ARG 2
+#define needle_kinked_outputs_SZ_RES 1
+#define needle_kinked_outputs_SZ_IW 0
+#define needle_kinked_outputs_SZ_W 0
+int needle_flexure_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int needle_flexure_step_checkout(void);
+void needle_flexure_step_release(int mem);
+void needle_flexure_step_incref(void);
+void needle_flexure_step_decref(void);
+casadi_int needle_flexure_step_n_in(void);
+casadi_int needle_flexure_step_n_out(void);
+casadi_real needle_flexure_step_default_in(casadi_int i);
+const char* needle_flexure_step_name_in(casadi_int i);
+const char* needle_flexure_step_name_out(casadi_int i);
+const casadi_int* needle_flexure_step_sparsity_in(casadi_int i);
+const casadi_int* needle_flexure_step_sparsity_out(casadi_int i);
+int needle_flexure_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int needle_flexure_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define needle_flexure_step_SZ_ARG 4
+#define needle_flexure_step_SZ_RES 1
+#define needle_flexure_step_SZ_IW 0
+#define needle_flexure_step_SZ_W 0
+int needle_flexure_outputs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int needle_flexure_outputs_checkout(void);
+void needle_flexure_outputs_release(int mem);
+void needle_flexure_outputs_incref(void);
+void needle_flexure_outputs_decref(void);
+casadi_int needle_flexure_outputs_n_in(void);
+casadi_int needle_flexure_outputs_n_out(void);
+casadi_real needle_flexure_outputs_default_in(casadi_int i);
+const char* needle_flexure_outputs_name_in(casadi_int i);
+const char* needle_flexure_outputs_name_out(casadi_int i);
+const casadi_int* needle_flexure_outputs_sparsity_in(casadi_int i);
+const casadi_int* needle_flexure_outputs_sparsity_out(casadi_int i);
+int needle_flexure_outputs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int needle_flexure_outputs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define needle_flexure_outputs_SZ_ARG 2
+#define needle_flexure_outputs_SZ_RES 1
+#define needle_flexure_outputs_SZ_IW 0
+#define needle_flexure_outputs_SZ_W 0
 void needle_model_casadi_version(int* major, int* minor, int* patch);
 int needle_model_casadi_int_size(void);
 int needle_model_casadi_real_size(void);
