@@ -1,8 +1,31 @@
-"""The needle plant: constant-curvature kinematics (seed chapter 4.1.1).
+"""The needle plant (seed chapter 4): unicycle, bicycle, kinked-tip and flexure-tip models from
+one CasADi source, the host-side setpoint generator, and the steer monitor.
 
 The FMU ``fmus/needle`` runs the C generated from :mod:`components.needle.model`.
 """
 
-from components.needle.model import KINDS, NeedleModel, step_functions, substep_count
+from components.needle.model import (
+    FLEXURE_DEFAULTS,
+    FLEXURE_PARAMS,
+    KINDS,
+    HingeLimitError,
+    NeedleModel,
+    simulate,
+    step_functions,
+    substep_count,
+)
+from components.needle.monitor import SteerMonitor
+from components.needle.setpoint import SetpointGenerator
 
-__all__ = ["KINDS", "NeedleModel", "step_functions", "substep_count"]
+__all__ = [
+    "FLEXURE_DEFAULTS",
+    "FLEXURE_PARAMS",
+    "KINDS",
+    "HingeLimitError",
+    "NeedleModel",
+    "SetpointGenerator",
+    "SteerMonitor",
+    "simulate",
+    "step_functions",
+    "substep_count",
+]
