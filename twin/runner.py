@@ -85,6 +85,11 @@ class RunResult:
         out.update(run_id=self.run_id, real_time_factor=self.real_time_factor, steps=self.steps)
         out["metrics"] = {k: _json_number(v) for k, v in self.metrics.items()}
         out["targeting_error_mm"] = _json_number(self.targeting_error_mm)
+        for name in HEADLINE_METRICS:
+            if name not in out:
+                found = headline_metric(self.metrics, name)
+                if found is not None:
+                    out[name] = found
         return out
 
 
@@ -308,11 +313,20 @@ def _reap(host: Any) -> None:
         host.join(timeout=5.0)
 
 
-def _targeting_error(metrics: Mapping[str, float]) -> float | None:
+HEADLINE_METRICS = ("targeting_error_mm", "mean_angular_error_deg")
+"""Metrics that ``twin run --json`` lifts to the top level when a component reports them."""
+
+
+def headline_metric(metrics: Mapping[str, float], name: str) -> float | None:
+    """The first component metric called ``name`` (``"monitor.targeting_error_mm"``), if finite."""
     for key, value in metrics.items():
-        if key.endswith(".targeting_error_mm") and isinstance(value, int | float):
+        if key.endswith(f".{name}") and isinstance(value, int | float):
             return None if not math.isfinite(value) else float(value)
     return None
+
+
+def _targeting_error(metrics: Mapping[str, float]) -> float | None:
+    return headline_metric(metrics, "targeting_error_mm")
 
 
 def run_scenario(
