@@ -45,13 +45,16 @@ def sliding_mode_command(
     Returns
     -------
     insertion_speed_mm_per_s : float
-        ``lambda1``, or 0 once the target is behind the tip (``e_z <= 0``).
+        ``lambda1``, always: the end of the steer is the scenario's stop rule (the target
+        behind the true tip, see ``SteerMonitor``), so the controller never stalls the plant
+        on a noisy or offset measurement that passed the target first.
     rotation_speed_rad_per_s : float
-        ``lambda2 sign(e_x)``, or 0 once the target is behind the tip.
+        ``lambda2 sign(e_x)``, or 0 once the target is behind the measured tip (``e_z <= 0``):
+        past the target plane the needle inserts straight.
     """
     e_x, e_y, e_z = point_in_frame(tip2em, target_em)
     if not e_z > 0.0:
-        return 0.0, 0.0
+        return float(insertion_speed_mm_per_s), 0.0
     if e_x > 0.0 or (e_x == 0.0 and e_y > 0.0):
         direction = 1.0
     elif e_x < 0.0:
@@ -66,8 +69,9 @@ class SlidingModeController(Component):
 
     Inserts at the constant speed lambda1 and spins the base at +-lambda2, switching on the sign
     of the target's x coordinate in the tip frame so that the needle's bending direction (-y_tip)
-    chases the target; see :func:`sliding_mode_command` for the derivation of the sign. Stops
-    (zero insertion and rotation) once the target is behind the tip. A pure function of its
+    chases the target; see :func:`sliding_mode_command` for the derivation of the sign. Once the
+    target is behind the measured tip it stops rotating and inserts straight until the
+    scenario's stop rule ends the steer. A pure function of its
     inputs and parameters, with no state between steps, so it can run as a service in another
     process.
 

@@ -100,14 +100,14 @@ def test_target_on_minus_y_holds_still():
     assert sliding_mode_command(start, np.array([0.0, -10.0, 50.0]), 5.0, 2 * np.pi) == (5.0, 0.0)
 
 
-def test_target_behind_or_in_plane_stops():
+def test_target_behind_or_in_plane_stops_rotating_and_inserts_straight():
     start = pose_of(Rotation.from_rotvec([0.3, -0.2, 1.0]), np.array([1.0, 2.0, 3.0]))
     z_tip = Rotation.from_quat(start[3:]).apply([0.0, 0.0, 1.0])
     x_tip = Rotation.from_quat(start[3:]).apply([1.0, 0.0, 0.0])
     controller = make(SlidingModeController, "controller", CONTROL_PERIOD_NS)
     for target in (start[:3] - 5.0 * z_tip + 4.0 * x_tip, start[:3] + 4.0 * x_tip):
         out = controller.step(0, {"tip2em": start, "target": target})
-        assert list(out["command"]) == [0.0, 0.0]
+        assert list(out["command"]) == [5.0, 0.0]
 
 
 def test_controller_is_a_pure_function_of_its_inputs():

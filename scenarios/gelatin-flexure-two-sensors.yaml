@@ -1,0 +1,69 @@
+# A flexure-tip needle steer instrumented as in seed section 4.4: a 6DOF sensor on the needle
+# body behind the hinge (l_n 8.4 mm, theta_n 13.1 deg) and a 6DOF sensor in the flexure tip
+# (l_t 2.6 mm). Its recordings feed `twin calibrate` (chapter 4's model calibration).
+name: gelatin-flexure-two-sensors
+description: Flexure-tip needle in gelatin, base and tip 6DOF sensors, continuous SMC
+duration: 30 s
+seed: 1
+
+components:
+  target:
+    class: components.planning:TargetSource
+    period: 25 ms
+    parameters: {mode: reachable_cone, insertion_mm: [40, 75], bounding_radius_mm: 200}
+  setpoint:
+    class: components.needle.setpoint:SetpointGenerator
+    period: 4 ms
+    parameters: {active_phases: [steer]}
+  transmission:
+    fmu: ../fmus/build/transmission.fmu
+    period: 4 ms
+    # the needle carriage powers up at its home sensor; its roll finds the mark during homing
+    parameters: {start_offset_needle_insertion: 0.0}
+  torsion:
+    fmu: ../fmus/build/torsion.fmu
+    period: 4 ms
+    parameters: {model: rigid}
+  needle:
+    fmu: ../fmus/build/needle.fmu
+    period: 4 ms
+    parameters: {model: flexure}
+  tracker:
+    class: components.tracking:AuroraTracker
+    period: 25 ms
+    parameters: {sensor: 6dof, preset: seed, offset_mm: [0, 0, 2.6]}
+  base_tracker:
+    class: components.tracking:AuroraTracker
+    period: 25 ms
+    parameters: {sensor: 6dof, preset: seed, offset_mm: [0, 0, -8.4], offset_roll_deg: -13.1}
+  monitor:
+    class: components.needle.monitor:SteerMonitor
+    period: 4 ms
+
+services:
+  controller:
+    class: components.controllers:SlidingModeController
+    period: 25 ms
+    parameters: {insertion_speed_mm_per_s: 5.0, rotation_speed_rad_per_s: 6.283185307179586}
+
+connections:
+  - target.target -> controller.target
+  - tracker.measured_tip2em -> controller.tip2em
+  - controller.command -> setpoint.command: {delay: 1 ms}
+  - setpoint.insertion_mm -> transmission.needle_insertion_setpoint_mm
+  - setpoint.base_roll_rad -> transmission.needle_roll_setpoint_rad
+  - setpoint.heartbeat -> transmission.host_heartbeat
+  - transmission.needle_insertion_mm -> needle.insertion_mm
+  - transmission.needle_roll_rad -> torsion.base_roll_rad
+  - torsion.tip_roll_rad -> needle.roll_rad
+  - needle.tip2em -> tracker.true_tip2em
+  - needle.base2em -> base_tracker.true_tip2em
+  - needle.tip2em -> monitor.tip2em
+  - target.target -> monitor.target
+  - transmission.needle_insertion_mm -> monitor.insertion_mm
+
+phases:
+  - {name: homing, until: "transmission.homed >= 1"}
+  - {name: steer, until: monitor.steer_finished}
+
+record: {path: "runs/{name}-{seed}.mcap"}
