@@ -54,3 +54,29 @@ class FinishAt(Component):
             else:
                 self.ctx.raise_event("done", x=float(inputs["x"][0]))
         return {}
+
+
+class StartsAt(Component):
+    """Outputs the input value it was told at initialization. Inputs: x. Outputs: start."""
+
+    INPUTS = (PortSpec("x", SCALAR, "Scalar"),)
+    OUTPUTS = (PortSpec("start", SCALAR, "Scalar"),)
+
+    def set_initial_inputs(self, inputs):
+        self.told = float(inputs["x"][0])
+
+    def step(self, t_ns, inputs):
+        return {"start": [self.told]}
+
+
+class Preset(Component):
+    """Reports an initial output at initialization, then holds it. Outputs: value."""
+
+    OUTPUTS = (PortSpec("value", SCALAR, "Scalar"),)
+    PARAMETERS = (ParamSpec("value", 7.0),)
+
+    def initialize(self, start_ns):
+        return {"value": [self.params["value"]]}
+
+    def step(self, t_ns, inputs):
+        return {}

@@ -194,6 +194,9 @@ class Component:
         """
         return []
 
+    def set_initial_inputs(self, inputs: Mapping[str, np.ndarray]) -> None:
+        """The values the connected producers start at, given just before :meth:`initialize`."""
+
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
         """Prepare for the first step; return output values that differ from the ports' initials."""
         return {}

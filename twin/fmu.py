@@ -453,9 +453,24 @@ class FmuComponent:
         self._call("fmi2SetupExperiment", 0, 0.0, start_ns / 1e9, 0, 0.0)
         self._set_parameters()
         self._call("fmi2EnterInitializationMode")
+        if self._n_in:
+            status = self._fmi["fmi2SetReal"](
+                self._component, self._in_vr, self._n_in, self._in_buf
+            )
+            if status != 0:
+                raise self._fail("fmi2SetReal", status, start_ns)
         self._call("fmi2ExitInitializationMode")
         self._initialized = True
         return self._read_outputs(start_ns)
+
+    def set_initial_inputs(self, inputs: Mapping[str, np.ndarray]) -> None:
+        """Input values to set during initialization (what the connected producers start at),
+        so the first ``doStep`` sees no jump from the FMU's own start values."""
+        for port, value in inputs.items():
+            s = self._in_slices.get(port)
+            if s is None:
+                raise FmuError(f"{self.name} has no input '{port}' (inputs: {self._in_names})")
+            self._in_np[s] = value
 
     def _read_outputs(self, t_ns: int) -> dict[str, np.ndarray]:
         if self._n_out:

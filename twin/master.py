@@ -277,11 +277,15 @@ class Master:
         return self._advance_phase(t_ns, condition.text)
 
     def initialize(self, start_ns: int = 0) -> None:
-        """Initialize local components and publish the initial outputs they report."""
+        """Initialize local components in step order, each told what its producers start at,
+        and publish the initial outputs they report."""
         self._enter_phase(start_ns, "start")
         for name in self.scenario.order:
             node = self.nodes[name]
             if isinstance(node, LocalNode):
+                node.component.set_initial_inputs(
+                    {b.port: b.signal.at(start_ns - b.delay_ns)[1] for b in node.bindings}
+                )
                 initial = node.component.initialize(start_ns) or {}
                 self._publish(node, start_ns, initial)
                 self._handle_events(node, start_ns, node.ctx.drain_events())

@@ -197,3 +197,25 @@ def test_signal_condition_names_unknown_port(tmp_path):
         r"output 'nope' \(outputs: count\)",
     ):
         build(tmp_path, body)
+
+
+def test_components_are_told_what_their_producers_start_at(tmp_path):
+    body = """
+        name: initial-inputs
+        duration: 10 ms
+        components:
+          late: {class: "toys:StartsAt", period: 10 ms}
+          never: {class: "toys:StartsAt", period: 10 ms}
+          src: {class: "toys:Preset", period: 10 ms, parameters: {value: 41}}
+          inc: {class: "toys:AddOne", period: 10 ms}
+        connections:
+          - src.value -> late.x
+          - inc.y -> never.x
+    """
+    master, sink = build(tmp_path, body)
+    master.initialize(0)
+    master.run(0)
+    # src initializes first (step order) and reports 41, which 'late' is told; inc has not
+    # stepped at initialization, so 'never' is told inc.y's port initial (0)
+    assert [m["value"] for _, m in sink.on("late/start")] == [41.0]
+    assert [m["value"] for _, m in sink.on("never/start")] == [0.0]
