@@ -208,6 +208,10 @@ class Master:
         for node in self.nodes.values():
             for port in node.decl.interface.outputs:
                 node.outputs[port.name] = Signal(node.name, port)
+        for node in self.nodes.values():
+            if isinstance(node, LocalNode):
+                # An unconnected input reads its port's initial value for the whole run.
+                node._inputs = {p.name: p.initial_value() for p in node.decl.interface.inputs}
         for conn in self.scenario.connections:
             signal = self.nodes[conn.src].outputs[conn.src_port]
             consumer = self.nodes[conn.dst]
@@ -283,9 +287,10 @@ class Master:
         for name in self.scenario.order:
             node = self.nodes[name]
             if isinstance(node, LocalNode):
-                node.component.set_initial_inputs(
-                    {b.port: b.signal.at(start_ns - b.delay_ns)[1] for b in node.bindings}
-                )
+                initial_inputs = dict(node._inputs)
+                for b in node.bindings:
+                    initial_inputs[b.port] = b.signal.at(start_ns - b.delay_ns)[1]
+                node.component.set_initial_inputs(initial_inputs)
                 initial = node.component.initialize(start_ns) or {}
                 self._publish(node, start_ns, initial)
                 self._handle_events(node, start_ns, node.ctx.drain_events())
