@@ -20,10 +20,13 @@ import hashlib
 import itertools
 import json
 import math
+import multiprocessing
+import multiprocessing.connection
 import os
 import shutil
 import signal
 import statistics
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
@@ -280,22 +283,19 @@ def load_campaign(path: str | Path) -> Campaign:
             if key in varied:
                 problem(f"{key} is both fixed and varied by {varied[key]}", "fixed", key)
 
+    drawn: dict[str, list[Any]] = {}
     if randoms and not problems:
         for key, dist in randoms:
-            for i, value in enumerate(_draw(int(campaign_seed), key, dist, draws)):
+            drawn[key] = _draw(int(campaign_seed), key, dist, draws)
+            for i, value in enumerate(drawn[key]):
                 why = checker.convert(key, value)
                 if isinstance(why, str):
-                    problem(f"random: {key}: draw {i} gives {value!r}: {why}", "random", key)
+                    at = ("random", "parameters", key)
+                    problem(f"random: {key}: draw {i} gives {value!r}: {why}", *at)
                     break
 
     if scenario is not None and not problems:
-        sample = {k: v[0] for k, v in grid}
-        sample.update({k: _sample(d) for k, d in randoms})
-        try:
-            load_scenario(scenario_path, overrides=_overrides(fixed, sample))
-        except ScenarioError as exc:
-            for p in exc.problems:
-                problem(f"the scenario rejects these overrides: {p.message}", "fixed")
+        _check_points(scenario_path, fixed, grid, drawn, draws, problem)
 
     if problems:
         raise ScenarioError(source, problems)
@@ -521,9 +521,41 @@ def _fixed(raw: Any, checker: _ParameterChecker, problem: Any) -> dict[str, dict
     return out
 
 
-def _sample(dist: Distribution) -> Any:
-    """A value the distribution can take, to check the scenario with."""
-    return dist.args[0]
+def _check_points(
+    scenario_path: Path,
+    fixed: Mapping[str, Mapping[str, Any]],
+    grid: Sequence[tuple[str, tuple[Any, ...]]],
+    drawn: Mapping[str, Sequence[Any]],
+    draws: int,
+    problem: Any,
+) -> None:
+    """Load the scenario with every grid value and every draw (the other parameters at their
+    first value), so the components' own cross-checks see each value once (about 5 ms a load)."""
+    base = {k: values[0] for k, values in grid}
+    base.update({k: values[0] for k, values in drawn.items()})
+    trials: list[tuple[dict[str, Any], str, tuple[Any, ...]]] = []
+    if grid:
+        trials.append((base, f"{grid[0][0]}={grid[0][1][0]!r}", ("grid", grid[0][0], 0)))
+    elif drawn:
+        trials.append((base, "draw 0", ("random", "parameters", next(iter(drawn)))))
+    else:
+        trials.append((base, "the fixed values", ("fixed",)))
+    for key, values in grid:
+        trials += [
+            ({**base, key: v}, f"{key}={v!r}", ("grid", key, i)) for i, v in enumerate(values)
+        ][1:]
+    for d in range(1, draws):
+        point = {**base, **{k: values[d] for k, values in drawn.items()}}
+        trials.append((point, f"draw {d}", ("random", "parameters", next(iter(drawn)))))
+    seen: set[str] = set()
+    for point, label, at in trials:
+        try:
+            load_scenario(scenario_path, overrides=_overrides(fixed, point))
+        except ScenarioError as exc:
+            for p in exc.problems:
+                if p.message not in seen:
+                    seen.add(p.message)
+                    problem(f"with {label}, the scenario rejects the overrides: {p.message}", *at)
 
 
 def _draw(campaign_seed: int, key: str, dist: Distribution, n: int) -> list[Any]:
@@ -603,6 +635,15 @@ def _worker_init() -> None:
     # Ctrl-C reaches the whole process group; only the parent decides what it means. A worker
     # that caught it would return an "interrupted" result that a resume would then skip.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # A pool worker whose parent was killed (SIGKILL, OOM) would otherwise wait for work forever.
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        threading.Thread(target=_exit_with_parent, args=(parent.sentinel,), daemon=True).start()
+
+
+def _exit_with_parent(sentinel: int) -> None:
+    multiprocessing.connection.wait([sentinel])
+    os._exit(1)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -634,8 +675,6 @@ class _Pool:
     """A process pool that can be replaced when a worker dies and torn down at once on Ctrl-C."""
 
     def __init__(self, jobs: int):
-        import multiprocessing
-
         # zenoh sessions and the runtime threads behind them do not survive fork: spawn workers.
         self.jobs = jobs
         self.context = multiprocessing.get_context("spawn")

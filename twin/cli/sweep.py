@@ -115,7 +115,10 @@ def format_summary(result: CampaignResult) -> str:
 
 
 def _format_value(value: Any) -> str:
-    return f"{value:.4g}" if isinstance(value, float) else str(value)
+    if not isinstance(value, float):
+        return str(value)
+    text = f"{value:.4g}"
+    return text if any(c in text for c in ".einf") else f"{text}.0"
 
 
 def main(args: argparse.Namespace) -> int:
