@@ -6,8 +6,16 @@ headers into ``binaries/linux64/<modelIdentifier>.so`` and zips it with the mode
 the sources into ``fmus/build/<name>.fmu``. The file is written to a temporary name in the same
 folder and moved into place with :func:`os.replace`, so a parallel run never sees half an FMU.
 
-Staleness: the zip comment holds a SHA-256 over the source files and the compiler flags; an FMU
-whose digest differs (or that is missing or unreadable) is rebuilt.
+Shared code: every FMU is compiled together with the ``*.c`` of ``fmus/common/`` (the FMI
+scaffolding all our FMUs share, see ``fmus/common/fmi2_common.h``), with ``-I`` on that folder,
+and its ``*.c``/``*.h`` are shipped in the FMU's ``sources/`` beside its own, so a source FMU
+stays self-contained. The common folder is the ``common/`` beside the FMU's source folder, or the
+repository's ``fmus/common/`` when there is none (a source folder copied elsewhere). It has no
+``modelDescription.xml``, so it is never taken for an FMU.
+
+Staleness: the zip comment holds a SHA-256 over the source files (the common ones included) and
+the compiler flags; an FMU whose digest differs (or that is missing or unreadable) is rebuilt, so
+a change in the common folder rebuilds every FMU.
 """
 
 from __future__ import annotations
@@ -31,6 +39,9 @@ LDLIBS = ("-lm",)
 _DIGEST_PREFIX = b"needle-twin-source-sha256:"
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 _TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
+COMMON = "common"
+_REPO_COMMON_DIR = Path(__file__).resolve().parents[1] / "fmus" / COMMON
+_COMMON_SUFFIXES = (".c", ".h")
 
 
 @dataclass(frozen=True)
@@ -70,7 +81,10 @@ def discover(fmus_dir: Path | str) -> list[Path]:
     return sorted(
         d
         for d in root.iterdir()
-        if d.is_dir() and (d / "modelDescription.xml").is_file() and any(d.glob("sources/*.c"))
+        if d.is_dir()
+        and d.name != COMMON
+        and (d / "modelDescription.xml").is_file()
+        and any(d.glob("sources/*.c"))
     )
 
 
@@ -83,19 +97,53 @@ def source_dir_for(fmu_path: Path | str) -> Path | None:
     return source if (source / "modelDescription.xml").is_file() else None
 
 
+def common_dir_for(source: Path | str) -> Path:
+    """The shared sources an FMU source folder is built with.
+
+    ``<X>/common/`` beside ``<X>/<name>/`` when it exists, else the repository's
+    ``fmus/common/``.
+    """
+    beside = Path(source).parent / COMMON
+    return beside if beside.is_dir() else _REPO_COMMON_DIR
+
+
 def _source_files(source: Path) -> list[Path]:
     files = [source / "modelDescription.xml"]
     files += sorted(p for p in (source / "sources").iterdir() if p.is_file())
     return files
 
 
+def _common_files(common: Path) -> list[Path]:
+    if not common.is_dir():
+        raise FmuError(f"the shared FMU sources {common}/ are missing")
+    return sorted(p for p in common.iterdir() if p.is_file() and p.suffix in _COMMON_SUFFIXES)
+
+
+def _sources_entries(source: Path) -> list[Path]:
+    """The files of the FMU's ``sources/`` folder: its own, then the common ones."""
+    own = _source_files(source)[1:]
+    common = _common_files(common_dir_for(source))
+    clash = sorted({f.name for f in own} & {f.name for f in common})
+    if clash:
+        raise FmuError(
+            f"cannot build {source.name}: sources/ has file(s) named like the shared ones in "
+            f"{common_dir_for(source)}/: {', '.join(clash)}"
+        )
+    return own + common
+
+
 def source_sha256(source: Path | str) -> str:
-    """SHA-256 over an FMU source folder's files (names and contents) and the compiler flags."""
+    """SHA-256 over an FMU source folder's files and the shared ones (names and contents) and the
+    compiler flags."""
     source = Path(source)
+    common = common_dir_for(source)
     digest = hashlib.sha256()
     digest.update(" ".join((CC, *CFLAGS, *LDLIBS)).encode())
     for file in _source_files(source):
         digest.update(b"\0" + file.relative_to(source).as_posix().encode() + b"\0")
+        digest.update(file.read_bytes())
+    for file in _common_files(common):
+        digest.update(b"\0" + f"{COMMON}/{file.name}".encode() + b"\0")
         digest.update(file.read_bytes())
     return digest.hexdigest()
 
@@ -126,12 +174,15 @@ def _model_identifier(model_description: Path) -> str:
 
 def _compile(source: Path, identifier: str, work: Path) -> Path:
     binary = work / f"{identifier}.so"
+    common = common_dir_for(source)
     sources = sorted(str(p) for p in (source / "sources").glob("*.c"))
+    sources += sorted(str(p) for p in common.glob("*.c"))
     cmd = [
         CC,
         *CFLAGS,
         f"-I{fmi_include_dir()}",
         f"-I{source / 'sources'}",
+        f"-I{common}",
         *sources,
         "-o",
         str(binary),
@@ -168,6 +219,7 @@ def build_one(source: Path | str, out_dir: Path | str, force: bool = False) -> B
     if not force and target.is_file() and _embedded_digest(target) == digest:
         return BuildResult(name, target, fmu_sha256(target), digest, rebuilt=False)
     identifier = _model_identifier(source / "modelDescription.xml")
+    sources = _sources_entries(source)
     out_dir.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f"twin-build-{name}-"))
     fd, tmp_name = tempfile.mkstemp(dir=out_dir, prefix=f".{name}.", suffix=".fmu")
@@ -177,7 +229,7 @@ def build_one(source: Path | str, out_dir: Path | str, force: bool = False) -> B
         binary = _compile(source, identifier, work)
         entries = [("modelDescription.xml", source / "modelDescription.xml", 0o644)]
         entries.append((f"binaries/{PLATFORM}/{identifier}.so", binary, 0o755))
-        entries += [(f"sources/{f.name}", f, 0o644) for f in _source_files(source)[1:]]
+        entries += [(f"sources/{f.name}", f, 0o644) for f in sources]
         _write_zip(tmp, entries, _DIGEST_PREFIX + digest.encode("ascii"))
         problems = check_fmu(tmp)
         if problems:

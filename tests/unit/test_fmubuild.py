@@ -140,3 +140,46 @@ def test_missing_binary_is_reported(built_fmus, tmp_path):
             if not item.filename.startswith("binaries/"):
                 dst.writestr(item, src.read(item))
     assert check_fmu(crafted) == ["missing binaries/linux64/torsion.so"]
+
+
+def test_every_fmu_ships_the_common_sources_and_compiles_from_its_zip_alone(built_fmus, tmp_path):
+    import subprocess
+
+    from twin.fmubuild import CC, CFLAGS, LDLIBS, fmi_include_dir
+
+    common = sorted((ROOT / "fmus" / "common").glob("*.[ch]"))
+    assert {p.name for p in common} >= {"fmi2_common.c", "fmi2_common.h"}
+    assert "common" not in built_fmus
+    for result in built_fmus.values():
+        with zipfile.ZipFile(result.path) as zf:
+            for file in common:
+                assert zf.read(f"sources/{file.name}") == file.read_bytes()
+            folder = tmp_path / result.name
+            zf.extractall(folder)
+        # Self-contained: sources/ alone (with the standard FMI headers) builds the binary.
+        sources = sorted(str(p) for p in (folder / "sources").glob("*.c"))
+        binary = tmp_path / f"{result.name}.so"
+        cmd = [CC, *CFLAGS, f"-I{fmi_include_dir()}", *sources, "-o", str(binary), *LDLIBS]
+        subprocess.run(cmd, check=True, capture_output=True)
+        symbols = subprocess.run(
+            ["nm", "-D", "--defined-only", str(binary)], check=True, capture_output=True, text=True
+        ).stdout
+        assert sum(" fmi2" in line for line in symbols.splitlines()) == 34
+
+
+def test_a_change_in_the_common_sources_makes_every_fmu_stale(tmp_path):
+    fmus = tmp_path / "fmus"
+    names = sorted(p.parent.name for p in (ROOT / "fmus").glob("*/modelDescription.xml"))
+    for name in names:
+        copy_source(name, tmp_path)
+    shutil.copytree(ROOT / "fmus" / "common", fmus / "common")
+    first = build_all(fmus)
+    assert [r.name for r in first] == names and "common" not in names
+    assert not any(r.rebuilt for r in build_all(fmus))
+    c_file = fmus / "common" / "fmi2_common.c"
+    c_file.write_text(c_file.read_text() + "\n/* changed */\n")
+    changed = build_all(fmus)
+    assert all(r.rebuilt for r in changed)
+    for before, after in zip(first, changed, strict=True):
+        assert after.source_sha256 != before.source_sha256
+        assert zipfile.ZipFile(after.path).read("sources/fmi2_common.c") == c_file.read_bytes()

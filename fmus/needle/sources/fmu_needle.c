@@ -10,12 +10,9 @@
  * naming the angle (as NeedleModel.advance raises HingeLimitError). Nothing clamps the angle.
  */
 #include <math.h>
-#include <stdarg.h>
-#include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
+#include "fmi2_common.h"
 #include "needle_model.h"
 
 #define GUID "{5b0f3c1e-6a4d-4e0b-9a51-7d2c1f8e9a02}"
@@ -41,18 +38,13 @@ enum { UNICYCLE = 0, BICYCLE = 1, KINKED = 2, FLEXURE = 3 };
 enum { FLEX_C_P = 0, FLEX_B = 6, FLEX_THETA_MAX = 8, N_FLEX = 9 };
 enum { N_STATE = 11, N_OUT = 15 };
 
-typedef enum { M_INSTANTIATED, M_INIT, M_STEP, M_TERMINATED, M_ERROR } Mode;
 
 typedef struct {
-    char *name;
-    fmi2CallbackFunctions cb;
-    fmi2Boolean logging;
-    Mode mode;
+    FmuBase base; /* first: see fmi2_common.h */
     fmi2Real r[N_REAL];
     fmi2Integer model;
     double x[N_STATE];
     double u_prev[2];
-    double time;
 } Needle;
 
 static const double FLEXURE_DEFAULTS[N_FLEX] = {0.4, 100.0, 200.0, 150.0, 1.0,
@@ -64,21 +56,8 @@ static int is_output(fmi2ValueReference r) {
 
 static int state_size(const Needle *n) { return n->model == FLEXURE ? 11 : 7; }
 
-static void logf_(Needle *n, fmi2Status status, const char *fmt, ...) {
-    char buf[512];
-    va_list ap;
-    if (n->cb.logger == NULL) return;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
-    va_end(ap);
-    n->cb.logger(n->cb.componentEnvironment, n->name, status,
-                 status == fmi2OK ? "logAll" : "logStatusError", "%s", buf);
-}
-
-static fmi2Status fail(Needle *n, const char *fmt, const char *what, double value) {
-    logf_(n, fmi2Error, fmt, what, value);
-    return fmi2Error;
-}
+/* The FMU's error helper: fmt has one %s (what) and one double conversion (value). */
+#define fail(n, fmt, what, value) fmu_fail_value(&(n)->base, (fmt), (what), (value))
 
 static void set_defaults(Needle *n) {
     memset(n->r, 0, sizeof n->r);
@@ -90,7 +69,7 @@ static void set_defaults(Needle *n) {
     n->r[VR_KINK_DEG] = 20.0;
     memcpy(&n->r[VR_FLEXURE], FLEXURE_DEFAULTS, sizeof FLEXURE_DEFAULTS);
     n->model = UNICYCLE;
-    n->time = 0.0;
+    n->base.time = 0.0;
 }
 
 /* The parameter vector of the model's CasADi functions (see PARAM_NAMES in model.py). */
@@ -143,76 +122,9 @@ static int load_start(Needle *n) {
     return 1;
 }
 
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[]) {
-    (void)nCategories;
-    (void)categories;
-    ((Needle *)c)->logging = loggingOn;
-    return fmi2OK;
-}
-
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                              fmi2String fmuResourceLocation,
-                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
-                              fmi2Boolean loggingOn) {
-    Needle *n;
-    (void)fmuResourceLocation;
-    (void)visible;
-    if (functions == NULL || instanceName == NULL) return NULL;
-    if (fmuType != fmi2CoSimulation || fmuGUID == NULL || strcmp(fmuGUID, GUID) != 0) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, instanceName, fmi2Error,
-                              "logStatusError", "needle: expected co-simulation and GUID %s",
-                              GUID);
-        return NULL;
-    }
-    n = (Needle *)calloc(1, sizeof(Needle));
-    if (n == NULL) return NULL;
-    n->name = (char *)malloc(strlen(instanceName) + 1);
-    if (n->name == NULL) {
-        free(n);
-        return NULL;
-    }
-    strcpy(n->name, instanceName);
-    n->cb = *functions;
-    n->logging = loggingOn;
-    n->mode = M_INSTANTIATED;
-    set_defaults(n);
-    load_start(n);
-    return n;
-}
-
-void fmi2FreeInstance(fmi2Component c) {
-    Needle *n = (Needle *)c;
-    if (n == NULL) return;
-    free(n->name);
-    free(n);
-}
-
-fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
-                               fmi2Real startTime, fmi2Boolean stopTimeDefined,
-                               fmi2Real stopTime) {
-    (void)toleranceDefined;
-    (void)tolerance;
-    (void)stopTimeDefined;
-    (void)stopTime;
-    ((Needle *)c)->time = startTime;
-    return fmi2OK;
-}
-
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    Needle *n = (Needle *)c;
-    if (n->mode != M_INSTANTIATED) return fail(n, "%s%g", "enterInitializationMode: wrong state", 0);
-    n->mode = M_INIT;
-    return fmi2OK;
-}
-
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Needle *n = (Needle *)c;
-    if (n->mode != M_INIT) return fail(n, "%s%g", "exitInitializationMode: wrong state", 0);
+    if (n->base.mode != FMU_INIT) return fail(n, "%s%g", "exitInitializationMode: wrong state", 0);
     if (n->model < UNICYCLE || n->model > FLEXURE)
         return fail(n, "%s, got %g",
                     "model: expected 0 (unicycle), 1 (bicycle), 2 (kinked) or 3 (flexure)",
@@ -235,20 +147,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     if (!load_start(n)) return fail(n, "%s%g", "start.q*: expected a non-zero quaternion", 0);
     n->u_prev[0] = n->r[VR_INSERTION];
     n->u_prev[1] = n->r[VR_ROLL];
-    n->mode = M_STEP;
-    return fmi2OK;
-}
-
-fmi2Status fmi2Terminate(fmi2Component c) {
-    ((Needle *)c)->mode = M_TERMINATED;
-    return fmi2OK;
-}
-
-fmi2Status fmi2Reset(fmi2Component c) {
-    Needle *n = (Needle *)c;
-    set_defaults(n);
-    load_start(n);
-    n->mode = M_INSTANTIATED;
+    n->base.mode = FMU_STEP;
     return fmi2OK;
 }
 
@@ -256,7 +155,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
                        fmi2Real value[]) {
     Needle *n = (Needle *)c;
     size_t i;
-    if (n->mode == M_INSTANTIATED || n->mode == M_INIT) load_start(n);
+    if (fmu_configuring(&n->base)) load_start(n);
     for (i = 0; i < nvr; i++) {
         if (vr[i] >= N_REAL || vr[i] == VR_MODEL)
             return fail(n, "%s %g", "getReal: unknown value reference", vr[i]);
@@ -267,33 +166,13 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Integer value[]) {
-    Needle *n = (Needle *)c;
-    size_t i;
-    for (i = 0; i < nvr; i++) {
-        if (vr[i] != VR_MODEL) return fail(n, "%s %g", "getInteger: unknown value reference", vr[i]);
-        value[i] = n->model;
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Boolean value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : fail((Needle *)c, "%s%g", "getBoolean: no Boolean variables", 0);
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : fail((Needle *)c, "%s%g", "getString: no String variables", 0);
+    return fmu_get_model_integer(c, vr, nvr, value, VR_MODEL, ((Needle *)c)->model);
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        const fmi2Real value[]) {
     Needle *n = (Needle *)c;
-    int configuring = n->mode == M_INSTANTIATED || n->mode == M_INIT;
+    int configuring = fmu_configuring(&n->base);
     size_t i;
     for (i = 0; i < nvr; i++) {
         fmi2ValueReference r = vr[i];
@@ -308,29 +187,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[]) {
-    Needle *n = (Needle *)c;
-    size_t i;
-    for (i = 0; i < nvr; i++) {
-        if (vr[i] != VR_MODEL) return fail(n, "%s %g", "setInteger: unknown value reference", vr[i]);
-        if (n->mode != M_INSTANTIATED && n->mode != M_INIT)
-            return fail(n, "%s%g", "setInteger: model is fixed after initialization", 0);
-        n->model = value[i];
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : fail((Needle *)c, "%s%g", "setBoolean: no Boolean variables", 0);
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : fail((Needle *)c, "%s%g", "setString: no String variables", 0);
+    return fmu_set_model_integer(c, vr, nvr, value, VR_MODEL, &((Needle *)c)->model);
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
@@ -342,7 +199,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     long k, steps;
     int i, size = state_size(n);
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (n->mode != M_STEP) return fail(n, "%s%g", "doStep: not initialized", 0);
+    if (n->base.mode != FMU_STEP) return fail(n, "%s%g", "doStep: not initialized", 0);
     h = communicationStepSize;
     if (!(h > 0.0)) return fail(n, "%s, got %g", "doStep: expected a step size > 0", h);
     u[0] = (n->r[VR_INSERTION] - n->u_prev[0]) / h;
@@ -370,9 +227,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
             double theta_max = n->r[VR_FLEXURE + FLEX_THETA_MAX];
             needle_flexure_outputs(out_arg, out_res, NULL, NULL, 0);
             if (!(y[14] <= theta_max)) {
-                n->mode = M_ERROR;
-                logf_(n, fmi2Error,
-                      "doStep: flexure hinge angle %.6g deg passed theta_max %.6g deg at "
+                n->base.mode = FMU_ERROR;
+                fmu_log(&n->base, fmi2Error,
+                        "doStep: flexure hinge angle %.6g deg passed theta_max %.6g deg at "
                       "t = %.9g s in an RK4 sub-step of %g s (the eq 4.24 barrier changes sign "
                       "there; the angle is never clamped): use a smaller max_step_s",
                       y[14] * 45.0 / atan(1.0), theta_max * 45.0 / atan(1.0),
@@ -383,107 +240,21 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     }
     for (i = 0; i < size; i++) {
         if (!isfinite(n->x[i])) {
-            n->mode = M_ERROR;
+            n->base.mode = FMU_ERROR;
             return fail(n, "%s at t = %g s", "doStep: state is not finite", currentCommunicationPoint);
         }
     }
     update_outputs(n);
     n->u_prev[0] = n->r[VR_INSERTION];
     n->u_prev[1] = n->r[VR_ROLL];
-    n->time = currentCommunicationPoint + h;
+    n->base.time = currentCommunicationPoint + h;
     return fmi2OK;
 }
 
-/* Not supported (capability flags are false in modelDescription.xml). */
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    (void)s;
-    return fail((Needle *)c, "%s%g", "getFMUstate: not supported", 0);
+static void reset(FmuBase *base) {
+    Needle *n = (Needle *)base;
+    set_defaults(n);
+    load_start(n);
 }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
-    (void)s;
-    return fail((Needle *)c, "%s%g", "setFMUstate: not supported", 0);
-}
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    (void)s;
-    return fail((Needle *)c, "%s%g", "freeFMUstate: not supported", 0);
-}
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
-    (void)s;
-    (void)size;
-    return fail((Needle *)c, "%s%g", "serializedFMUstateSize: not supported", 0);
-}
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size) {
-    (void)s;
-    (void)b;
-    (void)size;
-    return fail((Needle *)c, "%s%g", "serializeFMUstate: not supported", 0);
-}
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size,
-                                   fmi2FMUstate *s) {
-    (void)b;
-    (void)size;
-    (void)s;
-    return fail((Needle *)c, "%s%g", "deSerializeFMUstate: not supported", 0);
-}
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vu[], size_t nu,
-                                        const fmi2ValueReference vk[], size_t nk,
-                                        const fmi2Real dvk[], fmi2Real dvu[]) {
-    (void)vu;
-    (void)nu;
-    (void)vk;
-    (void)nk;
-    (void)dvk;
-    (void)dvu;
-    return fail((Needle *)c, "%s%g", "getDirectionalDerivative: not supported", 0);
-}
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                       const fmi2Integer order[], const fmi2Real value[]) {
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    return fail((Needle *)c, "%s%g", "setRealInputDerivatives: not supported", 0);
-}
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                        const fmi2Integer order[], fmi2Real value[]) {
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    return fail((Needle *)c, "%s%g", "getRealOutputDerivatives: not supported", 0);
-}
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    return fail((Needle *)c, "%s%g", "cancelStep: not supported (doStep is synchronous)", 0);
-}
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    (void)c;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    Needle *n = (Needle *)c;
-    if (s == fmi2LastSuccessfulTime) {
-        *value = n->time;
-        return fmi2OK;
-    }
-    return fmi2Discard;
-}
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)c;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    (void)c;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)c;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
+
+const FmuModel FMU_MODEL = {"needle", GUID, sizeof(Needle), reset};

@@ -22,12 +22,9 @@
  *   for the stiff shaft, exact sticking (Moreau-type time stepping), deterministic.
  */
 #include <math.h>
-#include <stdarg.h>
-#include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
+#include "fmi2_common.h"
 
 #define GUID "{0c6e2a5d-91f4-4d8b-8e3a-2f7b6c1d4e02}"
 #define DEG2RAD 0.017453292519943295
@@ -61,16 +58,11 @@ enum {
 enum { VR_MODEL = 3 }; /* Enumeration TorsionModel, via fmi2Set/GetInteger */
 enum { M_RIGID = 0, M_DEADBAND = 1, M_ASYMMETRIC = 2, M_GROWING = 3, M_STICK_SLIP = 4, N_MODELS };
 
-typedef enum { M_INSTANTIATED, M_INIT, M_STEP, M_TERMINATED } Mode;
 
 typedef struct {
-    char *name;
-    fmi2CallbackFunctions cb;
-    fmi2Boolean logging;
-    Mode mode;
+    FmuBase base; /* first: see fmi2_common.h */
     fmi2Real r[N_REAL];
     fmi2Integer model;
-    double time;
     /* Inputs at the previous communication point: the step's rates come from their change. */
     double last_base_rad, last_insertion_mm;
     double tip_rate_rad_per_s; /* stick_slip state, with r[VR_TIP] */
@@ -79,21 +71,8 @@ typedef struct {
 static int is_real_input(fmi2ValueReference r) { return r == VR_BASE || r == VR_INSERTION; }
 static int is_real_output(fmi2ValueReference r) { return r == VR_TIP || r == VR_TWIST; }
 
-static void logf_(Torsion *n, fmi2Status status, const char *fmt, ...) {
-    char buf[512];
-    va_list ap;
-    if (n->cb.logger == NULL) return;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
-    va_end(ap);
-    n->cb.logger(n->cb.componentEnvironment, n->name, status,
-                 status == fmi2OK ? "logAll" : "logStatusError", "%s", buf);
-}
-
-static fmi2Status fail(Torsion *n, const char *fmt, const char *what, double value) {
-    logf_(n, fmi2Error, fmt, what, value);
-    return fmi2Error;
-}
+/* The FMU's error helper: fmt has one %s (what) and one double conversion (value). */
+#define fail(n, fmt, what, value) fmu_fail_value(&(n)->base, (fmt), (what), (value))
 
 /* Start values; keep them equal to modelDescription.xml. README.md says why each is so. */
 static void set_defaults(Torsion *n) {
@@ -113,7 +92,7 @@ static void set_defaults(Torsion *n) {
     n->r[VR_SS_RADIUS] = 0.62;
     n->r[VR_SS_MAX_SUBSTEP] = 5e-5;
     n->model = M_RIGID;
-    n->time = 0.0;
+    n->base.time = 0.0;
     n->last_base_rad = 0.0;
     n->last_insertion_mm = 0.0;
     n->tip_rate_rad_per_s = 0.0;
@@ -193,72 +172,6 @@ static void stick_slip_step(Torsion *n, double h_s) {
     n->tip_rate_rad_per_s = w;
 }
 
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[]) {
-    (void)nCategories;
-    (void)categories;
-    ((Torsion *)c)->logging = loggingOn;
-    return fmi2OK;
-}
-
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                              fmi2String fmuResourceLocation,
-                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
-                              fmi2Boolean loggingOn) {
-    Torsion *n;
-    (void)fmuResourceLocation;
-    (void)visible;
-    if (functions == NULL || instanceName == NULL) return NULL;
-    if (fmuType != fmi2CoSimulation || fmuGUID == NULL || strcmp(fmuGUID, GUID) != 0) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, instanceName, fmi2Error,
-                              "logStatusError", "torsion: expected co-simulation and GUID %s",
-                              GUID);
-        return NULL;
-    }
-    n = (Torsion *)calloc(1, sizeof(Torsion));
-    if (n == NULL) return NULL;
-    n->name = (char *)malloc(strlen(instanceName) + 1);
-    if (n->name == NULL) {
-        free(n);
-        return NULL;
-    }
-    strcpy(n->name, instanceName);
-    n->cb = *functions;
-    n->logging = loggingOn;
-    n->mode = M_INSTANTIATED;
-    set_defaults(n);
-    return n;
-}
-
-void fmi2FreeInstance(fmi2Component c) {
-    Torsion *n = (Torsion *)c;
-    if (n == NULL) return;
-    free(n->name);
-    free(n);
-}
-
-fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
-                               fmi2Real startTime, fmi2Boolean stopTimeDefined,
-                               fmi2Real stopTime) {
-    (void)toleranceDefined;
-    (void)tolerance;
-    (void)stopTimeDefined;
-    (void)stopTime;
-    ((Torsion *)c)->time = startTime;
-    return fmi2OK;
-}
-
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    Torsion *n = (Torsion *)c;
-    if (n->mode != M_INSTANTIATED) return fail(n, "%s%g", "enterInitializationMode: wrong state", 0);
-    n->mode = M_INIT;
-    return fmi2OK;
-}
-
 /* Parameters that must be > 0 and those that must be >= 0, with their names for the log. */
 static const struct {
     int vr;
@@ -284,7 +197,7 @@ static const struct {
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Torsion *n = (Torsion *)c;
     size_t i;
-    if (n->mode != M_INIT) return fail(n, "%s%g", "exitInitializationMode: wrong state", 0);
+    if (n->base.mode != FMU_INIT) return fail(n, "%s%g", "exitInitializationMode: wrong state", 0);
     if (n->model < 0 || n->model >= N_MODELS)
         return fail(n, "%s, got %g",
                     "model: expected 0 (rigid), 1 (deadband), 2 (asymmetric), 3 (growing) or "
@@ -303,19 +216,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     n->last_base_rad = n->r[VR_BASE];
     n->last_insertion_mm = n->r[VR_INSERTION];
     n->tip_rate_rad_per_s = 0.0;
-    n->mode = M_STEP;
-    return fmi2OK;
-}
-
-fmi2Status fmi2Terminate(fmi2Component c) {
-    ((Torsion *)c)->mode = M_TERMINATED;
-    return fmi2OK;
-}
-
-fmi2Status fmi2Reset(fmi2Component c) {
-    Torsion *n = (Torsion *)c;
-    set_defaults(n);
-    n->mode = M_INSTANTIATED;
+    n->base.mode = FMU_STEP;
     return fmi2OK;
 }
 
@@ -324,7 +225,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     Torsion *n = (Torsion *)c;
     size_t i;
     /* Before the first step the tip sits at the base angle. */
-    if (n->mode == M_INSTANTIATED || n->mode == M_INIT) {
+    if (fmu_configuring(&n->base)) {
         n->r[VR_TIP] = n->r[VR_BASE];
         n->r[VR_TWIST] = 0.0;
     }
@@ -338,33 +239,13 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Integer value[]) {
-    Torsion *n = (Torsion *)c;
-    size_t i;
-    for (i = 0; i < nvr; i++) {
-        if (vr[i] != VR_MODEL) return fail(n, "%s %g", "getInteger: unknown value reference", vr[i]);
-        value[i] = n->model;
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Boolean value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : fail((Torsion *)c, "%s%g", "getBoolean: no Boolean variables", 0);
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : fail((Torsion *)c, "%s%g", "getString: no String variables", 0);
+    return fmu_get_model_integer(c, vr, nvr, value, VR_MODEL, ((Torsion *)c)->model);
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        const fmi2Real value[]) {
     Torsion *n = (Torsion *)c;
-    int configuring = n->mode == M_INSTANTIATED || n->mode == M_INIT;
+    int configuring = fmu_configuring(&n->base);
     size_t i;
     for (i = 0; i < nvr; i++) {
         fmi2ValueReference r = vr[i];
@@ -379,29 +260,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[]) {
-    Torsion *n = (Torsion *)c;
-    size_t i;
-    for (i = 0; i < nvr; i++) {
-        if (vr[i] != VR_MODEL) return fail(n, "%s %g", "setInteger: unknown value reference", vr[i]);
-        if (n->mode != M_INSTANTIATED && n->mode != M_INIT)
-            return fail(n, "%s%g", "setInteger: model is fixed after initialization", 0);
-        n->model = value[i];
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : fail((Torsion *)c, "%s%g", "setBoolean: no Boolean variables", 0);
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : fail((Torsion *)c, "%s%g", "setString: no String variables", 0);
+    return fmu_set_model_integer(c, vr, nvr, value, VR_MODEL, &((Torsion *)c)->model);
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
@@ -409,7 +268,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     Torsion *n = (Torsion *)c;
     double base, tip, half;
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (n->mode != M_STEP) return fail(n, "%s%g", "doStep: not initialized", 0);
+    if (n->base.mode != FMU_STEP) return fail(n, "%s%g", "doStep: not initialized", 0);
     if (!(communicationStepSize > 0.0))
         return fail(n, "%s, got %g", "doStep: expected a step size > 0", communicationStepSize);
     base = n->r[VR_BASE];
@@ -439,100 +298,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     n->r[VR_TWIST] = base - tip;
     n->last_base_rad = base;
     n->last_insertion_mm = n->r[VR_INSERTION];
-    n->time = currentCommunicationPoint + communicationStepSize;
+    n->base.time = currentCommunicationPoint + communicationStepSize;
     return fmi2OK;
 }
 
-/* Not supported (capability flags are false in modelDescription.xml). */
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    (void)s;
-    return fail((Torsion *)c, "%s%g", "getFMUstate: not supported", 0);
-}
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
-    (void)s;
-    return fail((Torsion *)c, "%s%g", "setFMUstate: not supported", 0);
-}
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    (void)s;
-    return fail((Torsion *)c, "%s%g", "freeFMUstate: not supported", 0);
-}
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
-    (void)s;
-    (void)size;
-    return fail((Torsion *)c, "%s%g", "serializedFMUstateSize: not supported", 0);
-}
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size) {
-    (void)s;
-    (void)b;
-    (void)size;
-    return fail((Torsion *)c, "%s%g", "serializeFMUstate: not supported", 0);
-}
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size,
-                                   fmi2FMUstate *s) {
-    (void)b;
-    (void)size;
-    (void)s;
-    return fail((Torsion *)c, "%s%g", "deSerializeFMUstate: not supported", 0);
-}
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vu[], size_t nu,
-                                        const fmi2ValueReference vk[], size_t nk,
-                                        const fmi2Real dvk[], fmi2Real dvu[]) {
-    (void)vu;
-    (void)nu;
-    (void)vk;
-    (void)nk;
-    (void)dvk;
-    (void)dvu;
-    return fail((Torsion *)c, "%s%g", "getDirectionalDerivative: not supported", 0);
-}
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                       const fmi2Integer order[], const fmi2Real value[]) {
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    return fail((Torsion *)c, "%s%g", "setRealInputDerivatives: not supported", 0);
-}
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                        const fmi2Integer order[], fmi2Real value[]) {
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    return fail((Torsion *)c, "%s%g", "getRealOutputDerivatives: not supported", 0);
-}
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    return fail((Torsion *)c, "%s%g", "cancelStep: not supported (doStep is synchronous)", 0);
-}
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    (void)c;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    Torsion *n = (Torsion *)c;
-    if (s == fmi2LastSuccessfulTime) {
-        *value = n->time;
-        return fmi2OK;
-    }
-    return fmi2Discard;
-}
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)c;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    (void)c;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)c;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
+static void reset(FmuBase *base) { set_defaults((Torsion *)base); }
+
+const FmuModel FMU_MODEL = {"torsion", GUID, sizeof(Torsion), reset};

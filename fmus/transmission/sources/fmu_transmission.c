@@ -23,12 +23,9 @@
  * modelDescription.xml). doStep allocates nothing.
  */
 #include <math.h>
-#include <stdarg.h>
-#include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
+#include "fmi2_common.h"
 
 #define GUID "{7d1f4a9e-3c2b-4e6f-9a8d-5b0c1e2f3a47}"
 #define TWO_PI 6.283185307179586
@@ -83,7 +80,6 @@ static const char *const AXIS_NAME[N_AXES] = {
     "sheath_insertion", "aiming_insertion", "aiming_roll", "tendon_insertion",
     "tendon_roll",      "needle_insertion", "needle_roll"};
 
-typedef enum { M_INSTANTIATED, M_INIT, M_STEP, M_TERMINATED } Mode;
 typedef enum { H_WAIT, H_SEEK, H_SETTLE, H_DONE } Homing;
 
 typedef struct {
@@ -108,13 +104,10 @@ typedef struct {
 } Axis;
 
 typedef struct {
-    char *name;
-    fmi2CallbackFunctions cb;
-    fmi2Boolean logging;
-    Mode mode;
+    FmuBase base; /* first: see fmi2_common.h */
     double r[N_VR];
     Axis ax[N_AXES];
-    double time, start_time, h_sub, t_pid;
+    double h_sub, t_pid;
     long long n_sub, n_per_pid, hb_tick;
     double last_hb;
     int holding, homed;
@@ -138,18 +131,7 @@ static int vr_kind(fmi2ValueReference vr) {
     return K_NONE;
 }
 
-static void logf_(Transmission *n, fmi2Status status, const char *fmt, ...) {
-    char buf[512];
-    va_list ap;
-    if (n->cb.logger == NULL) return;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
-    va_end(ap);
-    n->cb.logger(n->cb.componentEnvironment, n->name, status,
-                 status == fmi2OK ? "logAll" : "logStatusError", "%s", buf);
-}
-
-#define FAIL(n, ...) (logf_((n), fmi2Error, __VA_ARGS__), fmi2Error)
+#define FAIL(n, ...) fmu_fail(&(n)->base, __VA_ARGS__)
 
 static double axis_param(const Transmission *n, int axis, int p) {
     return n->r[VR_AXIS_PARAM + 10 * axis + p];
@@ -177,7 +159,7 @@ static void set_defaults(Transmission *n) {
             p[P_HARD_MAX] = 125.0;
         }
     }
-    n->time = n->start_time = 0.0;
+    n->base.time = n->base.start_time = 0.0;
 }
 
 /* True load-side position relative to home (mm, or rad from the mark). */
@@ -419,92 +401,13 @@ static fmi2Status check_parameters(Transmission *n) {
     return fmi2OK;
 }
 
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[]) {
-    (void)nCategories;
-    (void)categories;
-    ((Transmission *)c)->logging = loggingOn;
-    return fmi2OK;
-}
-
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                              fmi2String fmuResourceLocation,
-                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
-                              fmi2Boolean loggingOn) {
-    Transmission *n;
-    (void)fmuResourceLocation;
-    (void)visible;
-    if (functions == NULL || instanceName == NULL) return NULL;
-    if (fmuType != fmi2CoSimulation || fmuGUID == NULL || strcmp(fmuGUID, GUID) != 0) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, instanceName, fmi2Error,
-                              "logStatusError", "transmission: expected co-simulation and GUID %s",
-                              GUID);
-        return NULL;
-    }
-    n = (Transmission *)calloc(1, sizeof(Transmission));
-    if (n == NULL) return NULL;
-    n->name = (char *)malloc(strlen(instanceName) + 1);
-    if (n->name == NULL) {
-        free(n);
-        return NULL;
-    }
-    strcpy(n->name, instanceName);
-    n->cb = *functions;
-    n->logging = loggingOn;
-    n->mode = M_INSTANTIATED;
-    set_defaults(n);
-    return n;
-}
-
-void fmi2FreeInstance(fmi2Component c) {
-    Transmission *n = (Transmission *)c;
-    if (n == NULL) return;
-    free(n->name);
-    free(n);
-}
-
-fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
-                               fmi2Real startTime, fmi2Boolean stopTimeDefined,
-                               fmi2Real stopTime) {
-    Transmission *n = (Transmission *)c;
-    (void)toleranceDefined;
-    (void)tolerance;
-    (void)stopTimeDefined;
-    (void)stopTime;
-    n->time = n->start_time = startTime;
-    return fmi2OK;
-}
-
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    Transmission *n = (Transmission *)c;
-    if (n->mode != M_INSTANTIATED) return FAIL(n, "enterInitializationMode: wrong state");
-    n->mode = M_INIT;
-    return fmi2OK;
-}
-
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Transmission *n = (Transmission *)c;
-    if (n->mode != M_INIT) return FAIL(n, "exitInitializationMode: wrong state");
+    if (n->base.mode != FMU_INIT) return FAIL(n, "exitInitializationMode: wrong state");
     if (check_parameters(n) != fmi2OK) return fmi2Error;
     init_state(n);
     write_outputs(n);
-    n->mode = M_STEP;
-    return fmi2OK;
-}
-
-fmi2Status fmi2Terminate(fmi2Component c) {
-    ((Transmission *)c)->mode = M_TERMINATED;
-    return fmi2OK;
-}
-
-fmi2Status fmi2Reset(fmi2Component c) {
-    Transmission *n = (Transmission *)c;
-    set_defaults(n);
-    n->mode = M_INSTANTIATED;
+    n->base.mode = FMU_STEP;
     return fmi2OK;
 }
 
@@ -512,7 +415,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
                        fmi2Real value[]) {
     Transmission *n = (Transmission *)c;
     size_t i;
-    if (n->mode == M_INSTANTIATED || n->mode == M_INIT) {
+    if (fmu_configuring(&n->base)) {
         init_state(n);
         write_outputs(n);
     }
@@ -528,27 +431,13 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
                           fmi2Integer value[]) {
     (void)vr;
     (void)value;
-    return nvr == 0 ? fmi2OK : FAIL((Transmission *)c, "getInteger: no Integer variables");
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Boolean value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : FAIL((Transmission *)c, "getBoolean: no Boolean variables");
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : FAIL((Transmission *)c, "getString: no String variables");
+    return fmu_no_variables(c, nvr, "getInteger: no Integer variables");
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        const fmi2Real value[]) {
     Transmission *n = (Transmission *)c;
-    int configuring = n->mode == M_INSTANTIATED || n->mode == M_INIT;
+    int configuring = fmu_configuring(&n->base);
     size_t i;
     for (i = 0; i < nvr; i++) {
         fmi2ValueReference r = vr[i];
@@ -567,21 +456,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
                           const fmi2Integer value[]) {
     (void)vr;
     (void)value;
-    return nvr == 0 ? fmi2OK : FAIL((Transmission *)c, "setInteger: no Integer variables");
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : FAIL((Transmission *)c, "setBoolean: no Boolean variables");
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : FAIL((Transmission *)c, "setString: no String variables");
+    return fmu_no_variables(c, nvr, "setInteger: no Integer variables");
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
@@ -589,12 +464,12 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     Transmission *n = (Transmission *)c;
     long long target;
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (n->mode != M_STEP) return FAIL(n, "doStep: not initialized");
+    if (n->base.mode != FMU_STEP) return FAIL(n, "doStep: not initialized");
     if (!(communicationStepSize > 0.0))
         return FAIL(n, "doStep: expected a step size > 0, got %g", communicationStepSize);
     /* Sub-steps sit on an exact grid from the start time; a communication point between two
      * grid points rounds to the nearer one. */
-    target = llround((currentCommunicationPoint + communicationStepSize - n->start_time) /
+    target = llround((currentCommunicationPoint + communicationStepSize - n->base.start_time) /
                      n->h_sub);
     while (n->n_sub < target) {
         if (n->n_sub % n->n_per_pid == 0) pid_tick(n);
@@ -602,100 +477,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         n->n_sub++;
     }
     write_outputs(n);
-    n->time = currentCommunicationPoint + communicationStepSize;
+    n->base.time = currentCommunicationPoint + communicationStepSize;
     return fmi2OK;
 }
 
-/* Not supported (capability flags are false in modelDescription.xml). */
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    (void)s;
-    return FAIL((Transmission *)c, "getFMUstate: not supported");
-}
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
-    (void)s;
-    return FAIL((Transmission *)c, "setFMUstate: not supported");
-}
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    (void)s;
-    return FAIL((Transmission *)c, "freeFMUstate: not supported");
-}
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
-    (void)s;
-    (void)size;
-    return FAIL((Transmission *)c, "serializedFMUstateSize: not supported");
-}
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size) {
-    (void)s;
-    (void)b;
-    (void)size;
-    return FAIL((Transmission *)c, "serializeFMUstate: not supported");
-}
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size,
-                                   fmi2FMUstate *s) {
-    (void)b;
-    (void)size;
-    (void)s;
-    return FAIL((Transmission *)c, "deSerializeFMUstate: not supported");
-}
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vu[], size_t nu,
-                                        const fmi2ValueReference vk[], size_t nk,
-                                        const fmi2Real dvk[], fmi2Real dvu[]) {
-    (void)vu;
-    (void)nu;
-    (void)vk;
-    (void)nk;
-    (void)dvk;
-    (void)dvu;
-    return FAIL((Transmission *)c, "getDirectionalDerivative: not supported");
-}
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                       const fmi2Integer order[], const fmi2Real value[]) {
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    return FAIL((Transmission *)c, "setRealInputDerivatives: not supported");
-}
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                        const fmi2Integer order[], fmi2Real value[]) {
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    return FAIL((Transmission *)c, "getRealOutputDerivatives: not supported");
-}
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    return FAIL((Transmission *)c, "cancelStep: not supported (doStep is synchronous)");
-}
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    (void)c;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    Transmission *n = (Transmission *)c;
-    if (s == fmi2LastSuccessfulTime) {
-        *value = n->time;
-        return fmi2OK;
-    }
-    return fmi2Discard;
-}
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)c;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    (void)c;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)c;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
+static void reset(FmuBase *base) { set_defaults((Transmission *)base); }
+
+const FmuModel FMU_MODEL = {"transmission", GUID, sizeof(Transmission), reset};
