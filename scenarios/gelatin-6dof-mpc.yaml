@@ -1,0 +1,76 @@
+# A steer in a 10 % gelatin phantom (seed section 3.8.1): 6DOF EM feedback at 40 Hz, model-
+# predictive control (seed section 5.1's future work; components.controllers.mpc): a 1.5 s
+# horizon over the unicycle model's RK4 step, insertion in [0, 5] mm/s, rotation in
+# [-2 pi, 2 pi] rad/s, rotation effort and rotation-direction changes penalised. Everything else
+# is gelatin-6dof-smc.yaml: target drawn by the seed from the
+# reachable workspace (insertion 40-75 mm inside the 200 mm bounding-radius cone). The robot
+# transmission homes first; its needle carriage then follows the host's 250 Hz setpoints and
+# drives the torsion and needle FMUs.
+name: gelatin-6dof-mpc
+description: Gelatin phantom, 6DOF Aurora feedback, model-predictive control
+duration: 30 s
+seed: 1
+
+components:
+  target:
+    class: components.planning:TargetSource
+    period: 25 ms
+    parameters: {mode: reachable_cone, insertion_mm: [40, 75], bounding_radius_mm: 200}
+  setpoint:
+    class: components.needle.setpoint:SetpointGenerator
+    period: 4 ms
+    parameters: {active_phases: [steer]}
+  transmission:
+    fmu: ../fmus/build/transmission.fmu
+    period: 4 ms
+    # the needle carriage powers up at its home sensor; its roll finds the mark during homing
+    parameters: {start_offset_needle_insertion: 0.0}
+  torsion:
+    fmu: ../fmus/build/torsion.fmu
+    period: 4 ms
+    parameters: {model: rigid}
+  needle:
+    fmu: ../fmus/build/needle.fmu
+    period: 4 ms
+    parameters: {model: unicycle, radius_mm: 100}
+  tracker:
+    class: components.tracking:AuroraTracker
+    period: 25 ms
+    parameters: {sensor: 6dof, noise_std_mm: 0.1, noise_std_deg: 0.2}
+  monitor:
+    class: components.needle.monitor:SteerMonitor
+    period: 4 ms
+
+services:
+  controller:
+    class: components.controllers:MPCController
+    period: 25 ms
+    parameters:
+      model: unicycle
+      model_parameters: {radius_mm: 100}
+      horizon_s: 1.5
+      steps: 10
+      max_insertion_speed_mm_per_s: 5.0
+      max_rotation_speed_rad_per_s: 6.283185307179586
+      active_phases: [steer]
+
+connections:
+  - target.target -> controller.target
+  - tracker.measured_tip2em -> controller.tip2em
+  - controller.command -> setpoint.command: {delay: 1 ms}
+  - setpoint.insertion_mm -> transmission.needle_insertion_setpoint_mm
+  - setpoint.base_roll_rad -> transmission.needle_roll_setpoint_rad
+  - setpoint.heartbeat -> transmission.host_heartbeat
+  - transmission.needle_insertion_mm -> needle.insertion_mm
+  - transmission.needle_roll_rad -> torsion.base_roll_rad
+  - torsion.tip_roll_rad -> needle.roll_rad
+  - needle.tip2em -> tracker.true_tip2em
+  - needle.tip2em -> monitor.tip2em
+  - target.target -> monitor.target
+  - transmission.needle_insertion_mm -> monitor.insertion_mm
+
+phases:
+  - {name: homing, until: "transmission.homed >= 1"}
+  - {name: steer, until: monitor.steer_finished}
+
+record: {path: "runs/{name}-{seed}.mcap"}

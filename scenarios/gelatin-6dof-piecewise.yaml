@@ -1,0 +1,82 @@
+# A steer in a 10 % gelatin phantom (seed section 3.8.1) through the asymmetric torsional
+# deadband of section 2.3.3 (C_l 217 deg, C_r 29 deg; torsion model: asymmetric): 6DOF EM
+# feedback at 40 Hz, piece-wise sliding-mode control (10 mm pure-insertion segments at 5 mm/s,
+# reorientation between them that pushes the tip through the deadband and parks the base at its
+# middle). The controller reads the commanded base roll back from the setpoint generator for its
+# deadband memory; the loop controller -> setpoint -> controller carries the 1 ms delay of the
+# command connection. Everything else is gelatin-6dof-smc.yaml: target drawn by the seed from the
+# reachable workspace (insertion 40-75 mm inside the 200 mm bounding-radius cone). The robot
+# transmission homes first; its needle carriage then follows the host's 250 Hz setpoints and
+# drives the torsion and needle FMUs.
+name: gelatin-6dof-piecewise
+description: Gelatin phantom, 6DOF Aurora feedback, asymmetric deadband, piece-wise SMC
+duration: 60 s
+seed: 1
+
+components:
+  target:
+    class: components.planning:TargetSource
+    period: 25 ms
+    parameters: {mode: reachable_cone, insertion_mm: [40, 75], bounding_radius_mm: 200}
+  setpoint:
+    class: components.needle.setpoint:SetpointGenerator
+    period: 4 ms
+    parameters: {active_phases: [steer]}
+  transmission:
+    fmu: ../fmus/build/transmission.fmu
+    period: 4 ms
+    # the needle carriage powers up at its home sensor; its roll finds the mark during homing
+    parameters: {start_offset_needle_insertion: 0.0}
+  torsion:
+    fmu: ../fmus/build/torsion.fmu
+    period: 4 ms
+    parameters: {model: asymmetric, asymmetric.left_deg: 217, asymmetric.right_deg: 29}
+  needle:
+    fmu: ../fmus/build/needle.fmu
+    period: 4 ms
+    parameters: {model: unicycle, radius_mm: 100}
+  tracker:
+    class: components.tracking:AuroraTracker
+    period: 25 ms
+    parameters: {sensor: 6dof, noise_std_mm: 0.1, noise_std_deg: 0.2}
+  monitor:
+    class: components.needle.monitor:SteerMonitor
+    period: 4 ms
+
+services:
+  controller:
+    class: components.controllers:PiecewiseSlidingModeController
+    period: 25 ms
+    parameters:
+      segment_length_mm: 10.0
+      insertion_speed_mm_per_s: 5.0
+      rotation_speed_rad_per_s: 6.283185307179586
+      deadband_model: asymmetric
+      left_deg: 217.0
+      right_deg: 29.0
+      # homing turns the roll +57 deg from -1 rad to its mark and back a little: the twist
+      # starts near the right edge (25 deg of C_r 29 deg in this twin)
+      initial_twist_deg: 25.0
+      active_phases: [steer]
+
+connections:
+  - target.target -> controller.target
+  - tracker.measured_tip2em -> controller.tip2em
+  - controller.command -> setpoint.command: {delay: 1 ms}
+  - setpoint.base_roll_rad -> controller.base_roll_rad
+  - setpoint.insertion_mm -> transmission.needle_insertion_setpoint_mm
+  - setpoint.base_roll_rad -> transmission.needle_roll_setpoint_rad
+  - setpoint.heartbeat -> transmission.host_heartbeat
+  - transmission.needle_insertion_mm -> needle.insertion_mm
+  - transmission.needle_roll_rad -> torsion.base_roll_rad
+  - torsion.tip_roll_rad -> needle.roll_rad
+  - needle.tip2em -> tracker.true_tip2em
+  - needle.tip2em -> monitor.tip2em
+  - target.target -> monitor.target
+  - transmission.needle_insertion_mm -> monitor.insertion_mm
+
+phases:
+  - {name: homing, until: "transmission.homed >= 1"}
+  - {name: steer, until: monitor.steer_finished}
+
+record: {path: "runs/{name}-{seed}.mcap"}
