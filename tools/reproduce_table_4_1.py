@@ -1,6 +1,7 @@
 """Reproduce the seed's Table 4.1 (flexure-tip calibration from simulated 40 Hz measurements).
 
-    .venv/bin/python tools/reproduce_table_4_1.py [--seeds N] [--jobs J] [--no-ablation] [--json]
+    .venv/bin/python tools/reproduce_table_4_1.py [--seeds N] [--first-seed S] [--jobs J]
+        [--no-ablation] [--json]
 
 Per noise seed, 15 steers and an offset test go through MCAP files and are calibrated from the
 pre-calibration values (components.calibration.experiment). Prints the table (truth, median
@@ -39,6 +40,10 @@ TABLE_ORDER = ("k_x", "k_y", "c_n", "c_b", "c_t", "c_p")
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10, help="noise seeds (default 10)")
+    parser.add_argument(
+        "--first-seed", type=int, default=200,
+        help="first noise seed (default 200: seeds 100-105 chose the settings)",
+    )  # fmt: skip
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--no-ablation", action="store_true", help="skip Table 4.4")
     parser.add_argument("--json", action="store_true", help="last stdout line: one JSON object")
@@ -52,11 +57,12 @@ def main(argv: list[str] | None = None) -> int:
     dataset = build_dataset()
     control = build_dataset(constant_speed=True)
     progress(f"calibrating {args.seeds} noise seeds on {args.jobs} processes")
-    runs = run_seeds(dataset, args.seeds, args.jobs, progress)
+    runs = run_seeds(dataset, args.seeds, args.jobs, progress, args.first_seed)
     recovered = {n: [r["result"].params[n] for r in runs] for n in CALIBRATED}
     relative = {n: [r["result"].relative_errors(GROUND_TRUTH)[n] for r in runs] for n in CALIBRATED}
     summary: dict[str, Any] = {
         "seeds": args.seeds,
+        "noise_seeds": [r["seed"] for r in runs],
         "relative_error": {n: float(np.median(relative[n])) for n in TABLE_ORDER},
         "relative_error_max": {n: float(np.max(relative[n])) for n in TABLE_ORDER},
         "recovered_median": {n: float(np.median(recovered[n])) for n in TABLE_ORDER},
@@ -87,8 +93,9 @@ def main(argv: list[str] | None = None) -> int:
         "jacobian_singular_values": control_fit.jacobian_singular_values,
     }
     if not args.no_ablation:
-        progress("ablation (Table 4.4) on noise seed 0")
-        summary["ablation"] = ablation(dataset, runs[0]["result"], 0, args.jobs, progress)
+        first = runs[0]["seed"]
+        progress(f"ablation (Table 4.4) on noise seed {first}")
+        summary["ablation"] = ablation(dataset, runs[0]["result"], first, args.jobs, progress)
     summary["runtime_s"] = time.monotonic() - start
     print_report(summary)
     if args.json:
@@ -97,7 +104,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def print_report(s: dict[str, Any]) -> None:
-    print(f"Table 4.1 reproduced: median over {s['seeds']} noise seeds (15 steers each, MCAP)")
+    seeds = s["noise_seeds"]
+    print(
+        f"Table 4.1 reproduced: median over {s['seeds']} noise seeds {seeds[0]}-{seeds[-1]} "
+        "(15 steers each, MCAP)"
+    )
     print(
         f"{'param':6} {'truth':>8} {'recovered':>10} {'rel.err':>8} {'max':>8} | "
         f"{'seed pre':>8} {'seed post':>9} {'seed err':>8}"

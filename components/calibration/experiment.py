@@ -110,13 +110,15 @@ def run_seeds(
     seeds: int,
     jobs: int = 2,
     progress: Callable[[str], None] | None = None,
+    first_seed: int = 0,
 ) -> list[dict[str, Any]]:
-    """Calibrate once per noise seed, ``jobs`` processes at a time (fork: the dataset is shared)."""
+    """Calibrate once per noise seed ``first_seed .. first_seed + seeds - 1``, ``jobs`` processes
+    at a time (fork: the dataset is shared)."""
     global _DATASET
     _DATASET = dataset
     out: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="table41-") as folder:
-        tasks = [(s, folder) for s in range(seeds)]
+        tasks = [(s, folder) for s in range(first_seed, first_seed + seeds)]
         if jobs > 1:
             context = multiprocessing.get_context("fork")
             with context.Pool(jobs) as pool:

@@ -32,6 +32,8 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from components.calibration.steers import (
+    P_ROTATION,
+    P_SPEED,
     ModelInputs,
     SensorOffsets,
     SteerRecord,
@@ -80,7 +82,8 @@ class CalibrationOptions:
         Values of every model parameter not fitted (default the model's defaults; an ablation
         sets a removed term's parameter to 0 here).
     p_speed, p_rotation : float
-        csaps smoothing parameters of the input splines (seed: 0.5 and 0.88).
+        csaps smoothing parameters of the input splines (seed: 0.5 and 0.88; the default speed
+        value is :data:`~components.calibration.steers.P_SPEED`, see docs/calibration.md).
     spacing_unit : {"samples", "seconds"}
         The abscissa the csaps parameters refer to (:mod:`components.calibration.splines`).
     max_substep_s : float
@@ -94,8 +97,8 @@ class CalibrationOptions:
     free: tuple[str, ...] = CALIBRATED
     start: Mapping[str, float] = field(default_factory=lambda: dict(PRE_CALIBRATION))
     params: Mapping[str, float] = field(default_factory=lambda: dict(FLEXURE_DEFAULTS))
-    p_speed: float = 0.5
-    p_rotation: float = 0.88
+    p_speed: float = P_SPEED
+    p_rotation: float = P_ROTATION
     spacing_unit: str = "samples"
     max_substep_s: float = 0.005
     max_nfev: int = 60

@@ -58,6 +58,17 @@ INITIAL_WINDOW_S = 0.75
 TANGENT_P = 0.5
 """csaps p (time in s) of the position spline whose derivative gives the direction of travel."""
 
+P_SPEED = 0.03
+"""csaps p (sample index, unit spacing) of the insertion-speed spline: lam = 32 samples^3 =
+5e-4 s^3 at 40 Hz, an equivalent kernel of about 2.4 samples (60 ms). The seed's 0.5 on the
+sample index (lam = 1 sample^3) barely smooths: the position noise then shakes the model's
+insertion back and forth every sample, and that jitter biases the trailer and spring gains
+(c_t, k_x) by 2-5 %; 0.5 in seconds (lam = 1 s^3) smears the pauses and speed changes that tell
+them apart (c_t 24 % off without noise). Chosen on noise seeds 100-105 (docs/calibration.md)."""
+
+P_ROTATION = 0.88
+"""csaps p (sample index) of the rotation-speed spline: the seed's value."""
+
 
 @dataclass(frozen=True)
 class SensorOffsets:
@@ -371,11 +382,17 @@ class ModelInputs:
 
 def model_inputs(
     frames: ModelFrameSamples,
-    p_speed: float = 0.5,
-    p_rotation: float = 0.88,
+    p_speed: float = P_SPEED,
+    p_rotation: float = P_ROTATION,
     spacing_unit: str = "samples",
+    anchor_start: bool = True,
 ) -> ModelInputs:
-    """Smoothing splines of the base motion with the seed's csaps parameters (0.5, 0.88)."""
+    """Smoothing splines of the base motion (csaps ``p`` :data:`P_SPEED`, :data:`P_ROTATION`).
+
+    The finite differences start from the rest means of :func:`initial_state` (where the model
+    starts) rather than from the first sample (``anchor_start``): else that one sample's noise
+    (0.1 mm) offsets the model's insertion and roll for the whole steer.
+    """
     t = frames.times_s
     mid = 0.5 * (t[1:] + t[:-1])
     dt = np.diff(t)
@@ -390,8 +407,14 @@ def model_inputs(
     )
     norm = np.linalg.norm(tangent, axis=1, keepdims=True)
     tangent = np.where(norm > 0.0, tangent / np.where(norm > 0.0, norm, 1.0), 0.0)
-    speed_fd = np.sum(np.diff(frames.hinge_mm, axis=0) * tangent, axis=1) / dt
-    q = frames.base_quat
+    hinge = frames.hinge_mm.copy()
+    q = frames.base_quat.copy()
+    if anchor_start:
+        # The model starts from the rest means (initial_state); differencing from them instead of
+        # from the first sample keeps that sample's noise out of the whole integrated input.
+        x0 = initial_state(frames)
+        hinge[0], q[0] = x0[0:3], x0[3:7]
+    speed_fd = np.sum(np.diff(hinge, axis=0) * tangent, axis=1) / dt
     increment = quat_multiply(quat_conjugate(q[:-1]), q[1:])
     rotation_fd = quat_to_rotvec(increment)[:, 2] / dt
     return ModelInputs(

@@ -19,9 +19,11 @@ from components.calibration.identifiability import (
 from components.calibration.recorded import read_steer, write_steer
 from components.calibration.splines import csaps_lam, smoothing_spline
 from components.calibration.steers import (
+    ModelFrameSamples,
     SensorOffsets,
     calibrate_offsets,
     design_steers,
+    model_inputs,
     sense,
     simulate_deflection_test,
     simulate_steer,
@@ -155,3 +157,25 @@ def test_twin_calibrate_names_a_missing_topic(tmp_path, capsys):
 def test_calibration_options_reject_unknown_parameters():
     with pytest.raises(Exception, match="Expected free parameters among"):
         replace(CalibrationOptions(), free=("c_z",))
+
+
+def test_speed_input_integrates_to_the_insertion_from_the_rest_mean():
+    # Straight insertion along z: 1 s rest, 2 s at 5 mm/s, a 1 s pause, 2 s at 5 mm/s, 1 s rest.
+    t = np.arange(0.0, 7.0, 0.025)
+    s = 5.0 * (np.clip(t - 1.0, 0.0, 2.0) + np.clip(t - 4.0, 0.0, 2.0))
+    quat = np.broadcast_to([0.0, 0.0, 0.0, 1.0], (len(t), 4))
+    fine = np.arange(0.0, t[-1], 0.001) + 0.0005
+    for seed in range(5):
+        hinge = np.stack([np.zeros_like(t), np.zeros_like(t), s], axis=1)
+        hinge = hinge + 0.1 * np.random.default_rng(seed).standard_normal(hinge.shape)
+        frames = ModelFrameSamples(t, hinge, quat, quat[:, 0:3], np.zeros_like(t))
+        errors = {}
+        for anchor in (True, False):
+            insertion = np.cumsum(model_inputs(frames, anchor_start=anchor)(fine)[0]) * 0.001
+            errors[anchor] = insertion - np.interp(fine + 0.0005, t, s)
+        # From the rest mean (where the model starts) only the smoothed noise of the current
+        # sample is left; from the first sample, that sample's noise offsets the whole steer.
+        assert np.sqrt(np.mean(errors[True] ** 2)) < 0.06
+        assert abs(np.mean(errors[True][fine > 6.2])) < 0.03
+        if seed == 4:
+            assert abs(np.mean(errors[False][fine > 6.2])) > 0.1
