@@ -313,7 +313,15 @@ def _reap(host: Any) -> None:
         host.join(timeout=5.0)
 
 
-HEADLINE_METRICS = ("targeting_error_mm", "mean_angular_error_deg")
+HEADLINE_METRICS = (
+    "targeting_error_mm",
+    "mean_angular_error_deg",
+    "targeting_error_tracker_mm",
+    "targeting_error_ct_mm",
+    "trajectory_length_mm",
+    "breath_holds",
+    "fre_mm",
+)
 """Metrics that ``twin run --json`` lifts to the top level when a component reports them."""
 
 
