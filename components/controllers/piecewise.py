@@ -166,6 +166,9 @@ class PiecewiseSlidingModeController(Component):
         Target in the tracker frame, mm.
     base_roll_rad : Scalar (roll_rad,)
         The commanded cumulative base roll (``setpoint.base_roll_rad``), rad.
+    enable : Scalar (enable,)
+        Below 0.5 the controller commands zero and its state machine waits, e.g. outside a
+        breath hold (``BreathHoldGate.steer_enable``); 1 when unconnected.
 
     Outputs
     -------
@@ -213,6 +216,7 @@ class PiecewiseSlidingModeController(Component):
         PortSpec("tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "measured tip pose, EM frame"),
         PortSpec("target", POINT_FIELDS, "Point", None, "target point, EM frame"),
         PortSpec("base_roll_rad", ("roll_rad",), "Scalar", None, "commanded base roll, rad"),
+        PortSpec("enable", ("enable",), "Scalar", (1.0,), "below 0.5: hold still (gating)"),
     )
     OUTPUTS = (
         PortSpec(
@@ -295,6 +299,10 @@ class PiecewiseSlidingModeController(Component):
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
         active = self.params["active_phases"]
         if active and self.ctx.phase not in active:
+            return {"command": np.zeros(2)}
+        enable = inputs.get("enable")
+        if enable is not None and enable[0] < 0.5:
+            # Gated (e.g. the lung is not in a breath hold): zero command, state machine frozen.
             return {"command": np.zeros(2)}
         tip2em = np.asarray(inputs["tip2em"], dtype=float)
         target = np.asarray(inputs["target"], dtype=float)

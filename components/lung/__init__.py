@@ -1,4 +1,5 @@
-"""Lung: breathing-driven tissue motion (the ventilator itself is the ``lung`` FMU, fmus/lung/)."""
+"""Lung: breathing-driven tissue motion, the needle in moving tissue, and breath-hold gating
+(the ventilator itself is the ``lung`` FMU, fmus/lung/)."""
 
 from components.lung.field import (
     DEFAULT_PARAMS,
@@ -9,8 +10,12 @@ from components.lung.field import (
     displacement_mm,
     inspiration_field_mm,
 )
+from components.lung.gating import BreathHoldGate
+from components.lung.tissue import TissueCoupling
 
 __all__ = [
+    "BreathHoldGate",
+    "TissueCoupling",
     "DEFAULT_PARAMS",
     "LungFieldError",
     "LungFieldParams",

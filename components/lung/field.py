@@ -260,7 +260,7 @@ def displacement_jacobian(
     return scale[:, None, None] * jac
 
 
-_FIELD_PARAMETERS = (
+FIELD_PARAMETERS = (
     ParamSpec("tidal_volume_ml", 750.0, "float", "mL", "volume that scales the field"),
     ParamSpec(
         "reference_volume_ml", 750.0, "float", "mL", "volume above PEEP of the CT (no motion)"
@@ -279,8 +279,9 @@ _FIELD_PARAMETERS = (
 )
 
 
-def _field_params(params: Mapping[str, Any]) -> LungFieldParams:
-    return LungFieldParams(**{spec.name: params[spec.name] for spec in _FIELD_PARAMETERS})
+def field_params_from(params: Mapping[str, Any]) -> LungFieldParams:
+    """The field's parameters out of a component's resolved parameters (FIELD_PARAMETERS)."""
+    return LungFieldParams(**{spec.name: params[spec.name] for spec in FIELD_PARAMETERS})
 
 
 class TissueMotion(Component):
@@ -329,18 +330,18 @@ class TissueMotion(Component):
     )
     PARAMETERS = (
         ParamSpec("target_ct_mm", [0.0, 0.0, 0.0], "list", "mm", "target in the CT", size=3),
-        *_FIELD_PARAMETERS,
+        *FIELD_PARAMETERS,
     )
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
-        self.field = _field_params(self.params)
+        self.field = field_params_from(self.params)
         self.target_ct_mm = np.asarray(self.params["target_ct_mm"], dtype=float)
 
     @classmethod
     def check_parameters(cls, params: Mapping[str, Any]) -> list[str]:
         try:
-            _field_params(params)
+            field_params_from(params)
         except LungFieldError as exc:
             return str(exc).split("; ")
         return []

@@ -26,6 +26,9 @@ class SetpointGenerator(Component):
     ------
     command : NeedleCommand (insertion_speed_mm_per_s, rotation_speed_rad_per_s)
         Insertion speed (mm/s) and base rotation rate (rad/s), held between controller steps.
+    enable : Scalar (enable,)
+        Below 0.5 the setpoints hold, e.g. outside a breath hold (``BreathHoldGate``);
+        1 when unconnected.
 
     Outputs
     -------
@@ -53,7 +56,10 @@ class SetpointGenerator(Component):
         them the setpoints hold, e.g. while the transmission homes.
     """
 
-    INPUTS = (PortSpec("command", COMMAND_FIELDS, "NeedleCommand", None, "velocity command, held"),)
+    INPUTS = (
+        PortSpec("command", COMMAND_FIELDS, "NeedleCommand", None, "velocity command, held"),
+        PortSpec("enable", ("enable",), "Scalar", (1.0,), "below 0.5: setpoints hold (gating)"),
+    )
     OUTPUTS = (
         PortSpec("insertion_mm", ("insertion_mm",), "Scalar", None, "insertion setpoint, mm"),
         PortSpec("base_roll_rad", ("roll_rad",), "Scalar", None, "base roll setpoint, rad"),
@@ -105,7 +111,8 @@ class SetpointGenerator(Component):
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
         active = self.params["active_phases"]
-        if active and self.ctx.phase not in active:
+        enable = inputs.get("enable")
+        if (active and self.ctx.phase not in active) or (enable is not None and enable[0] < 0.5):
             return self._setpoints()
         speed, rate = np.asarray(inputs["command"], dtype=float)
         if not (np.isfinite(speed) and np.isfinite(rate)):

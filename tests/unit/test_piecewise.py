@@ -223,3 +223,13 @@ def test_a_wrong_start_twist_is_corrected_by_the_tracker():
     assert controller.corrections >= 1
     assert np.linalg.norm(pose[:3] - target) < 1.0
     assert controller.twist_estimate_rad == pytest.approx(twists[-1, 1], abs=0.02)
+
+
+def test_disabled_controller_commands_zero_and_waits():
+    controller = make(PiecewiseSlidingModeController, "controller", 25_000_000)
+    inputs = {"tip2em": np.r_[0, 0, 0, 0, 0, 0, 1.0], "target": [5, 0, 40.0], "base_roll_rad": [0]}
+    state = controller.state
+    out = controller.step(0, {**inputs, "enable": np.array([0.0])})
+    assert list(out["command"]) == [0.0, 0.0]
+    assert controller.state == state
+    assert list(controller.step(25_000_000, inputs)["command"]) != [0.0, 0.0]

@@ -96,3 +96,12 @@ def test_setpoints_hold_outside_the_active_phases():
     assert out["insertion_mm"][0] == pytest.approx(0.02)
     assert out["base_roll_rad"][0] == pytest.approx(0.004)
     assert out["heartbeat"] == [2.0]  # the link stays alive while the setpoints hold
+
+
+def test_setpoints_hold_while_disabled():
+    gen = SetpointGenerator("setpoint", 4_000_000, {}, ComponentContext("setpoint", 0))
+    gen.initialize(0)
+    off = gen.step(0, {"command": np.array([5.0, 1.0]), "enable": np.array([0.0])})
+    assert off["insertion_mm"] == [0.0] and off["base_roll_rad"] == [0.0]
+    on = gen.step(4_000_000, {"command": np.array([5.0, 1.0]), "enable": np.array([1.0])})
+    assert on["insertion_mm"][0] == pytest.approx(0.02)
