@@ -324,15 +324,20 @@ def load_scenario(
         With every problem found, each with its line and ``component.port`` where it applies.
     """
     path = Path(path)
-    source = str(path)
+    text, data, lines = read_yaml_file(path, "scenario")
+    return _validate(path, text, data, lines, seed=seed, overrides=overrides or {})
+
+
+def read_yaml_file(path: Path, what: str) -> tuple[str, Any, _Lines]:
+    """Read and parse a YAML file (a scenario, a campaign); ScenarioError if it cannot."""
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(
-            source, [Problem(f"cannot read the scenario: {exc.strerror}")]
+            str(path), [Problem(f"cannot read the {what}: {exc.strerror}")]
         ) from None
-    data, lines = parse_yaml(text, source)
-    return _validate(path, text, data, lines, seed=seed, overrides=overrides or {})
+    data, lines = parse_yaml(text, str(path))
+    return text, data, lines
 
 
 def _validate(

@@ -41,7 +41,7 @@ import numpy as np
 from twin.component import convert_parameter, stream_seed
 from twin.errors import Problem, ScenarioError, TwinError
 from twin.runner import SERVICE_MODES, RunOptions
-from twin.scenario import Scenario, load_scenario, parse_yaml
+from twin.scenario import Scenario, load_scenario, read_yaml_file
 
 CAMPAIGN_KEYS = (
     "name",
@@ -207,13 +207,7 @@ def load_campaign(path: str | Path) -> Campaign:
     """
     path = Path(path)
     source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(
-            source, [Problem(f"cannot read the campaign: {exc.strerror}")]
-        ) from None
-    data, lines = parse_yaml(text, source)
+    text, data, lines = read_yaml_file(path, "campaign")
     problems: list[Problem] = []
 
     def problem(message: str, *at: Any) -> None:
