@@ -44,6 +44,7 @@ from components.registration.point import (
     principal_axes,
     register_points,
 )
+from components.registration.stage import RegistrationStage
 from components.registration.transforms import (
     RegistrationError,
     as_transform,
@@ -69,6 +70,7 @@ __all__ = [
     "PrincipalAxes",
     "ProbeSetup",
     "RegistrationError",
+    "RegistrationStage",
     "as_transform",
     "calibrate_spheres_in_sensor",
     "cloud_rms_mm",

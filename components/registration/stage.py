@@ -1,0 +1,195 @@
+"""The registration step of a procedure: one simulated fiducial registration + ICP."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from components.planning.workspace import _checked_range, sample_reachable_target
+from components.registration.airway import (
+    ProbeSetup,
+    porcine_airway_tree,
+    probe_point_cloud,
+    sample_lung_motion,
+)
+from components.registration.fiducials import (
+    INDEPENDENT_NOISE,
+    LIVE_FIDUCIAL_NOISE,
+    ChestModel,
+    place_fiducials,
+    simulate_fiducial_registration,
+)
+from components.registration.icp import icp
+from components.registration.transforms import make_transform, transform_points
+from components.rotations import POINT_FIELDS, quat_from_rotvec, quat_to_matrix
+from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+
+NOISE_PRESETS = {"live": LIVE_FIDUCIAL_NOISE, "independent": INDEPENDENT_NOISE}
+
+
+class RegistrationStage(Component):
+    """CT-to-EM registration of a statically inflated lung, done once before the steer.
+
+    At :meth:`initialize`, with ``ctx.rng`` only, it does what
+    :func:`~components.registration.study.run_icp_trial` does: a live-fiducial registration
+    (4 chest-wall fiducials, ``noise`` preset), a lung motion since the scan
+    (:class:`~components.registration.airway.ProbeSetup`: rigid shift/rotation about the carina
+    plus a smooth deformation, which the chest-wall fiducials do not see), a probe cloud in the
+    airways and trimmed ICP from the fiducial registration. The lung is then static: nothing
+    changes during the steer.
+
+    The target is a point of the anatomy in CT. Its TRUE position in EM is
+    ``ct2em_true @ motion(target_ct)``; the position the system believes (what the controller
+    aims at) is ``ct2em_icp @ target_ct``. Their distance is the true TRE after ICP.
+
+    Target and true registration
+    ----------------------------
+    ``target_mode: reachable`` (default): the CT target is the end of a random airway leaf
+    (a peripheral target, as in the ICP study); the true target in EM is drawn uniformly in the
+    needle's reachable workspace (launch at the EM origin along +z, ``insertion_mm``,
+    ``bounding_radius_mm``: as :class:`~components.planning.TargetSource`), and the true
+    ``ct2em`` has rotation ``ct2em_rotvec_deg`` and the translation that puts the (moved) CT
+    target there: the patient is placed so that the target lies in front of the needle.
+    ``target_mode: point``: the CT target is ``target_ct_mm`` and the true ``ct2em`` is
+    ``ct2em_rotvec_deg`` / ``ct2em_translation_mm`` as given (the target may be unreachable).
+
+    Outputs
+    -------
+    target_registered : Point (x_mm, y_mm, z_mm)
+        The target mapped into EM by the ESTIMATED registration (fiducials + ICP), mm.
+    target_true : Point (x_mm, y_mm, z_mm)
+        The target's true position in EM (true registration, lung motion included), mm.
+
+    Rate
+    ----
+    Any (outputs are constant); the scenario sets 25 ms.
+
+    Parameters
+    ----------
+    target_mode : str
+        ``reachable`` or ``point`` (see above).
+    target_ct_mm : list of 3 floats
+        CT target in point mode, mm.
+    ct2em_rotvec_deg : list of 3 floats
+        Rotation of the true ``ct2em`` as a rotation vector, deg (default 0: identity).
+    ct2em_translation_mm : list of 3 floats
+        Translation of the true ``ct2em`` in point mode, mm.
+    insertion_mm, bounding_radius_mm :
+        Reachable workspace in reachable mode (defaults [45, 55] mm and 200 mm).
+    noise : str
+        Fiducial error preset: ``live`` (default, FRE about 3.4 mm) or ``independent``.
+    use_icp : bool
+        Refine the fiducial registration by ICP (default true); false aims with the fiducial one.
+    lung_motion : bool
+        Whether the lung moved since the scan (default true, the ProbeSetup magnitudes).
+    """
+
+    OUTPUTS = (
+        PortSpec("target_registered", POINT_FIELDS, "Point", None, "target in EM, estimated reg."),
+        PortSpec("target_true", POINT_FIELDS, "Point", None, "target in EM, true registration"),
+    )
+    PARAMETERS = (
+        ParamSpec(
+            "target_mode", "reachable", "str", "", "target choice", choices=("reachable", "point")
+        ),
+        ParamSpec("target_ct_mm", [-40.0, 10.0, -60.0], "list", "mm", "CT target", size=3),
+        ParamSpec(
+            "ct2em_rotvec_deg", [0.0, 0.0, 0.0], "list", "deg", "true ct2em rotation", size=3
+        ),
+        ParamSpec(
+            "ct2em_translation_mm", [0.0, 0.0, 0.0], "list", "mm", "true ct2em translation", size=3
+        ),
+        ParamSpec("insertion_mm", [45.0, 55.0], "list", "mm", "workspace depth interval", size=2),
+        ParamSpec("bounding_radius_mm", 200.0, "float", "mm", "workspace bounding radius"),
+        ParamSpec(
+            "noise", "live", "str", "", "fiducial error preset", choices=tuple(NOISE_PRESETS)
+        ),
+        ParamSpec("use_icp", True, "bool", "", "refine by ICP"),
+        ParamSpec("lung_motion", True, "bool", "", "lung moved since the scan"),
+    )
+
+    def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
+        super().__init__(name, period_ns, params, ctx)
+        self.ct2em_true = np.eye(4)
+        self.ct2em_fiducial = np.eye(4)
+        self.ct2em_estimated = np.eye(4)
+        self.target_ct_mm = np.zeros(3)
+        self.target_registered_mm = np.zeros(3)
+        self.target_true_mm = np.zeros(3)
+        self._metrics: dict[str, float] = {}
+
+    @classmethod
+    def check_parameters(cls, params: Mapping[str, Any]) -> list[str]:
+        try:
+            _checked_range(params["insertion_mm"], params["bounding_radius_mm"])
+        except (TypeError, ValueError) as exc:
+            return [f"insertion_mm: {exc}"]
+        return []
+
+    def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
+        rng = self.ctx.rng
+        p = self.params
+        setup = (
+            ProbeSetup()
+            if p["lung_motion"]
+            else ProbeSetup(lung_shift_mm=0.0, lung_rotation_deg=0.0, deformation_mm=0.0)
+        )
+        tree = porcine_airway_tree()
+        skeleton, _ = tree.skeleton_points(1.0)
+        rotation = quat_to_matrix(quat_from_rotvec(np.deg2rad(p["ct2em_rotvec_deg"])))
+        motion = sample_lung_motion(rng, setup, tree.segments[0].end_mm)
+        if p["target_mode"] == "reachable":
+            leaves = tree.leaves()
+            target_ct = np.asarray(tree.segments[leaves[int(rng.integers(len(leaves)))]].end_mm)
+            target_em = sample_reachable_target(rng, p["insertion_mm"], p["bounding_radius_mm"])
+            moved = motion.apply(target_ct)
+            ct2em_true = make_transform(rotation, target_em - rotation @ moved)
+        else:
+            target_ct = np.asarray(p["target_ct_mm"], dtype=float)
+            ct2em_true = make_transform(rotation, p["ct2em_translation_mm"])
+        fiducial = simulate_fiducial_registration(
+            rng, ct2em_true, place_fiducials(ChestModel()), target_ct, NOISE_PRESETS[p["noise"]]
+        )
+        cloud, _ = probe_point_cloud(rng, tree, ct2em_true, motion, setup)
+        result = icp(cloud, skeleton, fiducial.ct2em)
+        estimated = result.model2scene if p["use_icp"] else fiducial.ct2em
+        self.ct2em_true = ct2em_true
+        self.ct2em_fiducial = fiducial.ct2em
+        self.ct2em_estimated = estimated
+        self.target_ct_mm = target_ct
+        self.target_true_mm = transform_points(ct2em_true, motion.apply(target_ct))
+        self.target_registered_mm = transform_points(estimated, target_ct)
+        tre_fiducial = np.linalg.norm(
+            transform_points(fiducial.ct2em, target_ct) - self.target_true_mm
+        )
+        self._metrics = {
+            "fre_mm": float(fiducial.fre_mm),
+            "icp_rms_before_mm": result.rms_before_mm,
+            "icp_rms_after_mm": result.rms_after_mm,
+            "icp_iterations": float(result.n_iterations),
+            "tre_fiducial_mm": float(tre_fiducial),
+            "tre_true_mm": float(np.linalg.norm(self.target_registered_mm - self.target_true_mm)),
+        }
+        return self._outputs()
+
+    def _outputs(self) -> dict[str, np.ndarray]:
+        return {
+            "target_registered": self.target_registered_mm.copy(),
+            "target_true": self.target_true_mm.copy(),
+        }
+
+    def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
+        return self._outputs()
+
+    def metrics(self) -> dict[str, float]:
+        """FRE, ICP cloud RMS before/after, TRE (fiducial only, and used), targets, mm."""
+        out = dict(self._metrics)
+        for prefix, point in (
+            ("target_registered", self.target_registered_mm),
+            ("target_true", self.target_true_mm),
+        ):
+            for axis, value in zip("xyz", point.tolist(), strict=True):
+                out[f"{prefix}_{axis}_mm"] = value
+        return out
