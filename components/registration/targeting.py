@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
 
 import numpy as np
 
-from components.needle.monitor import REASON_MAX_INSERTION, REASON_PLANE
-from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY, rotate_vector, split_pose
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from components.needle.monitor import SteerMonitor
+from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY
+from twin.component import PortSpec
 
 
-class TwoFrameTargetingMonitor(Component):
+class TwoFrameTargetingMonitor(SteerMonitor):
     """Ends the steer by SteerMonitor's rule and scores it against both targets.
 
     The rule is :class:`~components.needle.monitor.SteerMonitor`'s, applied to the TRUE tip and
@@ -20,7 +19,7 @@ class TwoFrameTargetingMonitor(Component):
     where, having once been ahead, the registered target is behind the tip
     (``(p_target - p_tip) . z_tip <= 0``), or where the insertion reaches ``max_insertion_mm``.
     It then raises ``steer_finished`` once (data ``reason``, ``targeting_error_mm``,
-    ``targeting_error_ct_mm``, ``insertion_mm``).
+    ``insertion_mm``).
 
     Two errors at that step:
 
@@ -62,67 +61,25 @@ class TwoFrameTargetingMonitor(Component):
         PortSpec("target_true", POINT_FIELDS, "Point", None, "true target, EM"),
         PortSpec("insertion_mm", ("insertion_mm",), "Scalar", None, "needle insertion, mm"),
     )
-    OUTPUTS = (
-        PortSpec(
-            "progress",
-            ("distance_to_target_mm", "depth_to_target_plane_mm"),
-            "SteerProgress",
-            None,
-            "distance to the registered target and its depth along the tip axis, mm",
-        ),
-    )
-    PARAMETERS = (
-        ParamSpec("max_insertion_mm", 120.0, "float", "mm", "insertion limit", minimum=0.0),
-    )
-
-    def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
-        super().__init__(name, period_ns, params, ctx)
-        self._reset()
 
     def _reset(self) -> None:
-        self.finished = False
-        self.reason = ""
-        self.error_tracker_mm = float("nan")
-        self.error_ct_mm = float("nan")
-        self.insertion_mm = float("nan")
-        self.target_was_ahead = False
-
-    def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
-        self._reset()
-        return {}
+        super()._reset()
+        self.targeting_error_ct_mm = float("nan")
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
-        position, quat = split_pose(np.asarray(inputs["tip2em"], dtype=float))
-        registered = np.asarray(inputs["target_registered"], dtype=float)
-        true = np.asarray(inputs["target_true"], dtype=float)
-        insertion = float(np.asarray(inputs["insertion_mm"], dtype=float).reshape(-1)[0])
-        offset = registered - position
-        distance = float(np.linalg.norm(offset))
-        depth = float(offset @ rotate_vector(quat, np.array([0.0, 0.0, 1.0])))
-        if not self.finished:
-            self.insertion_mm = insertion
-            behind = self.target_was_ahead and depth <= 0.0
-            self.target_was_ahead = self.target_was_ahead or depth > 0.0
-            if behind or insertion >= self.params["max_insertion_mm"]:
-                self.finished = True
-                self.reason = REASON_PLANE if behind else REASON_MAX_INSERTION
-                self.error_tracker_mm = distance
-                self.error_ct_mm = float(np.linalg.norm(true - position))
-                self.ctx.raise_event(
-                    "steer_finished",
-                    reason=self.reason,
-                    targeting_error_mm=distance,
-                    targeting_error_ct_mm=self.error_ct_mm,
-                    insertion_mm=insertion,
-                )
-        return {"progress": [distance, depth]}
+        was_finished = self.finished
+        out = super().step(t_ns, {**inputs, "target": inputs["target_registered"]})
+        if self.finished and not was_finished:
+            true = np.asarray(inputs["target_true"], dtype=float)
+            self.targeting_error_ct_mm = float(np.linalg.norm(true - self.tip_mm))
+        return out
 
     def metrics(self) -> dict[str, float]:
         """Both targeting errors (NaN until the steer finished), inserted length, mm."""
         return {
             "steer_finished": 1.0 if self.finished else 0.0,
-            "targeting_error_mm": self.error_tracker_mm,
-            "targeting_error_tracker_mm": self.error_tracker_mm,
-            "targeting_error_ct_mm": self.error_ct_mm,
+            "targeting_error_mm": self.targeting_error_mm,
+            "targeting_error_tracker_mm": self.targeting_error_mm,
+            "targeting_error_ct_mm": self.targeting_error_ct_mm,
             "trajectory_length_mm": self.insertion_mm,
         }
