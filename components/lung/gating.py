@@ -335,6 +335,7 @@ class BreathHoldGate(Component):
     def metrics(self) -> dict[str, float]:
         return {
             "holds": float(self.holds),
+            "breath_holds": float(self.holds),  # holds entered (plateau reached); headline metric
             "segments": float(self.segments),
             "hold_limits": float(self.hold_limits),
             "holds_lost": float(self.holds_lost),

@@ -1,0 +1,52 @@
+"""End to end: the in vivo breath-hold scenario (lung FMU, gate, tissue coupling, EKF + SMC)."""
+
+from __future__ import annotations
+
+import bisect
+from pathlib import Path
+
+from twin.recording import open_recording
+from twin.runner import RunOptions, run_scenario
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+LUNG_HOLD = 2
+
+
+def _series(recording, topic, field):
+    times, values = [], []
+    for _, t_ns, message in recording.decoded_messages([topic]):
+        times.append(t_ns)
+        values.append(float(message[field]))
+    return times, values
+
+
+def _at(times, values, t_ns):
+    return values[max(bisect.bisect_right(times, t_ns) - 1, 0)]
+
+
+def test_breath_hold_steer_inserts_only_during_holds(tmp_path):
+    # a 40 mm target (the scenario's is at 60 mm) keeps the run short: 4 holds
+    result = run_scenario(
+        SCENARIOS / "invivo-lung-breathhold.yaml",
+        RunOptions(
+            seed=1,
+            out_dir=tmp_path,
+            overrides={"tissue": {"target_tissue_mm": [3.0, -2.0, 40.0]}},
+        ),
+    )
+    assert result.status == "completed" and result.reason == "monitor.steer_finished"
+    assert result.to_json()["breath_holds"] >= 1
+    assert result.metrics["gate.breath_holds"] >= 1
+    assert result.targeting_error_mm < 4.0
+
+    recording = open_recording(result.mcap)
+    t_phase, phase = _series(recording, "lung/phase", "value")
+    commands = list(recording.decoded_messages(["controller/command"]))
+    inserting = [t for _, t, c in commands if c["insertion_speed_mm_per_s"] > 0]
+    assert inserting, "the controller never inserted"
+    assert all(_at(t_phase, phase, t) == LUNG_HOLD for t in inserting)
+    # and the insertion setpoint itself only advances in a hold
+    t_sp, insertion = _series(recording, "setpoint/insertion_mm", "insertion_mm")
+    advancing = [t for t, a, b in zip(t_sp[1:], insertion, insertion[1:], strict=False) if b > a]
+    assert advancing
+    assert all(_at(t_phase, phase, t) == LUNG_HOLD for t in advancing)
