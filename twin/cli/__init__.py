@@ -14,7 +14,11 @@ VERBS = ("run", "validate", "info", "fmus", "serve", "calibrate", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="twin", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="twin",
+        description="needle-twin: a co-simulation digital twin of a robotic steerable-needle "
+        "system. Run, check, record, sweep and calibrate scenarios.",
+    )
     sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
     for verb in VERBS:
         importlib.import_module(f"twin.cli.{verb}").register(sub)
