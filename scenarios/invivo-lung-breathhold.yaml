@@ -16,6 +16,10 @@
 #   (inside the 40-75 mm of the seed's trials: 43, 48, 74 mm); other depths with
 #   `--set tissue.target_tissue_mm=[x,y,z]`. Registration is NOT in the loop: CT, tissue and EM
 #   frames coincide at the CT volume (tissue2ct, ct2em identity).
+#
+# Work in progress (issue 5). Seeds 1-10, tracker frame: gated mean 2.57 mm (the issue asks for
+# under 2 mm), ungated 1.60 mm. Between holds the tissue slides ~4.4 mm along the shaft, which
+# releases twist in the stick-slip torsion (~0.43 rad of tip roll) that the EKF does not model.
 name: invivo-lung-breathhold
 description: In vivo breathing lung, breath-hold gating, tissue coupling, 5DOF EKF + piece-wise SMC
 duration: 200 s
