@@ -216,7 +216,11 @@ class Master:
             signal = self.nodes[conn.src].outputs[conn.src_port]
             consumer = self.nodes[conn.dst]
             consumer.bindings.append(Binding(conn.dst_port, signal, conn.delay_ns))
-            signal.keep_ns = max(signal.keep_ns, conn.delay_ns + consumer.decl.period_ns)
+            producer = self.nodes[conn.src]
+            # The oldest value a consumer may still ask for: its next instant minus the delay,
+            # measured from a stamp that may lead the producer's instant by one period (FMUs).
+            needed = conn.delay_ns + consumer.decl.period_ns + producer.stamp_offset_ns
+            signal.keep_ns = max(signal.keep_ns, needed)
             if isinstance(consumer, RemoteNode):
                 signal.to_bus = True
 
