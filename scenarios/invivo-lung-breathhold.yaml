@@ -17,9 +17,13 @@
 #   `--set tissue.target_tissue_mm=[x,y,z]`. Registration is NOT in the loop: CT, tissue and EM
 #   frames coincide at the CT volume (tissue2ct, ct2em identity).
 #
-# Work in progress (issue 5). Seeds 1-10, tracker frame: gated mean 2.57 mm (the issue asks for
-# under 2 mm), ungated 1.60 mm. Between holds the tissue slides ~4.4 mm along the shaft, which
-# releases twist in the stick-slip torsion (~0.43 rad of tip roll) that the EKF does not model.
+# Work in progress (issue 5). Seeds 1-10, tracker frame: gated mean 2.18 mm, worst 2.21 mm (the
+# issue asks for under 2 mm; 2.57 mm before the EKF's free_process_std_mm), ungated 1.60 mm.
+# Between holds the tip rides the tissue (up to 4.1 mm); without the free-motion noise the EKF
+# lagged it (0.9 mm at the hold start, covariance tight) and the first insertion of the hold
+# folded that residual into the roll (40-47 deg roll error). The stick-slip twist is ~0 at every
+# hold boundary (the insertion has released it); what remains is the twist left after each
+# reorientation (~7 deg) released by the next insertion, which the EKF's deadband does not model.
 name: invivo-lung-breathhold
 description: In vivo breathing lung, breath-hold gating, tissue coupling, 5DOF EKF + piece-wise SMC
 duration: 200 s
@@ -78,6 +82,10 @@ services:
       right_deg: 17.2
       initial_hysteresis: right_edge
       roll_offset_deg: 57.29577951308232
+      # between steer windows the tip rides the breathing tissue, which the EKF's process model
+      # does not describe: per-step noise of the size of that motion (rms 0.07 mm, peak 0.43 mm
+      # per 25 ms at the tip), so the estimate follows the tracker and starts each hold on it
+      free_process_std_mm: 0.1
   controller:
     class: components.controllers:PiecewiseSlidingModeController
     period: 25 ms
@@ -95,6 +103,7 @@ connections:
   - lung.phase -> gate.lung_phase
   - setpoint.insertion_mm -> gate.insertion_mm
   - gate.steer_enable -> controller.enable
+  - gate.steer_enable -> ekf.steer_enable
   - gate.steer_enable -> setpoint.enable: {delay: 1 ms}
   # tissue coupling
   - lung.volume_ml -> tissue.volume_ml

@@ -146,6 +146,10 @@ class TipEKF(Component):
         Commanded cumulative insertion (setpoint generator), mm.
     base_roll_rad : Scalar (roll_rad,)
         Commanded cumulative base roll (setpoint generator), rad.
+    steer_enable : Scalar (enable,)
+        Optional (1 when unconnected): below 0.5 the needle is not steered and moves with what
+        the process model does not describe (breathing tissue between breath holds,
+        ``BreathHoldGate.steer_enable``); the prediction then uses the ``free_*`` noise.
 
     Outputs
     -------
@@ -176,6 +180,9 @@ class TipEKF(Component):
         Process noise per step and component, mm and deg (defaults 0.001, 0.001: appendix B).
     hysteresis_process_std_deg : float
         Process noise of the hysteresis state per step, deg (default 0.5).
+    free_process_std_mm, free_process_std_deg, free_hysteresis_process_std_deg : float
+        Process noise per step while ``steer_enable < 0.5``, mm and deg (defaults 0: the same
+        as while steering; each term is the larger of the two).
     measurement_std_mm, measurement_std_deg : float
         Measurement noise per component, mm and deg (defaults 0.1, 0.2: appendix B).
     use_reported_rms : bool
@@ -195,6 +202,7 @@ class TipEKF(Component):
         PortSpec("status", STATUS_FIELDS, "TrackerStatus", (0.0, 1.0, 6.0), "tracker status"),
         PortSpec("insertion_mm", SCALAR, "Scalar", None, "commanded insertion, mm"),
         PortSpec("base_roll_rad", ("roll_rad",), "Scalar", None, "commanded base roll, rad"),
+        PortSpec("steer_enable", ("enable",), "Scalar", (1.0,), "below 0.5: free motion (gating)"),
     )
     OUTPUTS = (
         PortSpec(
@@ -221,6 +229,30 @@ class TipEKF(Component):
             "float",
             "deg",
             "process noise of the hysteresis state per step",
+            minimum=0.0,
+        ),
+        ParamSpec(
+            "free_process_std_mm",
+            0.0,
+            "float",
+            "mm",
+            "process noise per step while steer_enable < 0.5 (0: as steering)",
+            minimum=0.0,
+        ),
+        ParamSpec(
+            "free_process_std_deg",
+            0.0,
+            "float",
+            "deg",
+            "rotation process noise per step while steer_enable < 0.5 (0: as steering)",
+            minimum=0.0,
+        ),
+        ParamSpec(
+            "free_hysteresis_process_std_deg",
+            0.0,
+            "float",
+            "deg",
+            "hysteresis process noise per step while steer_enable < 0.5 (0: as steering)",
             minimum=0.0,
         ),
         ParamSpec("measurement_std_mm", 0.1, "float", "mm", "position noise", minimum=0.0),
@@ -260,6 +292,16 @@ class TipEKF(Component):
             + [math.radians(p["process_std_deg"]) ** 2] * 3
             + [math.radians(p["hysteresis_process_std_deg"]) ** 2]
         )
+        # Outside the steer windows (gating): the tip moves with the tissue, which the process
+        # model does not describe; each diagonal term is the larger of the two.
+        self.q_free = np.maximum(
+            self.q_process,
+            np.diag(
+                [p["free_process_std_mm"] ** 2] * 3
+                + [math.radians(p["free_process_std_deg"]) ** 2] * 3
+                + [math.radians(p["free_hysteresis_process_std_deg"]) ** 2]
+            ),
+        )
         self._reset()
 
     def _reset(self) -> None:
@@ -283,10 +325,14 @@ class TipEKF(Component):
         insertion = float(np.asarray(inputs["insertion_mm"]).reshape(-1)[0])
         base_roll = float(np.asarray(inputs["base_roll_rad"]).reshape(-1)[0])
         status = np.asarray(inputs["status"], dtype=float)
+        enable = inputs.get("steer_enable")
+        free = enable is not None and float(np.asarray(enable).reshape(-1)[0]) < 0.5
         if self.last_insertion_mm is None:
             self.last_insertion_mm, self.last_base_roll_rad = insertion, base_roll
         if self.initialized:
-            self.predict(insertion - self.last_insertion_mm, base_roll - self.last_base_roll_rad)
+            self.predict(
+                insertion - self.last_insertion_mm, base_roll - self.last_base_roll_rad, free
+            )
         self.last_insertion_mm, self.last_base_roll_rad = insertion, base_roll
         if status[1] != 0.0:
             if status[2] < SENSOR_DOF[self.sensor]:
@@ -363,10 +409,13 @@ class TipEKF(Component):
         f[6, 6] = slope
         return np.concatenate([x_next[0:3], q_next, [r_new]]), f
 
-    def predict(self, insertion_increment_mm: float, base_increment_rad: float) -> None:
-        """Propagate mean and covariance over one period by the commanded increments."""
+    def predict(
+        self, insertion_increment_mm: float, base_increment_rad: float, free: bool = False
+    ) -> None:
+        """Propagate mean and covariance over one period by the commanded increments (``free``:
+        outside a steer window, with the ``free_*`` process noise)."""
         mean, f = self.transition(self.state(), insertion_increment_mm, base_increment_rad)
-        q = self.q_process.copy()
+        q = (self.q_free if free else self.q_process).copy()
         if self.deadband.lower_rad == self.deadband.upper_rad:
             q[6, 6] = 0.0
         self.cov = f @ self.cov @ f.T + q

@@ -273,3 +273,28 @@ def test_invisible_samples_are_skipped_and_wrong_tracker_aborts():
     events = six.ctx.drain_events()
     assert events and events[0][0] == "abort"
     assert "expects a tracker of at least 6 DOF, got status.dof 5" in events[0][1]["reason"]
+
+
+def test_free_motion_noise_applies_only_while_not_steering():
+    """Outside the gate's steer windows the tissue carries the tip: the filter widens its
+    position uncertainty by free_process_std_mm; while steering it keeps the normal noise."""
+
+    def position_std_after(enable):
+        ekf = make_ekf(sensor="5dof", free_process_std_mm=0.1)
+        ekf.initialize(0)
+        inputs = {
+            "measured_tip2em": join_pose(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])),
+            "status": np.array([0.1, 1.0, 5.0]),  # visible once: the filter starts
+            "insertion_mm": np.array([0.0]),
+            "base_roll_rad": np.array([0.0]),
+            "steer_enable": np.array([enable]),
+        }
+        out = ekf.step(0, inputs)
+        inputs["status"] = np.array([0.1, 0.0, 5.0])  # then prediction only
+        for n in range(1, 21):
+            out = ekf.step(n * PERIOD_NS, inputs)
+        return out["uncertainty"][0]
+
+    assert position_std_after(0.0) > 2 * position_std_after(1.0)
+    default = make_ekf(sensor="5dof")
+    assert default.params["free_process_std_mm"] == 0.0
