@@ -11,14 +11,28 @@
 # - tissue: TissueCoupling. The needle FMU integrates in the tissue frame (= CT frame = EM frame
 #   at the CT volume, 750 mL, the hold plateau); it is driven by the insertion relative to the
 #   tissue; the tracker and the monitor read the tip in EM (tissue.tip2em), and the target is a
-#   tissue-fixed point (tissue.target2em feeds controller and monitor).
+#   tissue-fixed point (its true position tissue.target2em, following the breathing).
+# - registered: RegisteredTarget (components.registration.stage). One simulated registration at
+#   initialize (ctx.rng: 4 live chest-wall fiducials, probe cloud in the airway tree, trimmed ICP,
+#   as RegistrationStage; the CT target is a random airway leaf, placed by the true ct2em at
+#   [5, -4, 60] mm in EM) gives a fixed rigid error E = ct2em_est @ inv(ct2em_true). The
+#   controller aims at E @ tissue.target2em every step (it follows the breathing and carries the
+#   registration error); the TwoFrameTargetingMonitor scores the true tip against it (tracker
+#   frame, targeting_error_mm = targeting_error_tracker_mm) and against tissue.target2em (CT
+#   frame, targeting_error_ct_mm). No lung motion since the scan (lung_motion: false): the tissue
+#   coupling models the lung during the procedure, and ICP registering to airways moved by
+#   ProbeSetup's motion would put that motion (mean 9.7 mm at the target) into the rigid E.
 # - target: fixed in tissue at [5, -4, 60] mm (tissue frame), a trajectory of about 60 mm
 #   (inside the 40-75 mm of the seed's trials: 43, 48, 74 mm); other depths with
-#   `--set tissue.target_tissue_mm=[x,y,z]`. Registration is NOT in the loop: CT, tissue and EM
-#   frames coincide at the CT volume (tissue2ct, ct2em identity).
+#   `--set tissue.target_tissue_mm=[x,y,z]` (and registered.target_em_mm to place the registration's
+#   CT target there too). The tissue's own frames coincide at the CT volume (tissue2ct, ct2em
+#   identity); the registration error enters through the registered target only.
 #
-# Work in progress (issue 5). Seeds 1-10, tracker frame: gated mean 2.18 mm, worst 2.21 mm (the
-# issue asks for under 2 mm; 2.57 mm before the EKF's free_process_std_mm), ungated 1.60 mm.
+# Work in progress (issue 5). Seeds 1-10, registration in the loop: tracker frame gated mean
+# 2.18 mm, worst 2.22 mm (2.18 / 2.21 mm before registration; the issue asks for under 2 mm;
+# 2.57 mm before the EKF's free_process_std_mm); CT frame mean 2.23 mm, worst 2.45 mm; FRE mean
+# 3.84 mm (2.13-5.21), TRE at the target after ICP mean 0.39 mm, worst 1.08 mm. Ungated (before
+# registration, tracker frame) 1.60 mm.
 # Between holds the tip rides the tissue (up to 4.1 mm); without the free-motion noise the EKF
 # lagged it (0.9 mm at the hold start, covariance tight) and the first insertion of the hold
 # folded that residual into the roll (40-47 deg roll error). The stick-slip twist is ~0 at every
@@ -62,8 +76,12 @@ components:
     class: components.tracking:AuroraTracker
     period: 25 ms
     parameters: {sensor: 5dof, noise_std_mm: 0.1, noise_std_deg: 0.2}
+  registered:
+    class: components.registration.stage:RegisteredTarget
+    period: 4 ms
+    parameters: {target_mode: leaf, target_em_mm: [5.0, -4.0, 60.0], noise: live}
   monitor:
-    class: components.needle.monitor:SteerMonitor
+    class: components.registration.targeting:TwoFrameTargetingMonitor
     period: 4 ms
   ekf_error:
     class: components.estimators:AngularErrorMonitor
@@ -111,8 +129,11 @@ connections:
   - needle.tip2em -> tissue.needle_tip2tissue: {delay: 1 ms}
   - tissue.effective_insertion_mm -> needle.insertion_mm
   - tissue.effective_insertion_mm -> torsion.insertion_mm
-  - tissue.target2em -> controller.target
-  - tissue.target2em -> monitor.target
+  # registration: the controller aims at the registered target (E @ tissue.target2em)
+  - tissue.target2em -> registered.target_true
+  - registered.target_registered -> controller.target
+  - registered.target_registered -> monitor.target_registered
+  - registered.target_true -> monitor.target_true
   # estimation and control (as gelatin-5dof-ekf-piecewise)
   - tracker.measured_tip2em -> ekf.measured_tip2em
   - tracker.status -> ekf.status

@@ -44,7 +44,7 @@ from components.registration.point import (
     principal_axes,
     register_points,
 )
-from components.registration.stage import RegistrationStage
+from components.registration.stage import RegisteredTarget, RegistrationStage
 from components.registration.transforms import (
     RegistrationError,
     as_transform,
@@ -69,6 +69,7 @@ __all__ = [
     "LungMotion",
     "PrincipalAxes",
     "ProbeSetup",
+    "RegisteredTarget",
     "RegistrationError",
     "RegistrationStage",
     "as_transform",

@@ -22,7 +22,11 @@ from components.registration.fiducials import (
     simulate_fiducial_registration,
 )
 from components.registration.icp import icp
-from components.registration.transforms import make_transform, transform_points
+from components.registration.transforms import (
+    invert_transform,
+    make_transform,
+    transform_points,
+)
 from components.rotations import POINT_FIELDS, quat_from_rotvec, quat_to_matrix
 from twin.component import Component, ComponentContext, ParamSpec, PortSpec
 
@@ -192,4 +196,170 @@ class RegistrationStage(Component):
         ):
             for axis, value in zip("xyz", point.tolist(), strict=True):
                 out[f"{prefix}_{axis}_mm"] = value
+        return out
+
+
+class RegisteredTarget(Component):
+    """A moving target as the system believes it: the true one seen through a registration error.
+
+    For a target that moves during the procedure (a tissue-fixed target in a breathing lung,
+    :class:`~components.lung.tissue.TissueCoupling`'s ``target2em``), the registration's error
+    is a fixed rigid transform of the EM frame, ``E = ct2em_est @ inv(ct2em_true)``: whatever
+    the system maps from CT lands at ``E`` applied to its true EM position. Each step the
+    registered target is ``E @ target_true``: it follows the breathing and carries the
+    registration error; ``target_true`` is passed through.
+
+    ``E`` comes from one simulated registration at :meth:`initialize`, with ``ctx.rng`` only, as
+    :class:`RegistrationStage` does it: a live-fiducial registration (4 chest-wall fiducials of
+    :class:`~components.registration.fiducials.ChestModel`, ``noise`` preset), a probe cloud in
+    the porcine airway tree and trimmed ICP from the fiducial registration. The registration's
+    anatomy (chest, airways) has its own CT coordinates; the CT target is the end of a random
+    airway leaf (``target_mode: leaf``, default) or ``target_ct_mm`` (``point``). The true
+    ``ct2em`` has rotation ``ct2em_rotvec_deg`` and the translation that puts the CT target at
+    ``target_em_mm``, the target's EM position at the registration (for the in vivo scenario,
+    ``tissue.target_tissue_mm`` at the CT volume, where tissue, CT and EM frames coincide): the
+    patient is placed so that the target lies in front of the needle. The registration error at
+    the target, ``|E p - p|``, is then the TRE of the anatomy's target.
+
+    ``lung_motion`` (default false) adds :class:`~components.registration.airway.ProbeSetup`'s
+    lung motion since the scan to the probe cloud (ICP registers to the moved airways, the
+    chest-wall fiducials do not see it). The true target stays ``target_true`` (the tissue
+    component's model of the lung during the procedure), so with it ``E`` also carries the
+    part of that motion that ICP follows; off, the error is the registration's alone.
+
+    Inputs
+    ------
+    target_true : Point (x_mm, y_mm, z_mm)
+        The target's true position in EM (``tissue.target2em``), mm.
+
+    Outputs
+    -------
+    target_registered : Point (x_mm, y_mm, z_mm)
+        ``E @ target_true``: the target the controller aims at, EM, mm.
+    target_true : Point (x_mm, y_mm, z_mm)
+        The input, passed through (for the monitor), EM, mm.
+
+    Rate
+    ----
+    That of its input (the scenario sets 4 ms, as the tissue coupling).
+
+    Parameters
+    ----------
+    target_mode : str
+        ``leaf`` (a random airway leaf end) or ``point`` (``target_ct_mm``).
+    target_ct_mm : list of 3 floats
+        CT target in point mode, registration anatomy's CT frame, mm.
+    target_em_mm : list of 3 floats
+        Where the true registration places the CT target in EM, mm (default [5, -4, 60], the
+        in vivo scenario's tissue target).
+    ct2em_rotvec_deg : list of 3 floats
+        Rotation of the true ``ct2em`` as a rotation vector, deg (default 0).
+    noise : str
+        Fiducial error preset: ``live`` (default, FRE about 3.4 mm) or ``independent``.
+    use_icp : bool
+        Refine the fiducial registration by ICP (default true).
+    lung_motion : bool
+        Lung motion since the scan in the probe cloud (default false, see above).
+    """
+
+    INPUTS = (PortSpec("target_true", POINT_FIELDS, "Point", None, "true target, EM, mm"),)
+    OUTPUTS = (
+        PortSpec("target_registered", POINT_FIELDS, "Point", None, "target in EM, estimated reg."),
+        PortSpec("target_true", POINT_FIELDS, "Point", None, "true target in EM (passthrough)"),
+    )
+    PARAMETERS = (
+        ParamSpec("target_mode", "leaf", "str", "", "CT target choice", choices=("leaf", "point")),
+        ParamSpec("target_ct_mm", [-40.0, 10.0, -60.0], "list", "mm", "CT target", size=3),
+        ParamSpec("target_em_mm", [5.0, -4.0, 60.0], "list", "mm", "target in EM at reg.", size=3),
+        ParamSpec(
+            "ct2em_rotvec_deg", [0.0, 0.0, 0.0], "list", "deg", "true ct2em rotation", size=3
+        ),
+        ParamSpec(
+            "noise", "live", "str", "", "fiducial error preset", choices=tuple(NOISE_PRESETS)
+        ),
+        ParamSpec("use_icp", True, "bool", "", "refine by ICP"),
+        ParamSpec("lung_motion", False, "bool", "", "lung moved since the scan"),
+    )
+
+    def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
+        super().__init__(name, period_ns, params, ctx)
+        self.ct2em_true = np.eye(4)
+        self.ct2em_estimated = np.eye(4)
+        self.error_em = np.eye(4)
+        self.target_true_mm = np.zeros(3)
+        self.target_registered_mm = np.zeros(3)
+        self._metrics: dict[str, float] = {}
+        self._offset_sum_mm = 0.0
+        self._offset_max_mm = 0.0
+        self._n_steps = 0
+
+    def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
+        rng = self.ctx.rng
+        p = self.params
+        setup = (
+            ProbeSetup()
+            if p["lung_motion"]
+            else ProbeSetup(lung_shift_mm=0.0, lung_rotation_deg=0.0, deformation_mm=0.0)
+        )
+        tree = porcine_airway_tree()
+        skeleton, _ = tree.skeleton_points(1.0)
+        rotation = quat_to_matrix(quat_from_rotvec(np.deg2rad(p["ct2em_rotvec_deg"])))
+        motion = sample_lung_motion(rng, setup, tree.segments[0].end_mm)
+        if p["target_mode"] == "leaf":
+            leaves = tree.leaves()
+            target_ct = np.asarray(tree.segments[leaves[int(rng.integers(len(leaves)))]].end_mm)
+        else:
+            target_ct = np.asarray(p["target_ct_mm"], dtype=float)
+        target_em = np.asarray(p["target_em_mm"], dtype=float)
+        ct2em_true = make_transform(rotation, target_em - rotation @ target_ct)
+        fiducial = simulate_fiducial_registration(
+            rng, ct2em_true, place_fiducials(ChestModel()), target_ct, NOISE_PRESETS[p["noise"]]
+        )
+        cloud, _ = probe_point_cloud(rng, tree, ct2em_true, motion, setup)
+        result = icp(cloud, skeleton, fiducial.ct2em)
+        estimated = result.model2scene if p["use_icp"] else fiducial.ct2em
+        self.ct2em_true = ct2em_true
+        self.ct2em_estimated = estimated
+        self.error_em = estimated @ invert_transform(ct2em_true)
+        fiducial_error = fiducial.ct2em @ invert_transform(ct2em_true)
+        self.target_true_mm = target_em.copy()
+        self.target_registered_mm = transform_points(self.error_em, target_em)
+        self._metrics = {
+            "fre_mm": float(fiducial.fre_mm),
+            "icp_rms_before_mm": result.rms_before_mm,
+            "icp_rms_after_mm": result.rms_after_mm,
+            "icp_iterations": float(result.n_iterations),
+            "tre_fiducial_mm": float(
+                np.linalg.norm(transform_points(fiducial_error, target_em) - target_em)
+            ),
+            "tre_true_mm": float(np.linalg.norm(self.target_registered_mm - target_em)),
+            "error_rotation_deg": float(
+                np.rad2deg(
+                    np.arccos(np.clip((np.trace(self.error_em[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))
+                )
+            ),
+        }
+        return self._outputs()
+
+    def _outputs(self) -> dict[str, np.ndarray]:
+        return {
+            "target_registered": self.target_registered_mm.copy(),
+            "target_true": self.target_true_mm.copy(),
+        }
+
+    def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
+        self.target_true_mm = np.asarray(inputs["target_true"], dtype=float).copy()
+        self.target_registered_mm = transform_points(self.error_em, self.target_true_mm)
+        offset = float(np.linalg.norm(self.target_registered_mm - self.target_true_mm))
+        self._offset_sum_mm += offset
+        self._offset_max_mm = max(self._offset_max_mm, offset)
+        self._n_steps += 1
+        return self._outputs()
+
+    def metrics(self) -> dict[str, float]:
+        """FRE, ICP RMS, TRE at the placed target, and the registered-true offset over the run."""
+        out = dict(self._metrics)
+        if self._n_steps:
+            out["offset_mean_mm"] = self._offset_sum_mm / self._n_steps
+            out["offset_max_mm"] = self._offset_max_mm
         return out

@@ -1,4 +1,4 @@
-"""End to end: the in vivo breath-hold scenario (lung FMU, gate, tissue coupling, EKF + SMC)."""
+"""End to end: the in vivo breath-hold scenario (lung, gate, tissue, registration, EKF + SMC)."""
 
 from __future__ import annotations
 
@@ -38,6 +38,11 @@ def test_breath_hold_steer_inserts_only_during_holds(tmp_path):
     assert result.to_json()["breath_holds"] >= 1
     assert result.metrics["gate.breath_holds"] >= 1
     assert result.targeting_error_mm < 4.0
+    # registration in the loop: the CT-frame error and the FRE are headline metrics
+    summary = result.to_json()
+    assert 0.0 < summary["fre_mm"] < 6.0
+    assert 0.0 < summary["targeting_error_ct_mm"] < 5.0
+    assert summary["targeting_error_tracker_mm"] == result.targeting_error_mm
 
     recording = open_recording(result.mcap)
     t_phase, phase = _series(recording, "lung/phase", "value")

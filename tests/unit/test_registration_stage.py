@@ -106,3 +106,44 @@ def test_monitor_stops_at_max_insertion():
     monitor_step(mon, 30.0, [0.0, 0.0, 50.0], [0.0, 0.0, 50.0], 30.0)
     assert mon.finished and mon.reason == "maximum insertion"
     assert mon.metrics()["targeting_error_ct_mm"] == pytest.approx(20.0)
+
+
+def registered_target(seed=1, **params):
+    from components.registration import RegisteredTarget
+
+    rt = RegisteredTarget("registered", 4_000_000, params, ComponentContext("registered", seed))
+    return rt, rt.initialize(0)
+
+
+def test_registered_target_carries_a_fixed_rigid_error_along_the_moving_target():
+    from components.registration.transforms import invert_transform, transform_points
+
+    rt, out = registered_target(seed=3)
+    m = rt.metrics()
+    assert 1.5 < m["fre_mm"] < 6.0
+    assert m["icp_rms_after_mm"] < m["icp_rms_before_mm"]
+    # at initialize the target is where the true registration placed it
+    np.testing.assert_allclose(out["target_true"], [5.0, -4.0, 60.0])
+    assert m["tre_true_mm"] == pytest.approx(
+        np.linalg.norm(out["target_registered"] - out["target_true"])
+    )
+    assert 0.0 < m["tre_true_mm"] < 3.0
+    error = rt.ct2em_estimated @ invert_transform(rt.ct2em_true)
+    np.testing.assert_allclose(rt.error_em, error)
+    # the target moves (breathing): the registered one follows, through the same E
+    for moved in ([5.0, -4.0, 62.0], [6.5, -3.0, 58.0]):
+        step = rt.step(4_000_000, {"target_true": np.array(moved)})
+        np.testing.assert_allclose(step["target_true"], moved)
+        np.testing.assert_allclose(step["target_registered"], transform_points(error, moved))
+        assert np.linalg.norm(step["target_registered"] - moved) < 5.0
+    assert rt.metrics()["offset_max_mm"] > 0.0
+
+
+def test_registered_target_repeats_with_the_seed_and_without_icp_is_the_fiducial_one():
+    a, _ = registered_target(seed=4)
+    b, _ = registered_target(seed=4)
+    c, _ = registered_target(seed=5)
+    np.testing.assert_array_equal(a.error_em, b.error_em)
+    assert not np.allclose(a.error_em, c.error_em)
+    f, _ = registered_target(seed=2, use_icp=False, target_mode="point")
+    assert f.metrics()["tre_true_mm"] == pytest.approx(f.metrics()["tre_fiducial_mm"])
