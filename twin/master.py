@@ -176,6 +176,7 @@ class Master:
         self.deadline_s = deadline_s if deadline_s is not None else scenario.deadline_ns / 1e9
         self.events: list[Event] = []
         self.phase_index = 0
+        self.now_ns = 0  # the instant being stepped (where an interrupt stopped the run)
         self.nodes: dict[str, Node] = {}
         order = {name: i for i, name in enumerate(scenario.order)}
         for decl in scenario.components:
@@ -345,7 +346,7 @@ class Master:
         t_ns = start_ns
         try:
             while heap and heap[0][0] < end_ns:
-                t_ns = heap[0][0]
+                t_ns = self.now_ns = heap[0][0]
                 stop: str | None = None
                 while heap and heap[0][0] == t_ns:
                     _, _, name = heapq.heappop(heap)
@@ -376,6 +377,11 @@ class Master:
 
     def _outcome(self, status: str, reason: str, end_ns: int, steps: int) -> Outcome:
         return Outcome(status, reason, end_ns, tuple(self.events), steps, time.perf_counter())
+
+    def interrupted(self, reason: str) -> Outcome:
+        """Record an abort at the current instant (Ctrl-C) and return its outcome."""
+        self._record_abort(self.now_ns, reason)
+        return Outcome("aborted", reason, self.now_ns, tuple(self.events), 0, time.perf_counter())
 
     def _record_abort(self, t_ns: int, reason: str) -> None:
         event = Event(t_ns, "master", ABORT_EVENT, {"reason": reason})

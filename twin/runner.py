@@ -209,8 +209,7 @@ class Runner:
             try:
                 outcome = self.master.run(0, progress=progress)
             except KeyboardInterrupt:
-                outcome = Outcome("aborted", "interrupted (Ctrl-C)", 0, (), 0)
-                self.master._record_abort(0, outcome.reason)
+                outcome = self.master.interrupted("interrupted (Ctrl-C)")
             if bus is not None:
                 for decl in services:
                     metrics.update(self._stop_service(bus, decl.name, outcome))

@@ -219,3 +219,26 @@ def test_components_are_told_what_their_producers_start_at(tmp_path):
     # stepped at initialization, so 'never' is told inc.y's port initial (0)
     assert [m["value"] for _, m in sink.on("late/start")] == [41.0]
     assert [m["value"] for _, m in sink.on("never/start")] == [0.0]
+
+
+def test_an_interrupt_is_recorded_at_the_instant_it_stopped(tmp_path):
+    master, sink = build(tmp_path, TWO_RATES)
+    master.initialize(0)
+
+    def stop_at_40ms(t_ns):
+        if t_ns >= 40_000_000:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        master.run(0, progress=stop_at_40ms, progress_every_ns=1)
+    outcome = master.interrupted("interrupted (Ctrl-C)")
+    assert outcome.status == "aborted" and outcome.end_ns == 40_000_000
+    assert sink.on("events")[-1] == (
+        40_000_000,
+        {
+            "stamp_ns": 40_000_000,
+            "source": "master",
+            "name": "abort",
+            "data": {"reason": "interrupted (Ctrl-C)"},
+        },
+    )
