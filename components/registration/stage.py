@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -31,6 +32,52 @@ from components.rotations import POINT_FIELDS, quat_from_rotvec, quat_to_matrix
 from twin.component import Component, ComponentContext, ParamSpec, PortSpec
 
 NOISE_PRESETS = {"live": LIVE_FIDUCIAL_NOISE, "independent": INDEPENDENT_NOISE}
+
+
+@dataclass(frozen=True)
+class _Airways:
+    """The synthetic airway tree, its skeleton and the lung's motion since the scan."""
+
+    tree: Any
+    skeleton: np.ndarray
+    setup: ProbeSetup
+    motion: Any
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator, lung_motion: bool) -> _Airways:
+        setup = (
+            ProbeSetup()
+            if lung_motion
+            else ProbeSetup(lung_shift_mm=0.0, lung_rotation_deg=0.0, deformation_mm=0.0)
+        )
+        tree = porcine_airway_tree()
+        skeleton, _ = tree.skeleton_points(1.0)
+        return cls(tree, skeleton, setup, sample_lung_motion(rng, setup, tree.segments[0].end_mm))
+
+    def register(
+        self,
+        rng: np.random.Generator,
+        ct2em_true: np.ndarray,
+        target_ct: np.ndarray,
+        noise: str,
+        use_icp: bool,
+    ) -> tuple[Any, Any, np.ndarray]:
+        """Live-fiducial registration, then ICP from it; returns both and the ct2em used."""
+        fiducial = simulate_fiducial_registration(
+            rng, ct2em_true, place_fiducials(ChestModel()), target_ct, NOISE_PRESETS[noise]
+        )
+        cloud, _ = probe_point_cloud(rng, self.tree, ct2em_true, self.motion, self.setup)
+        result = icp(cloud, self.skeleton, fiducial.ct2em)
+        return fiducial, result, result.model2scene if use_icp else fiducial.ct2em
+
+
+def _registration_metrics(fre_mm: float, result: Any) -> dict[str, float]:
+    return {
+        "fre_mm": float(fre_mm),
+        "icp_rms_before_mm": result.rms_before_mm,
+        "icp_rms_after_mm": result.rms_after_mm,
+        "icp_iterations": float(result.n_iterations),
+    }
 
 
 class RegistrationStage(Component):
@@ -135,15 +182,9 @@ class RegistrationStage(Component):
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
         rng = self.ctx.rng
         p = self.params
-        setup = (
-            ProbeSetup()
-            if p["lung_motion"]
-            else ProbeSetup(lung_shift_mm=0.0, lung_rotation_deg=0.0, deformation_mm=0.0)
-        )
-        tree = porcine_airway_tree()
-        skeleton, _ = tree.skeleton_points(1.0)
+        airways = _Airways.sample(rng, p["lung_motion"])
+        tree, motion = airways.tree, airways.motion
         rotation = quat_to_matrix(quat_from_rotvec(np.deg2rad(p["ct2em_rotvec_deg"])))
-        motion = sample_lung_motion(rng, setup, tree.segments[0].end_mm)
         if p["target_mode"] == "reachable":
             leaves = tree.leaves()
             target_ct = np.asarray(tree.segments[leaves[int(rng.integers(len(leaves)))]].end_mm)
@@ -153,12 +194,9 @@ class RegistrationStage(Component):
         else:
             target_ct = np.asarray(p["target_ct_mm"], dtype=float)
             ct2em_true = make_transform(rotation, p["ct2em_translation_mm"])
-        fiducial = simulate_fiducial_registration(
-            rng, ct2em_true, place_fiducials(ChestModel()), target_ct, NOISE_PRESETS[p["noise"]]
+        fiducial, result, estimated = airways.register(
+            rng, ct2em_true, target_ct, p["noise"], p["use_icp"]
         )
-        cloud, _ = probe_point_cloud(rng, tree, ct2em_true, motion, setup)
-        result = icp(cloud, skeleton, fiducial.ct2em)
-        estimated = result.model2scene if p["use_icp"] else fiducial.ct2em
         self.ct2em_true = ct2em_true
         self.ct2em_fiducial = fiducial.ct2em
         self.ct2em_estimated = estimated
@@ -169,10 +207,7 @@ class RegistrationStage(Component):
             transform_points(fiducial.ct2em, target_ct) - self.target_true_mm
         )
         self._metrics = {
-            "fre_mm": float(fiducial.fre_mm),
-            "icp_rms_before_mm": result.rms_before_mm,
-            "icp_rms_after_mm": result.rms_after_mm,
-            "icp_iterations": float(result.n_iterations),
+            **_registration_metrics(fiducial.fre_mm, result),
             "tre_fiducial_mm": float(tre_fiducial),
             "tre_true_mm": float(np.linalg.norm(self.target_registered_mm - self.target_true_mm)),
         }
@@ -296,15 +331,9 @@ class RegisteredTarget(Component):
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
         rng = self.ctx.rng
         p = self.params
-        setup = (
-            ProbeSetup()
-            if p["lung_motion"]
-            else ProbeSetup(lung_shift_mm=0.0, lung_rotation_deg=0.0, deformation_mm=0.0)
-        )
-        tree = porcine_airway_tree()
-        skeleton, _ = tree.skeleton_points(1.0)
+        airways = _Airways.sample(rng, p["lung_motion"])
+        tree = airways.tree
         rotation = quat_to_matrix(quat_from_rotvec(np.deg2rad(p["ct2em_rotvec_deg"])))
-        motion = sample_lung_motion(rng, setup, tree.segments[0].end_mm)
         if p["target_mode"] == "leaf":
             leaves = tree.leaves()
             target_ct = np.asarray(tree.segments[leaves[int(rng.integers(len(leaves)))]].end_mm)
@@ -312,12 +341,9 @@ class RegisteredTarget(Component):
             target_ct = np.asarray(p["target_ct_mm"], dtype=float)
         target_em = np.asarray(p["target_em_mm"], dtype=float)
         ct2em_true = make_transform(rotation, target_em - rotation @ target_ct)
-        fiducial = simulate_fiducial_registration(
-            rng, ct2em_true, place_fiducials(ChestModel()), target_ct, NOISE_PRESETS[p["noise"]]
+        fiducial, result, estimated = airways.register(
+            rng, ct2em_true, target_ct, p["noise"], p["use_icp"]
         )
-        cloud, _ = probe_point_cloud(rng, tree, ct2em_true, motion, setup)
-        result = icp(cloud, skeleton, fiducial.ct2em)
-        estimated = result.model2scene if p["use_icp"] else fiducial.ct2em
         self.ct2em_true = ct2em_true
         self.ct2em_estimated = estimated
         self.error_em = estimated @ invert_transform(ct2em_true)
@@ -325,10 +351,7 @@ class RegisteredTarget(Component):
         self.target_true_mm = target_em.copy()
         self.target_registered_mm = transform_points(self.error_em, target_em)
         self._metrics = {
-            "fre_mm": float(fiducial.fre_mm),
-            "icp_rms_before_mm": result.rms_before_mm,
-            "icp_rms_after_mm": result.rms_after_mm,
-            "icp_iterations": float(result.n_iterations),
+            **_registration_metrics(fiducial.fre_mm, result),
             "tre_fiducial_mm": float(
                 np.linalg.norm(transform_points(fiducial_error, target_em) - target_em)
             ),
