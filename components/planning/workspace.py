@@ -79,6 +79,15 @@ def sample_reachable_target(
             return point
 
 
+def workspace_parameter_problems(params: Mapping[str, Any]) -> list[str]:
+    """Problems of a component's ``insertion_mm`` and ``bounding_radius_mm`` parameters."""
+    try:
+        _checked_range(params["insertion_mm"], params["bounding_radius_mm"])
+    except (TypeError, ValueError) as exc:
+        return [f"insertion_mm: {exc}"]
+    return []
+
+
 def _checked_range(
     insertion_range_mm: Sequence[float], bounding_radius_mm: float
 ) -> tuple[float, float]:
@@ -148,11 +157,7 @@ class TargetSource(Component):
 
     @classmethod
     def check_parameters(cls, params: Mapping[str, Any]) -> list[str]:
-        try:
-            _checked_range(params["insertion_mm"], params["bounding_radius_mm"])
-        except (TypeError, ValueError) as exc:
-            return [f"insertion_mm: {exc}"]
-        return []
+        return workspace_parameter_problems(params)
 
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
         if self.params["mode"] == "reachable_cone":

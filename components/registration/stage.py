@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from components.planning.workspace import _checked_range, sample_reachable_target
+from components.planning.workspace import sample_reachable_target, workspace_parameter_problems
 from components.registration.airway import (
     ProbeSetup,
     porcine_airway_tree,
@@ -173,11 +173,7 @@ class RegistrationStage(Component):
 
     @classmethod
     def check_parameters(cls, params: Mapping[str, Any]) -> list[str]:
-        try:
-            _checked_range(params["insertion_mm"], params["bounding_radius_mm"])
-        except (TypeError, ValueError) as exc:
-            return [f"insertion_mm: {exc}"]
-        return []
+        return workspace_parameter_problems(params)
 
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
         rng = self.ctx.rng
