@@ -42,7 +42,8 @@ import zenoh
 
 from twin.component import Interface, PortSpec
 from twin.errors import BusError
-from twin.messages import decode_json, decode_value, encode_json, encode_value, encoding_tag
+from twin.messages import encode_json, encode_value, encoding_tag
+from twin.safety import MessageGuard
 
 MASTER = "master"
 """Name of the master's liveliness token (``twin/<run>/@alive/master``)."""
@@ -228,6 +229,7 @@ class BusMaster:
         self._alive: set[str] = set()
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._closed = False
+        self.guard = MessageGuard()  # service outputs and acks that do not fit: dropped, counted
         self._declared: list[Any] = [
             self.session.liveliness().declare_token(alive_key(run_id, MASTER)),
             self.session.liveliness().declare_subscriber(
@@ -409,12 +411,29 @@ class BusMaster:
             return
         service = self._services[tag]
         if key.endswith("/@ack"):
-            ack = decode_json(payload)
-            if ack.get("stopped"):
+            ack = self.guard.decode(key, payload)
+            if ack is None:
+                return
+            t_ns = ack.get("t_ns")
+            if ack.get("stopped") is True:
                 service.final = ack
-            elif ack.get("t_ns") is not None:
-                service.acks[int(ack["t_ns"])] = ack
+            elif isinstance(t_ns, int) and not isinstance(t_ns, bool) and _valid_ack(ack):
+                service.acks[t_ns] = ack
+            else:
+                self.guard.reject(key, "out of schema")
             return
         port = service.output_keys[key]
-        stamp, value = decode_value(port, payload)
-        service.outputs[port.name][stamp] = value
+        checked = self.guard.value(key, port.fields, payload)
+        if checked is not None:
+            service.outputs[port.name][checked[0]] = checked[1]
+
+
+def _valid_ack(ack: Mapping[str, Any]) -> bool:
+    """``{"t_ns", "events": [[name, {data}], ...], "error": str or null}``."""
+    events, error = ack.get("events"), ack.get("error")
+    if set(ack) != {"t_ns", "events", "error"} or not (error is None or isinstance(error, str)):
+        return False
+    return isinstance(events, list) and all(
+        isinstance(e, list) and len(e) == 2 and isinstance(e[0], str) and isinstance(e[1], dict)
+        for e in events
+    )

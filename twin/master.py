@@ -160,6 +160,8 @@ class Master:
         Receives every published value, event and phase change.
     deadline_s : float
         How long to wait for a service's reply at one instant (sim mode: a miss aborts).
+    pacer : twin.realtime.Pacer or None
+        Real-time mode: paces each instant to the wall clock and accounts each step's deadline.
     """
 
     def __init__(
@@ -169,8 +171,10 @@ class Master:
         bus: Bus | None = None,
         sink: Sink | None = None,
         deadline_s: float | None = None,
+        pacer: Any = None,
     ):
         self.scenario = scenario
+        self.pacer = pacer  # twin.realtime.Pacer in real-time mode, else None
         self.bus = bus
         self.sink = sink
         self.deadline_s = deadline_s if deadline_s is not None else scenario.deadline_ns / 1e9
@@ -344,10 +348,13 @@ class Master:
         steps = 0
         next_progress = start_ns
         t_ns = start_ns
+        pacer = self.pacer
         try:
             while heap and heap[0][0] < end_ns:
                 t_ns = self.now_ns = heap[0][0]
                 stop: str | None = None
+                if pacer is not None:  # real-time mode (twin.realtime)
+                    pacer.wait_until(t_ns)
                 while heap and heap[0][0] == t_ns:
                     _, _, name = heapq.heappop(heap)
                     node = self.nodes[name]
@@ -355,6 +362,8 @@ class Master:
                         raised = self._step_local(node, t_ns)
                     else:
                         raised = self._step_remote(node, t_ns)
+                    if pacer is not None:
+                        pacer.stepped(name, t_ns)
                     steps += 1
                     if raised:
                         stop = self._handle_events(node, t_ns, raised) or stop

@@ -17,6 +17,7 @@ from typing import Any
 
 from twin.component import ComponentContext
 from twin.errors import TwinError
+from twin.hil import HilSession
 from twin.master import Master, Outcome
 from twin.recorder import result_metadata
 from twin.scenario import ComponentDecl, Scenario, load_class, load_scenario
@@ -156,6 +157,7 @@ class Runner:
         self.service_pids: dict[str, int] = {}
         self.master: Master | None = None
         self.outcome: Outcome | None = None
+        self.hil = HilSession(scenario, self.run_id)  # hardware, emulators, replays, real time
 
     def run(self) -> RunResult:
         from twin.fmubuild import ensure_built, fmu_sha256
@@ -172,6 +174,7 @@ class Runner:
         outcome: Outcome | None = None
         metrics: dict[str, float] = {}
         wall_start = time.perf_counter()
+        self.hil.prepare()
         try:
             if self.mcap_path is not None:
                 from twin.recorder import Recorder, run_metadata
@@ -192,12 +195,20 @@ class Runner:
                     ),
                 )
             for decl in scenario.components:
-                if decl.host == "master":
+                if decl.host == "master" and HilSession.hosts(decl):
+                    components[decl.name] = self.hil.instantiate(decl, scenario.seed)
+                elif decl.host == "master":
                     components[decl.name] = _instantiate(decl, scenario.seed)
             services = [d for d in scenario.components if d.host == "service"]
-            if services:
+            if services or self.hil.needs_bus:
                 bus, hosts = self._start_services(services)
-            self.master = Master(scenario, components, bus=bus, sink=recorder)
+            self.hil.start(bus, components)
+            if recorder is not None:
+                from twin.sources import SOURCES_METADATA
+
+                recorder.add_metadata(SOURCES_METADATA, self.hil.sources())
+            pacer = self.hil.make_pacer(recorder)
+            self.master = Master(scenario, components, bus=bus, sink=recorder, pacer=pacer)
             self.master.initialize(0)
             progress = None
             if self.on_progress is not None:
@@ -210,10 +221,15 @@ class Runner:
                 outcome = self.master.run(0, progress=progress)
             except KeyboardInterrupt:
                 outcome = self.master.interrupted("interrupted (Ctrl-C)")
+            if outcome.status == "aborted":
+                self.hil.hold(outcome.reason)
+            metrics.update(self.hil.metrics())
             if bus is not None:
                 for decl in services:
                     metrics.update(self._stop_service(bus, decl.name, outcome))
+                metrics.update(bus.guard.metrics("bus."))
         finally:
+            self.hil.hold(outcome.reason if outcome else "error")
             for name, (component, _) in components.items():
                 try:
                     metrics.update({f"{name}.{k}": v for k, v in component.metrics().items()})
@@ -223,6 +239,7 @@ class Runner:
                 bus.close()
             for host in hosts:
                 _reap(host)
+            self.hil.close()
             wall = time.perf_counter() - wall_start
             if recorder is not None:
                 recorder.add_metadata(
@@ -277,7 +294,7 @@ class Runner:
                     seed=self.scenario.seed,
                     inputs=inputs,
                 )
-                if self.options.services == "process":
+                if self.options.services == "process" or decl.origin.origin == "remote":
                     proc = spawn_service_process(spec)
                     self.service_pids[decl.name] = proc.pid
                     hosts.append(proc)

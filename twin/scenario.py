@@ -16,6 +16,8 @@ import yaml
 
 from twin.component import Interface, PortSpec, load_class, resolve_parameters
 from twin.errors import Problem, ScenarioError, TwinError
+from twin.realtime import RealtimeSpec, check_realtime
+from twin.sources import SourceSpec, check_source
 from twin.timebase import parse_duration
 
 NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
@@ -33,8 +35,19 @@ TOP_LEVEL_KEYS = (
     "phases",
     "record",
     "bus",
+    "realtime",
 )
-COMPONENT_KEYS = ("class", "fmu", "period", "offset", "parameters", "description")
+COMPONENT_KEYS = (
+    "class",
+    "fmu",
+    "period",
+    "offset",
+    "parameters",
+    "description",
+    "source",
+    "hardware",
+    "replay",
+)
 DEFAULT_DEADLINE_NS = parse_duration("5 s")
 
 
@@ -50,6 +63,8 @@ class ComponentDecl:
     offset_ns: int
     params: Mapping[str, Any]
     interface: Interface
+    # Where its samples come from (twin.sources): fmu, class, remote, hardware or replay.
+    origin: SourceSpec = field(default_factory=lambda: SourceSpec("class"))
 
 
 @dataclass(frozen=True)
@@ -123,6 +138,7 @@ class Scenario:
     record_path: str
     deadline_ns: int
     order: tuple[str, ...] = field(default=())
+    realtime: RealtimeSpec | None = None
 
     def component(self, name: str) -> ComponentDecl:
         return next(c for c in self.components if c.name == name)
@@ -461,6 +477,8 @@ def _validate(
             except ValueError as exc:
                 problem(f"bus.deadline: {exc}", "bus", "deadline")
 
+    realtime = check_realtime(data.get("realtime"), decls, problem)
+
     if problems:
         raise ScenarioError(source, problems)
     order = topological_order([d.name for d in decls], connections)
@@ -477,6 +495,7 @@ def _validate(
         record_path=record_path,
         deadline_ns=deadline_ns,
         order=order,
+        realtime=realtime,
     )
 
 
@@ -513,6 +532,13 @@ def _component(
         return None
     if host == "service" and has_fmu:
         problem(f"{name}: a service must be a Python 'class'; FMUs run inside the master", *at)
+        return None
+    if host == "service" and spec.get("source") in ("hardware", "replay"):
+        problem(
+            f"{name}: source {spec['source']} runs in the master; declare it under 'components:'",
+            *at,
+            "source",
+        )
         return None
     period_ns = offset_ns = 0
     if "period" not in spec:
@@ -564,6 +590,11 @@ def _component(
         problem(message, *at, "parameters", key)
     if param_problems or not ok:
         return None
+    origin, interface = check_source(path, name, spec, kind, cls, interface, problem, at)
+    if origin is None:
+        return None
+    if origin.origin == "remote":
+        host = "service"
     return ComponentDecl(
         name=name,
         host=host,
@@ -573,6 +604,7 @@ def _component(
         offset_ns=offset_ns,
         params=params,
         interface=interface,
+        origin=origin,
     )
 
 

@@ -43,7 +43,8 @@ from twin.bus import (
 )
 from twin.component import ComponentContext, PortSpec, as_port_value, load_class
 from twin.errors import BusError, PortError
-from twin.messages import decode_json, decode_value, encode_json, encode_value
+from twin.messages import encode_json, encode_value
+from twin.safety import MessageGuard
 
 STARTUP_TIMEOUT_S = 10.0
 """How long a service waits to see the master's liveliness token before giving up."""
@@ -163,6 +164,7 @@ class ServiceHost:
         self._initialized = False
         self._terminated = False
         self._master_seen = False
+        self.guard = MessageGuard()  # malformed, out-of-schema, NaN inputs: dropped, counted
 
     def run(self) -> None:
         """Serve ticks until a stop message; BusError if the master vanishes or never appears."""
@@ -235,14 +237,18 @@ class ServiceHost:
                 f"service '{self.spec.name}': the master's liveliness token dropped; exiting"
             )
         if tag == "@tick":
-            message = decode_json(payload)
-            if message.get("stop"):
+            message = self.guard.decode(key, payload)
+            if message is not None and message.get("stop") is True:
                 raise _Stop
-            self._pending.append(message)
+            if message is not None and _valid_tick(message):
+                self._pending.append(message)
+            elif message is not None:
+                self.guard.reject(key, "out of schema")
             return
         for port in self._ports_of_key[key]:
-            stamp, value = decode_value(port, payload)
-            self._values[port.name][stamp] = value
+            checked = self.guard.value(key, port.fields, payload)
+            if checked is not None:
+                self._values[port.name][checked[0]] = checked[1]
 
     def _ready(self, tick: Mapping[str, Any]) -> bool:
         """True once every expected stamp has arrived (an unknown input counts as ready: the
@@ -309,6 +315,7 @@ class ServiceHost:
         try:
             self._terminate()
             metrics = {str(k): float(v) for k, v in self.component.metrics().items()}
+            metrics.update(self.guard.metrics())
         except Exception as exc:
             error = _one_line(exc)
         self._ack.put(
@@ -319,6 +326,21 @@ class ServiceHost:
         if not self._terminated:
             self._terminated = True
             self.component.terminate()
+
+
+def _valid_tick(message: Mapping[str, Any]) -> bool:
+    """``{"t_ns": int >= 0, "phase": str, "expect": {input: int >= 0 or null}}``."""
+    t_ns, phase, expect = message.get("t_ns"), message.get("phase"), message.get("expect")
+    if set(message) != {"t_ns", "phase", "expect"} or not isinstance(phase, str):
+        return False
+    if not isinstance(t_ns, int) or isinstance(t_ns, bool) or t_ns < 0:
+        return False
+    if not isinstance(expect, dict):
+        return False
+    return all(
+        v is None or (isinstance(v, int) and not isinstance(v, bool) and v >= 0)
+        for v in expect.values()
+    )
 
 
 class ServiceThread(threading.Thread):

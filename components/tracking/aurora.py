@@ -219,6 +219,8 @@ class AuroraTracker(Component):
         Probability that a sample drops out at random, in [0, 1] (default 0).
     """
 
+    HARDWARE_ADAPTER = "components.hardware.aurora:AuroraAdapter"
+    """What ``source: hardware`` swaps in: the NDI Aurora through sksurgerynditracker."""
     INPUTS = (
         PortSpec(
             "true_tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "true pose of the body, EM frame"

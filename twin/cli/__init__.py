@@ -10,7 +10,7 @@ import sys
 
 from twin.errors import TwinError
 
-VERBS = ("run", "validate", "info", "fmus", "serve", "calibrate", "sweep")
+VERBS = ("run", "validate", "info", "fmus", "serve", "calibrate", "sweep", "emulate")
 
 
 def build_parser() -> argparse.ArgumentParser:
