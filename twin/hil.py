@@ -29,6 +29,7 @@ class TruthTap(Component):
 
     def __init__(self, adapter: HardwareAdapter, interface: Interface, bus: Any):
         self.adapter = adapter
+        self.truth = set(adapter.TRUTH_INPUTS)
         self.name = adapter.name
         self.period_ns = adapter.period_ns
         self.params = adapter.params
@@ -39,7 +40,7 @@ class TruthTap(Component):
     def _publish(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> None:
         for name, value in inputs.items():
             port = self.ports.get(name)
-            if port is not None:
+            if port is not None and name in self.truth:
                 self.bus.publish(f"{self.name}/@truth", port, t_ns, value)
 
     def set_initial_inputs(self, inputs: Mapping[str, np.ndarray]) -> None:
@@ -90,7 +91,10 @@ class HilSession:
     def instantiate(self, decl: ComponentDecl, seed: int) -> tuple[Any, ComponentContext]:
         ctx = ComponentContext(decl.name, seed)
         if decl.origin.origin == "replay":
-            return ReplaySource(decl.name, decl.period_ns, decl.interface, decl.origin, ctx), ctx
+            replay = ReplaySource(
+                decl.name, decl.period_ns, decl.interface, decl.origin, ctx, decl.offset_ns
+            )
+            return replay, ctx
         cls = adapter_class(decl.origin.adapter)
         adapter = cls(decl.name, decl.period_ns, decl.params, ctx)
         self.adapters[decl.name] = adapter
@@ -103,6 +107,8 @@ class HilSession:
                 continue
             adapter = self.adapters[decl.name]
             settings = dict(decl.origin.settings)
+            if bus is not None:
+                settings.update(run_id=self.run_id, bus_endpoint=bus.endpoint)
             if decl.origin.emulate:
                 settings.update(self._start_emulator(decl, adapter, bus))
                 components[decl.name] = (TruthTap(adapter, decl.interface, bus), adapter.ctx)
@@ -123,8 +129,12 @@ class HilSession:
             params=dict(decl.params),
             period_ns=decl.period_ns,
             seed=self.scenario.seed,
-            truth_ports={p.name: list(p.fields) for p in decl.interface.inputs},
-            settings=dict(decl.origin.settings),
+            truth_ports={
+                p.name: list(p.fields)
+                for p in decl.interface.inputs
+                if p.name in adapter.TRUTH_INPUTS
+            },
+            settings={"simulated": decl.source, **decl.origin.settings},
         )
         process = spawn_emulator(spec)
         self.emulators[decl.name] = process

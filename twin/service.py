@@ -245,9 +245,10 @@ class ServiceHost:
             elif message is not None:
                 self.guard.reject(key, "out of schema")
             return
-        for port in self._ports_of_key[key]:
-            checked = self.guard.value(key, port.fields, payload)
-            if checked is not None:
+        ports = self._ports_of_key[key]
+        checked = self.guard.value(key, ports[0].fields, payload)  # one source: one schema
+        if checked is not None:
+            for port in ports:
                 self._values[port.name][checked[0]] = checked[1]
 
     def _ready(self, tick: Mapping[str, Any]) -> bool:

@@ -27,7 +27,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from twin.component import Component, ComponentContext, Interface, PortSpec, load_class
+from twin.component import Component, ComponentContext, Interface, load_class
 from twin.errors import TwinError
 
 SOURCES = ("fmu", "class", "remote", "hardware", "replay")
@@ -73,11 +73,14 @@ class HardwareAdapter(Component):
     after it.
 
     ``EMULATOR`` names a ``package.module:function`` that runs the device emulator in its own
-    process: ``function(spec: dict, ready: callable)``; it calls ``ready(settings)`` once the
-    device can be reached, with the settings the adapter needs (a serial port path...).
+    process (:mod:`twin.emulation`). The settings given to :meth:`connect` are the scenario's
+    ``hardware.settings``, what the emulator reported when ready (a serial port path...), and,
+    when the run has a bus, ``run_id`` and ``bus_endpoint``.
     """
 
     EMULATOR: ClassVar[str | None] = None
+    TRUTH_INPUTS: ClassVar[tuple[str, ...]] = ()
+    """Inputs an emulator gets over the side channel (what the real device would sense)."""
 
     def connect(self, settings: Mapping[str, Any]) -> None:
         """Open the device; raise TwinError naming the device and what was expected."""
@@ -279,6 +282,7 @@ class ReplaySource(Component):
         interface: Interface,
         source: SourceSpec,
         ctx: ComponentContext,
+        offset_ns: int = 0,
     ):
         from twin.messages import decode_value
         from twin.recording import open_recording
@@ -289,15 +293,22 @@ class ReplaySource(Component):
         self.ctx = ctx
         self.interface = interface
         self.offset_ns = interface.output_delay_periods * period_ns
+        self.first_step_ns = offset_ns
         ports = {p.name: p for p in interface.outputs}
         self.tracks: dict[str, tuple[list[int], list[np.ndarray]]] = {
             port: ([], []) for port in source.replay_topics
         }
+        # The first message at each stamp (what initialize published) and how many share it.
+        self.firsts: dict[str, tuple[int, np.ndarray, int]] = {}
         by_topic = {topic: port for port, topic in source.replay_topics.items()}
         for message in open_recording(source.replay_path).messages(by_topic):
             port = by_topic[message.topic]
             stamp, value = decode_value(ports[port], message.payload)
             stamps, values = self.tracks[port]
+            if port not in self.firsts:
+                self.firsts[port] = (stamp, value, 1)
+            elif self.firsts[port][0] == stamp:
+                self.firsts[port] = (stamp, self.firsts[port][1], self.firsts[port][2] + 1)
             if stamps and stamp == stamps[-1]:
                 values[-1] = value  # a republished instant: the master kept the last one
             else:
@@ -318,8 +329,15 @@ class ReplaySource(Component):
         return out
 
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
+        """What the original's initialize published: a message at the start instant that its
+        first step did not publish (that step's stamp differs, or two messages share it)."""
         self._next = dict.fromkeys(self.tracks, 0)
-        return self._at(start_ns)
+        stepped_at_start = self.first_step_ns + self.offset_ns == start_ns
+        out = {}
+        for port, (stamp, value, count) in self.firsts.items():
+            if stamp == start_ns and count > int(stepped_at_start):
+                out[port] = value
+        return out
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, np.ndarray]:
         out = self._at(t_ns + self.offset_ns)
@@ -328,7 +346,3 @@ class ReplaySource(Component):
 
     def metrics(self) -> dict[str, float]:
         return {"replayed_samples": float(self.replayed)}
-
-
-def port_by_name(ports: tuple[PortSpec, ...], name: str) -> PortSpec:
-    return next(p for p in ports if p.name == name)

@@ -74,6 +74,7 @@ class AuroraAdapter(HardwareAdapter):
     OUTPUTS = AuroraTracker.OUTPUTS
     PARAMETERS = AuroraTracker.PARAMETERS
     EMULATOR = "components.hardware.aurora:run_emulator"
+    TRUTH_INPUTS = ("true_tip2em",)
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
@@ -127,7 +128,10 @@ class AuroraAdapter(HardwareAdapter):
 
         if self.tracker is None:
             raise self._lost("not connected")
-        _, _, frames, tracking, quality = self.tracker.get_frame()
+        try:
+            _, _, frames, tracking, quality = self.tracker.get_frame()
+        except OSError as exc:  # ndicapy raises on a port that fails mid-command
+            raise self._lost(" ".join(str(exc).split())) from None
         error = ndicapy.ndiGetError(self.tracker._device)
         if error != ndicapy.NDI_OKAY:
             raise self._lost(ndicapy.ndiErrorString(error))
