@@ -180,7 +180,9 @@ class HilSession:
         if self.priority_applied:
             apply_priority(0)
         for process in self.emulators.values():
-            if process.poll() is None:
+            try:  # a device emulator may report a little longer once the master is gone
+                process.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
                 process.terminate()
             try:
                 process.wait(timeout=5.0)

@@ -295,38 +295,42 @@ class ReplaySource(Component):
         self.offset_ns = interface.output_delay_periods * period_ns
         self.first_step_ns = offset_ns
         ports = {p.name: p for p in interface.outputs}
-        self.tracks: dict[str, tuple[list[int], list[np.ndarray]]] = {
-            port: ([], []) for port in source.replay_topics
+        # per port: stamps, values and where each value lies in the file (the original's
+        # publishing order within an instant, which the replay keeps)
+        self.tracks: dict[str, tuple[list[int], list[np.ndarray], list[int]]] = {
+            port: ([], [], []) for port in source.replay_topics
         }
         # The first message at each stamp (what initialize published) and how many share it.
         self.firsts: dict[str, tuple[int, np.ndarray, int]] = {}
         by_topic = {topic: port for port, topic in source.replay_topics.items()}
-        for message in open_recording(source.replay_path).messages(by_topic):
+        for index, message in enumerate(open_recording(source.replay_path).messages(by_topic)):
             port = by_topic[message.topic]
             stamp, value = decode_value(ports[port], message.payload)
-            stamps, values = self.tracks[port]
+            stamps, values, indices = self.tracks[port]
             if port not in self.firsts:
                 self.firsts[port] = (stamp, value, 1)
             elif self.firsts[port][0] == stamp:
                 self.firsts[port] = (stamp, self.firsts[port][1], self.firsts[port][2] + 1)
             if stamps and stamp == stamps[-1]:
                 values[-1] = value  # a republished instant: the master kept the last one
+                indices[-1] = index
             else:
                 stamps.append(stamp)
                 values.append(value)
+                indices.append(index)
         self._next = dict.fromkeys(self.tracks, 0)
         self.replayed = 0
 
     def _at(self, t_ns: int) -> dict[str, np.ndarray]:
-        out: dict[str, np.ndarray] = {}
-        for port, (stamps, values) in self.tracks.items():
+        found: list[tuple[int, str, np.ndarray]] = []
+        for port, (stamps, values, indices) in self.tracks.items():
             i = self._next[port]
             while i < len(stamps) and stamps[i] <= t_ns:
                 i += 1
             self._next[port] = i
             if i > 0:
-                out[port] = values[i - 1]
-        return out
+                found.append((indices[i - 1], port, values[i - 1]))
+        return {port: value for _, port, value in sorted(found, key=lambda f: f[0])}
 
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
         """What the original's initialize published: a message at the start instant that its

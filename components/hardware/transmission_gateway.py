@@ -225,9 +225,10 @@ def run_emulator(spec: Any, truth: Any, ready: Callable[[Mapping[str, Any]], Non
     Each tick applies the newest valid setpoint (seq above the last applied; checked against the
     schema, finite; anything else is rejected and counted), steps the FMU 4 ms, and publishes
     the state. A hold message, the host's liveliness token dropping, or no setpoint for
-    ``link_timeout_s`` of the FMU holds the axes: no setpoint is applied again. Settings:
-    ``jitter_ms`` (default 0.5), ``log_path`` (JSON lines: every applied setpoint, the hold and
-    every state sent after it, with ``time.perf_counter()`` stamps).
+    ``link_timeout_s`` of the FMU holds the axes: no setpoint is applied again. Once the host is
+    gone and the axes hold, it goes on holding and reporting for ``hold_report_s`` (default
+    0.5 s), then exits. Settings: ``jitter_ms`` (default 0.5), ``log_path`` (JSON lines: every
+    applied setpoint, the hold and every state sent after it, with ``time.perf_counter()``).
     """
     from twin.bus import MASTER, alive_key
     from twin.fmu import FmuComponent
@@ -287,8 +288,9 @@ def run_emulator(spec: Any, truth: Any, ready: Callable[[Mapping[str, Any]], Non
     start = time.perf_counter()
     n = 0
     last_setpoint_wall = start
+    report_s = float(settings.get("hold_report_s", 0.5))
     try:
-        while not (host.seen and not host.alive and holding):
+        while not (host.lost_at is not None and time.perf_counter() - host.lost_at > report_s):
             n += 1
             due = start + n * period_ns / 1e9 + rng.uniform(0.0, jitter_s)
             delay = due - time.perf_counter()
@@ -311,7 +313,7 @@ def run_emulator(spec: Any, truth: Any, ready: Callable[[Mapping[str, Any]], Non
             if newest is not None and not holding:
                 applied = {k: newest[k] for k in SETPOINT_SCHEMA}
                 last_setpoint_wall = now
-                write_log({"applied": applied["seq"], "at": now})
+                write_log({"applied": applied["seq"], "at": now, **newest})
             if (
                 not holding
                 and now - last_setpoint_wall > float(spec.params.get("link_timeout_s", 0.1))
