@@ -115,7 +115,9 @@ def _config(mode: str, listen: Sequence[str], connect: Sequence[str]) -> zenoh.C
     return config
 
 
-def open_session(listen: bool, connect: Sequence[str] = ()) -> tuple[zenoh.Session, str]:
+def open_session(
+    listen: bool, connect: Sequence[str] = (), security: Any = None
+) -> tuple[zenoh.Session, str]:
     """Open a loopback zenoh session.
 
     Parameters
@@ -131,7 +133,23 @@ def open_session(listen: bool, connect: Sequence[str] = ()) -> tuple[zenoh.Sessi
     session : zenoh.Session
     endpoint : str
         The endpoint the session listens on, for services to connect to; ``""`` for a client.
+
+    ``security`` (a :class:`twin.bus_security.BusSecurity` with ``listen`` set) replaces the
+    loopback port by its endpoint and adds TLS, credentials and, when listening, access control.
     """
+    if security is not None and security.enabled:
+        from twin.bus_security import apply_security
+
+        endpoint = security.listen if listen else ""
+        config = _config("peer" if listen else "client", [endpoint] if listen else [], connect)
+        apply_security(config, security, listening=listen)
+        try:
+            session = zenoh.open(config)
+        except zenoh.ZError as exc:
+            where = endpoint or ", ".join(connect)
+            reason = _zenoh_reason(exc)
+            raise BusError(f"cannot open a secured zenoh session on {where}: {reason}") from None
+        return session, endpoint.replace("/0.0.0.0:", "/127.0.0.1:")
     if listen:
         last = ""
         for _ in range(5):
@@ -221,9 +239,10 @@ class BusMaster:
         Key chunk that names this run (``twin/<run_id>/...``); :func:`new_run_id` makes one.
     """
 
-    def __init__(self, run_id: str):
+    def __init__(self, run_id: str, security: Any = None):
         self.run_id = check_name("run id", run_id)
-        self.session, self.endpoint = open_session(listen=True)
+        self.security = security  # twin.bus_security.BusSecurity when the bus leaves loopback
+        self.session, self.endpoint = open_session(listen=True, security=security)
         self._inbox: Inbox = queue.SimpleQueue()
         self._services: dict[str, _Service] = {}
         self._alive: set[str] = set()

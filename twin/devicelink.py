@@ -40,11 +40,19 @@ class LivelinessWatch:
 class KeyLink:
     """A zenoh client session to ``endpoint`` (or an open session) for a device protocol."""
 
-    def __init__(self, endpoint: str | None = None, session: zenoh.Session | None = None):
+    def __init__(
+        self,
+        endpoint: str | None = None,
+        session: zenoh.Session | None = None,
+        security: Mapping[str, Any] | None = None,
+    ):
         if session is None:
             if not endpoint:
                 raise ValueError("KeyLink needs an endpoint or a session")
-            session, _ = open_session(listen=False, connect=[endpoint])
+            from twin.bus_security import BusSecurity
+
+            secured = BusSecurity.from_mapping(security) if security else None
+            session, _ = open_session(listen=False, connect=[endpoint], security=secured)
             self._owns = True
         else:
             self._owns = False

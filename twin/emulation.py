@@ -55,6 +55,7 @@ class EmulatorSpec:
     truth_ports: dict[str, list[str]] = field(default_factory=dict)
     """``port -> fields`` of each side-channel input."""
     settings: dict[str, Any] = field(default_factory=dict)
+    security: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
@@ -92,7 +93,10 @@ class TruthFeed:
         self.rejected = 0
         self.stopped = False
         self._master_seen = False
-        self.session, _ = open_session(listen=False, connect=[spec.endpoint])
+        from twin.bus_security import BusSecurity
+
+        security = BusSecurity.from_mapping(spec.security) if spec.security else None
+        self.session, _ = open_session(listen=False, connect=[spec.endpoint], security=security)
         self._declared: list[Any] = []
         for port in self._fields:
             key = truth_key(spec.run_id, spec.component, port)

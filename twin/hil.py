@@ -109,6 +109,8 @@ class HilSession:
             settings = dict(decl.origin.settings)
             if bus is not None:
                 settings.update(run_id=self.run_id, bus_endpoint=bus.endpoint)
+                if bus.security is not None:
+                    settings["bus_security"] = bus.security.to_mapping()
             if decl.origin.emulate:
                 settings.update(self._start_emulator(decl, adapter, bus))
                 components[decl.name] = (TruthTap(adapter, decl.interface, bus), adapter.ctx)
@@ -135,6 +137,7 @@ class HilSession:
                 if p.name in adapter.TRUTH_INPUTS
             },
             settings={"simulated": decl.source, **decl.origin.settings},
+            security=bus.security.to_mapping() if bus.security is not None else {},
         )
         process = spawn_emulator(spec)
         self.emulators[decl.name] = process

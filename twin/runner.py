@@ -274,7 +274,7 @@ class Runner:
         from twin.bus import BusMaster, source_key
         from twin.service import ServiceSpec, spawn_service_process, start_service_thread
 
-        bus = BusMaster(self.run_id)
+        bus = BusMaster(self.run_id, security=self.scenario.bus_security)
         hosts: list[Any] = []
         try:
             for decl in services:
@@ -293,6 +293,7 @@ class Runner:
                     period_ns=decl.period_ns,
                     seed=self.scenario.seed,
                     inputs=inputs,
+                    security=bus.security.to_mapping() if bus.security is not None else {},
                 )
                 if self.options.services == "process" or decl.origin.origin == "remote":
                     proc = spawn_service_process(spec)

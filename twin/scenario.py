@@ -14,6 +14,7 @@ from typing import Any
 
 import yaml
 
+from twin.bus_security import BUS_KEYS, BusSecurity, check_bus_block
 from twin.component import Interface, PortSpec, load_class, resolve_parameters
 from twin.errors import Problem, ScenarioError, TwinError
 from twin.realtime import RealtimeSpec, check_realtime
@@ -139,6 +140,7 @@ class Scenario:
     deadline_ns: int
     order: tuple[str, ...] = field(default=())
     realtime: RealtimeSpec | None = None
+    bus_security: BusSecurity | None = None
 
     def component(self, name: str) -> ComponentDecl:
         return next(c for c in self.components if c.name == name)
@@ -464,13 +466,15 @@ def _validate(
             record_path = "runs/{name}-{seed}.mcap"
 
     deadline_ns = DEFAULT_DEADLINE_NS
+    bus_security = None
     bus = data.get("bus", {}) or {}
     if not isinstance(bus, dict):
         problem("'bus' must be a mapping such as {deadline: 5 s}", "bus")
     else:
         for key in bus:
-            if key != "deadline":
-                problem(f"bus: unknown key '{key}' (expected: deadline)", "bus", key)
+            if key not in BUS_KEYS:
+                problem(f"bus: unknown key '{key}' (expected: {', '.join(BUS_KEYS)})", "bus", key)
+        bus_security = check_bus_block(bus, path, problem)
         if "deadline" in bus:
             try:
                 deadline_ns = parse_duration(bus["deadline"])
@@ -496,6 +500,7 @@ def _validate(
         deadline_ns=deadline_ns,
         order=order,
         realtime=realtime,
+        bus_security=bus_security,
     )
 
 

@@ -83,6 +83,8 @@ class ServiceSpec:
     period_ns: int = 0
     seed: int = 0
     inputs: dict[str, str] = field(default_factory=dict)
+    security: dict[str, Any] = field(default_factory=dict)
+    """A :class:`twin.bus_security.BusSecurity` as a mapping (paths and user, no password)."""
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
@@ -170,7 +172,12 @@ class ServiceHost:
         """Serve ticks until a stop message; BusError if the master vanishes or never appears."""
         spec = self.spec
         inbox: Inbox = queue.SimpleQueue()
-        session, _ = open_session(listen=False, connect=[spec.endpoint])
+        security = None
+        if spec.security:
+            from twin.bus_security import BusSecurity
+
+            security = BusSecurity.from_mapping(spec.security)
+        session, _ = open_session(listen=False, connect=[spec.endpoint], security=security)
         declared: list[Any] = []
         try:
             liveliness = session.liveliness()

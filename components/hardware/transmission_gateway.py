@@ -153,7 +153,7 @@ class TransmissionGateway(HardwareAdapter):
             },
             {"needle_insertion_mm": 0.0, "needle_roll_rad": 0.0},
         )
-        self.link = KeyLink(str(endpoint))
+        self.link = KeyLink(str(endpoint), security=settings.get("bus_security"))
         self._put_setpoint = self.link.publisher(f"{self.prefix}/setpoint")
         self._put_hold = self.link.publisher(f"{self.prefix}/hold")
         self._state_box = self.link.inbox(f"{self.prefix}/state")
