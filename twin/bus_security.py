@@ -199,3 +199,28 @@ def check_bus_block(
     if writers and not security.users:
         problem("bus.writers: needs bus.auth.users (access control names users)", "bus")
     return security
+
+
+def with_bus_config(scenario: Any, path: Path) -> Any:
+    """The scenario with the bus security of a YAML file (``twin run --bus-config``): the same
+    keys as a scenario's ``bus:`` block, paths relative to that file."""
+    import dataclasses
+
+    from twin.errors import Problem, ScenarioError
+    from twin.scenario import read_yaml_file
+
+    _, data, lines = read_yaml_file(Path(path), "bus config")
+    problems: list[Problem] = []
+
+    def problem(message: str, *at: Any, where: str | None = None) -> None:
+        problems.append(Problem(message, line=lines.get(*at[1:]), where=where))
+
+    if not isinstance(data, dict):
+        raise ScenarioError(str(path), [Problem("expected a mapping of bus keys", line=1)])
+    for key in data:
+        if key not in BUS_KEYS or key == "deadline":
+            problem(f"unknown key '{key}' (expected: listen, tls, auth, writers)", "bus", key)
+    security = check_bus_block(data, Path(path), problem)
+    if problems:
+        raise ScenarioError(str(path), problems)
+    return dataclasses.replace(scenario, bus_security=security)

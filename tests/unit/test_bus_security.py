@@ -131,3 +131,39 @@ def test_a_bus_off_loopback_needs_tls_and_auth(tmp_path):
         (6, "bus.listen: tcp/0.0.0.0:7447 leaves loopback: expected bus.tls and bus.auth"),
         (5, "bus.writers: needs bus.auth.users (access control names users)"),
     ]
+
+
+def test_a_run_on_a_secured_bus_from_the_cli(certs, passwords, tmp_path):
+    from twin.cli import main as twin_main
+
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(
+        textwrap.dedent(
+            """\
+            name: secured
+            duration: 100 ms
+            components:
+              src: {class: "toys:Counter", period: 4 ms}
+            services:
+              inc: {class: "toys:AddOne", period: 25 ms}
+            connections:
+              - src.count -> inc.x
+            """
+        )
+    )
+    config = tmp_path / "bus.yaml"
+    config.write_text(
+        textwrap.dedent(
+            f"""\
+            listen: tls/127.0.0.1:{free_port()}
+            tls: {{ca: {certs}/ca.crt, certificate: {certs}/master.crt,
+                  private_key: {certs}/master.key}}
+            auth: {{users: {certs}/users.txt, user: controller,
+                   password_env: TWIN_TEST_PASSWORD_CONTROLLER}}
+            """
+        )
+    )
+    args = ["run", str(scenario), "--bus-config", str(config), "--out", str(tmp_path), "--json"]
+    assert twin_main(args) == 0
+    config.write_text(config.read_text() + "bogus: 1\n")
+    assert twin_main(args) == 1

@@ -36,6 +36,13 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     p.add_argument("--no-record", action="store_true", help="do not write an MCAP recording")
+    p.add_argument(
+        "--bus-config",
+        type=Path,
+        metavar="FILE",
+        help="YAML with the bus's listen endpoint, TLS, auth and writers (replaces the "
+        "scenario's; see docs/hil.md)",
+    )
     p.set_defaults(func=main)
 
 
@@ -91,6 +98,10 @@ def format_summary(result: RunResult) -> str:
         f"(real-time factor {result.real_time_factor:.1f})",
         f"recording  {result.mcap}" if result.mcap else "recording  none",
     ]
+    if "realtime.deadline_misses" in result.metrics:
+        misses = result.metrics["realtime.deadline_misses"]
+        hard = result.metrics["realtime.hard_deadline_misses"]
+        lines.append(f"real time  {misses:.0f} deadline misses, {hard:.0f} of them hard")
     return "\n".join(lines)
 
 
@@ -103,6 +114,10 @@ def main(args: argparse.Namespace) -> int:
         record=not args.no_record,
     )
     scenario = load_scenario(args.scenario, seed=options.seed, overrides=options.overrides)
+    if args.bus_config is not None:
+        from twin.bus_security import with_bus_config
+
+        scenario = with_bus_config(scenario, args.bus_config)
     progress = _Progress(scenario.duration_ns, enabled=not args.json)
     try:
         result = Runner(scenario, options, on_progress=progress).run()
