@@ -32,6 +32,11 @@ def local_copy(path: Path, tmp_path: Path, **replace: str) -> Path:
     Tests never assert wall-clock figures, so a copy of the HIL scenario is best effort."""
     text = path.read_text().replace("../fmus/build/", f"{ROOT}/fmus/build/")
     text = text.replace("policy: hard_limit", "policy: best_effort")
+    # a loaded CI machine can stall the emulator's frame loop past the 0.1 s stale-frame
+    # watchdog; a killed device is caught by the serial error, not by this watchdog
+    text = text.replace(
+        "hardware: {emulate: true}", "hardware: {emulate: true, settings: {watchdog_s: 1.0}}"
+    )
     for old, new in replace.items():
         assert old in text, old
         text = text.replace(old, new)
