@@ -12,10 +12,13 @@
 - ``replay``: the component's outputs come from a recording (``replay: {path: run.mcap}``), in
   lock-step: at each instant it publishes the recorded value of that instant.
 
-Nothing else in the scenario changes: the declared ``class:``/``fmu:`` and ``parameters:`` keep
-their meaning (the adapter and the emulator get the parameters; a replay checks its ports against
-the simulated interface). The runner records each component's source in the ``twin.sources``
-metadata record, so every recorded sample's provenance follows from its topic.
+A ``hardware:`` or ``replay:`` block implies its source, so a swap is one line of YAML
+(``source: hardware`` for a class that names its adapter, or ``hardware: {adapter: ...}``, or
+``replay: {path: run.mcap}``). Nothing else in the scenario changes: the declared
+``class:``/``fmu:`` and ``parameters:`` keep their meaning (the adapter and the emulator get
+the parameters; a replay checks its ports against the simulated interface). The runner records
+each component's source in the ``twin.sources`` metadata record, so every recorded sample's
+provenance follows from its topic.
 """
 
 from __future__ import annotations
@@ -116,7 +119,9 @@ def check_source(
     adapter's for ``hardware``, the simulated one otherwise. Problems go to ``problem(message,
     *at, key)`` so they carry the line of the offending key.
     """
-    origin = spec.get("source", kind)
+    # A hardware: or replay: block alone says the source: the swap is one line of YAML.
+    implied = "hardware" if "hardware" in spec else "replay" if "replay" in spec else kind
+    origin = spec.get("source", implied)
     if origin not in SOURCES:
         problem(
             f"{name}.source: expected one of {', '.join(SOURCES)}, got {origin!r}", *at, "source"

@@ -61,8 +61,9 @@ class AuroraAdapter(HardwareAdapter):
     ----------
     The simulated tracker's (its ``sensor`` sets the reported DOF; the noise parameters describe
     the emulator's error model). Device settings (``hardware: {settings: ...}``, or given by the
-    emulator): ``serial_port`` (``/dev/ttyUSB0``), ``watchdog_s`` (no new frame for this long:
-    the device is lost, default 0.1 s).
+    emulator): ``serial_port`` (``/dev/ttyUSB0``; when absent the driver probes the serial ports
+    for an NDI device), ``watchdog_s`` (no new frame for this long: the device is lost, default
+    0.1 s).
 
     Watchdog
     --------
@@ -102,17 +103,18 @@ class AuroraAdapter(HardwareAdapter):
         from sksurgerynditracker.nditracker import NDITracker
 
         port = settings.get("serial_port")
-        if not isinstance(port, str) or not port:
+        if port is not None and (not isinstance(port, str) or not port):
             raise TwinError(
-                f"{self.name}: expected hardware settings 'serial_port' (e.g. /dev/ttyUSB0), "
-                f"got {port!r}"
+                f"{self.name}: expected hardware settings 'serial_port' to be a device path "
+                f"(e.g. /dev/ttyUSB0), got {port!r}"
             )
-        self.port = port
+        self.port = port or "the first serial port that answers"
         self.watchdog_s = float(settings.get("watchdog_s", DEFAULT_WATCHDOG_S))
+        config: dict[str, Any] = {"tracker type": "aurora", "use quaternions": True}
+        if port:
+            config["serial port"] = port  # without it the driver probes the serial ports
         try:
-            self.tracker = NDITracker(
-                {"tracker type": "aurora", "serial port": port, "use quaternions": True}
-            )
+            self.tracker = NDITracker(config)
             self.tracker.start_tracking()
         except (OSError, ValueError, KeyError) as exc:
             self.tracker = None

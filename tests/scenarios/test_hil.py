@@ -40,6 +40,7 @@ def local_copy(path: Path, tmp_path: Path, **replace: str) -> Path:
     for old, new in replace.items():
         assert old in text, old
         text = text.replace(old, new)
+    tmp_path.mkdir(parents=True, exist_ok=True)
     out = tmp_path / path.name
     out.write_text(text)
     return out
@@ -145,7 +146,8 @@ def fuzzer():
 
 
 def test_bad_messages_on_every_controller_key_are_dropped_and_counted(tmp_path, fuzzer):
-    reference = run_scenario(SIM, RunOptions(seed=2, out_dir=tmp_path / "ref", overrides=SHORT))
+    sim = local_copy(SIM, tmp_path, **{"duration: 30 s": "duration: 3 s"})
+    reference = run_scenario(sim, RunOptions(seed=2, out_dir=tmp_path / "ref"))
     sent: dict[str, int] = {}
 
     def fuzz(t_ns, runner):
@@ -177,10 +179,8 @@ def test_bad_messages_on_every_controller_key_are_dropped_and_counted(tmp_path, 
         sent["controller"] = fuzzer.publish(runner.master.bus.endpoint, to_controller)
         sent["master"] = fuzzer.publish(runner.master.bus.endpoint, to_master)
 
-    fuzzed = run_scenario(
-        SIM, RunOptions(seed=2, out_dir=tmp_path / "fuzz", overrides=SHORT), on_progress=fuzz
-    )
-    assert sent and fuzzed.status == "completed"
+    fuzzed = run_scenario(sim, RunOptions(seed=2, out_dir=tmp_path / "fuzz"), on_progress=fuzz)
+    assert sent and fuzzed.status == reference.status == "completed"
     assert fuzzed.metrics["controller.rejected_messages"] == sent["controller"]
     assert fuzzed.metrics["bus.rejected_messages"] == sent["master"]
     # NaN and infinities are no JSON: json.dumps writes NaN, Infinity; 1e999 overflows
@@ -200,7 +200,7 @@ ROBOT = (
     "    hardware:\n"
     "      adapter: components.hardware.transmission_gateway:TransmissionGateway\n"
     "      emulate: true\n"
-    "      settings: {log_path: LOG}",
+    "      settings: {log_path: LOG, watchdog_s: 1.0}",
 )
 
 
@@ -234,7 +234,7 @@ def test_killing_the_aurora_mid_run_aborts_holds_the_robot_and_keeps_the_recordi
 
     runner = Runner(load_scenario(scenario, seed=1), RunOptions(out_dir=tmp_path), fuzz_then_kill)
     result = runner.run()
-    assert "kill" in events and fuzz_counts
+    assert "kill" in events and fuzz_counts, result.reason
     # the run aborts, with the reason
     assert result.status == "aborted"
     assert result.reason.startswith("tracker: lost the NDI Aurora on /dev/pts/")
@@ -284,15 +284,16 @@ def test_killing_the_aurora_mid_run_aborts_holds_the_robot_and_keeps_the_recordi
 
 
 def test_a_replayed_tracker_track_drives_the_live_ekf_to_identical_outputs(tmp_path):
-    ekf = ROOT / "scenarios" / "gelatin-5dof-ekf.yaml"
-    original = run_scenario(ekf, RunOptions(seed=2, out_dir=tmp_path / "live", overrides=SHORT))
+    short = {"duration: 30 s": "duration: 3 s"}  # homing, then 2 s of steering
+    ekf = local_copy(ROOT / "scenarios" / "gelatin-5dof-ekf.yaml", tmp_path / "live", **short)
+    original = run_scenario(ekf, RunOptions(seed=2, out_dir=tmp_path / "live"))
     tracker = "  tracker:\n    class: components.tracking:AuroraTracker\n    period: 25 ms\n"
     replayed = local_copy(
         ekf,
         tmp_path,
-        **{tracker: tracker + f"    source: replay\n    replay: {{path: {original.mcap}}}\n"},
+        **{tracker: tracker + f"    replay: {{path: {original.mcap}}}\n"},  # the one-line swap
     )
-    again = run_scenario(replayed, RunOptions(seed=2, out_dir=tmp_path / "replay", overrides=SHORT))
+    again = run_scenario(replayed, RunOptions(seed=2, out_dir=tmp_path / "replay"))
     assert original.status == again.status == "completed"
     first, second = open_recording(original.mcap), open_recording(again.mcap)
     ekf_topics = [t for t in first.topics if t.startswith("ekf/")]

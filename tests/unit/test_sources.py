@@ -98,6 +98,8 @@ def test_hardware_turns_real_time_on_and_remote_becomes_a_service(tmp_path):
             source: hardware
             period: 25 ms
           inc: {class: "toys:AddOne", period: 25 ms, source: remote}
+          robot: {class: "toys:Counter", period: 4 ms,
+                  hardware: {adapter: components.hardware.aurora:AuroraAdapter}}
         """
     )
     scenario = load_scenario(write(tmp_path, text))
@@ -105,7 +107,9 @@ def test_hardware_turns_real_time_on_and_remote_becomes_a_service(tmp_path):
     assert tracker.origin.adapter == "components.hardware.aurora:AuroraAdapter"
     assert [p.name for p in tracker.interface.outputs] == ["measured_tip2em", "axis", "status"]
     assert scenario.component("inc").host == "service"
-    assert scenario.realtime == RealtimeSpec(hard=("tracker", "inc"), auto=True)
+    # a hardware: block alone is the one-line swap
+    assert scenario.component("robot").origin.origin == "hardware"
+    assert scenario.realtime == RealtimeSpec(hard=("tracker", "inc", "robot"), auto=True)
 
 
 def test_replay_reproduces_the_recorded_track_and_what_it_drives(tmp_path):
