@@ -181,6 +181,8 @@ class Runner:
 
                 recorder = Recorder(
                     self.mcap_path,
+                    # real time: flush small chunks often, so that one flush never takes a tick
+                    flush_interval_s=0.1 if scenario.realtime is not None else 1.0,
                     metadata=run_metadata(
                         scenario_name=scenario.name,
                         scenario_text=scenario.text,
