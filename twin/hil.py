@@ -182,6 +182,10 @@ class HilSession:
         normal scheduler."""
         if self.priority_applied:
             apply_priority(0)
+        if self.pacer is not None and self.pacer.started:
+            import gc
+
+            gc.unfreeze()
         for process in self.emulators.values():
             try:  # a device emulator may report a little longer once the master is gone
                 process.wait(timeout=2.0)

@@ -29,6 +29,7 @@ step; nothing else of the master changes, and without ``realtime:`` it calls nei
 
 from __future__ import annotations
 
+import gc
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -219,6 +220,10 @@ class Pacer:
         return self._wall0 + (t_ns - self._start_ns) / 1e9 / self.spec.factor
 
     def start(self, start_ns: int) -> None:
+        # A full collection of a process this size takes tens of ms: collect once now and move
+        # everything that exists to the permanent generation, so that no tick pays for it.
+        gc.collect()
+        gc.freeze()
         self._start_ns = start_ns
         self._wall0 = self._mark = self.clock()
         self.started = True
