@@ -183,6 +183,14 @@ class TipEKF(Component):
     free_process_std_mm, free_process_std_deg, free_hysteresis_process_std_deg : float
         Process noise per step while ``steer_enable < 0.5``, mm and deg (defaults 0: the same
         as while steering; each term is the larger of the two).
+    free_consider_roll : bool
+        While ``steer_enable < 0.5``, update as a Schmidt (consider) filter with the roll and the
+        hysteresis state as consider states: their gain rows are zero, so a measurement moves
+        only position and tilt, and the covariance is updated for that gain (Joseph form, exact
+        for any gain). Breathing tissue moves and turns the tip in ways the process model does
+        not describe; through the position-roll and tilt-roll correlations built while
+        inserting, the full update would read that motion as roll (in the in vivo scenario up to
+        60 deg of roll error after two breaths). Default false.
     measurement_std_mm, measurement_std_deg : float
         Measurement noise per component, mm and deg (defaults 0.1, 0.2: appendix B).
     use_reported_rms : bool
@@ -254,6 +262,13 @@ class TipEKF(Component):
             "deg",
             "hysteresis process noise per step while steer_enable < 0.5 (0: as steering)",
             minimum=0.0,
+        ),
+        ParamSpec(
+            "free_consider_roll",
+            False,
+            "bool",
+            "",
+            "while steer_enable < 0.5 measurements do not move roll and hysteresis",
         ),
         ParamSpec("measurement_std_mm", 0.1, "float", "mm", "position noise", minimum=0.0),
         ParamSpec("measurement_std_deg", 0.2, "float", "deg", "angle noise", minimum=0.0),
@@ -344,7 +359,9 @@ class TipEKF(Component):
             position, quat = split_pose(np.asarray(inputs["measured_tip2em"], dtype=float))
             std_mm = status[0] if self.params["use_reported_rms"] else None
             if self.initialized:
-                self.update(position, quat, std_mm)
+                self.update(
+                    position, quat, std_mm, consider=free and self.params["free_consider_roll"]
+                )
             else:
                 self._start(position, quat, base_roll, std_mm)
         return self._outputs()
@@ -443,8 +460,15 @@ class TipEKF(Component):
         angle_rows = np.arange(len(y)) >= 3
         return y, h, angle_rows
 
-    def update(self, position: np.ndarray, quat: np.ndarray, std_mm: float | None = None) -> None:
-        """Fuse one measurement (Joseph form), then move the error into the mean."""
+    def update(
+        self,
+        position: np.ndarray,
+        quat: np.ndarray,
+        std_mm: float | None = None,
+        consider: bool = False,
+    ) -> None:
+        """Fuse one measurement (Joseph form), then move the error into the mean (``consider``:
+        roll and hysteresis are consider states, their gain rows zero)."""
         y, h, angle_rows = self.residual(position, quat)
         std = np.where(
             angle_rows, math.radians(self.params["measurement_std_deg"]), self._position_std(std_mm)
@@ -452,6 +476,8 @@ class TipEKF(Component):
         r = np.diag(std**2)
         s = h @ self.cov @ h.T + r
         gain = np.linalg.solve(s, h @ self.cov).T
+        if consider:
+            gain[5:7, :] = 0.0
         dx = gain @ y
         i_kh = np.eye(7) - gain @ h
         self.cov = i_kh @ self.cov @ i_kh.T + gain @ r @ gain.T

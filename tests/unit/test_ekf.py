@@ -298,3 +298,41 @@ def test_free_motion_noise_applies_only_while_not_steering():
     assert position_std_after(0.0) > 2 * position_std_after(1.0)
     default = make_ekf(sensor="5dof")
     assert default.params["free_process_std_mm"] == 0.0
+
+
+def test_free_consider_roll_keeps_roll_and_hysteresis_out_of_free_updates():
+    """Outside steer windows with free_consider_roll, a measurement moves position and tilt
+    but not the roll or the hysteresis state; the covariance stays symmetric and positive."""
+
+    def run(consider, enable):
+        ekf = make_ekf(sensor="5dof", free_process_std_mm=0.1, free_consider_roll=consider)
+        ekf.initialize(0)
+        tilted = quat_from_rotvec(np.array([0.05, -0.03, 0.0]))
+        inputs = {
+            "measured_tip2em": join_pose(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])),
+            "status": np.array([0.1, 1.0, 5.0]),
+            "insertion_mm": np.array([0.0]),
+            "base_roll_rad": np.array([0.0]),
+            "steer_enable": np.array([1.0]),
+        }
+        ekf.step(0, inputs)
+        # insert while steering: roll becomes correlated with position and tilt
+        for n in range(1, 41):
+            inputs["insertion_mm"] = np.array([0.125 * n])
+            inputs["measured_tip2em"] = join_pose(np.array([0.0, 0.0, 0.125 * n]), tilted)
+            ekf.step(n * PERIOD_NS, inputs)
+        roll_before = quat_to_rotvec(ekf.quat)[2]
+        hysteresis_before = ekf.hysteresis_rad
+        inputs["steer_enable"] = np.array([enable])
+        inputs["measured_tip2em"] = join_pose(np.array([1.5, -1.0, 6.0]), np.array([0, 0, 0, 1.0]))
+        for n in range(41, 61):
+            ekf.step(n * PERIOD_NS, inputs)
+        np.testing.assert_allclose(ekf.cov, ekf.cov.T, atol=1e-15)
+        assert np.linalg.eigvalsh(ekf.cov).min() >= -1e-15
+        return quat_to_rotvec(ekf.quat)[2] - roll_before, ekf.hysteresis_rad - hysteresis_before
+
+    roll_change, hysteresis_change = run(consider=True, enable=0.0)
+    assert abs(roll_change) < 1e-3 and hysteresis_change == pytest.approx(0.0, abs=1e-12)
+    # without it (or while steering) the same measurements do move the roll
+    full_roll_change, _ = run(consider=False, enable=0.0)
+    assert abs(full_roll_change) > 10 * max(abs(roll_change), 1e-6)
