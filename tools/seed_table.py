@@ -5,6 +5,11 @@ Example::
     python tools/seed_table.py scenarios/gelatin-6dof-smc.yaml --seeds 1-20
     python tools/seed_table.py scenarios/gelatin-6dof-smc.yaml --seeds 1-20 \
         --set tracker.noise_std_mm=0 --set tracker.noise_std_deg=0
+    python tools/seed_table.py scenarios/invivo-lung-breathhold.yaml --seeds 1-10 \
+        --columns targeting_error_ct_mm,trajectory_length_mm,breath_holds,fre_mm
+
+``--columns`` adds result metrics (the headline names of ``twin run --json``, or any
+``component.metric``) as columns, with their mean, min and max under the table.
 """
 
 from __future__ import annotations
@@ -30,10 +35,18 @@ def main() -> int:
     parser.add_argument("--seeds", type=seed_range, default=seed_range("1-20"))
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     parser.add_argument("--services", default="inprocess", choices=("inprocess", "process"))
+    parser.add_argument(
+        "--columns",
+        type=lambda text: [c for c in text.split(",") if c],
+        default=[],
+        help="comma-separated result metrics to add as columns",
+    )
     args = parser.parse_args()
     overrides = parse_overrides(args.overrides)
     errors, rtfs = [], []
-    print(f"{'seed':>4} {'status':>10} {'error_mm':>9} {'sim_s':>7} {'wall_s':>7} {'rtf':>6}")
+    extra: dict[str, list[float]] = {c: [] for c in args.columns}
+    head = "".join(f" {c[-22:]:>22}" for c in args.columns)
+    print(f"{'seed':>4} {'status':>10} {'error_mm':>9} {'sim_s':>7} {'wall_s':>7} {'rtf':>6}{head}")
     with tempfile.TemporaryDirectory() as out:
         for seed in args.seeds:
             r = run_scenario(
@@ -47,9 +60,18 @@ def main() -> int:
                 errors.append(err)
             rtfs.append(r.real_time_factor)
             shown = f"{err:9.3f}" if err is not None else "      n/a"
+            cells = ""
+            result = r.to_json()
+            for c in args.columns:
+                value = result.get(c, result.get("metrics", {}).get(c))
+                if isinstance(value, (int, float)):
+                    extra[c].append(float(value))
+                    cells += f" {value:22.3f}"
+                else:
+                    cells += f" {'n/a':>22}"
             print(
                 f"{seed:4d} {r.status:>10} {shown} {r.sim_time_s:7.2f} {r.wall_time_s:7.2f} "
-                f"{r.real_time_factor:6.1f}",
+                f"{r.real_time_factor:6.1f}{cells}",
                 flush=True,
             )
     if errors:
@@ -58,6 +80,12 @@ def main() -> int:
             f"max {max(errors):.3f} mm over {len(errors)} runs; "
             f"mean real-time factor {statistics.fmean(rtfs):.1f}"
         )
+    for c, values in extra.items():
+        if values:
+            print(
+                f"{c}: mean {statistics.fmean(values):.3f}, min {min(values):.3f}, "
+                f"max {max(values):.3f}"
+            )
     return 0 if len(errors) == len(args.seeds) else 1
 
 
