@@ -41,6 +41,7 @@ kept so that a stiffer or a recorded field turns the tip correctly.
 from __future__ import annotations
 
 import importlib
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -118,6 +119,9 @@ class TissueCoupling(Component):
         Lung volume above PEEP (the lung FMU's ``volume_ml``), mL.
     insertion_mm : Scalar (insertion_mm,)
         The robot's insertion (``transmission.needle_insertion_mm``), mm, bed-fixed.
+    target_tissue : Point (x_mm, y_mm, z_mm), optional
+        The target in the tissue frame, mm (a seeded ``TargetSource``); while unconnected or NaN
+        the parameter ``target_tissue_mm`` holds.
 
     Outputs
     -------
@@ -166,6 +170,13 @@ class TissueCoupling(Component):
         PortSpec("needle_tip2tissue", POSE_FIELDS, "Pose", POSE_IDENTITY, "tip, tissue frame"),
         PortSpec("volume_ml", ("volume_ml",), "Scalar", None, "lung volume above PEEP, mL"),
         PortSpec("insertion_mm", ("insertion_mm",), "Scalar", None, "robot insertion, mm"),
+        PortSpec(
+            "target_tissue",
+            POINT_FIELDS,
+            "Point",
+            (math.nan, math.nan, math.nan),
+            "target in tissue (NaN: the parameter), mm",
+        ),
     )
     OUTPUTS = (
         PortSpec("tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "tip in the EM frame"),
@@ -266,6 +277,9 @@ class TissueCoupling(Component):
             quat_t = np.asarray(POSE_IDENTITY[3:])
         volume = float(inputs["volume_ml"][0])
         insertion = float(inputs["insertion_mm"][0])
+        target_tissue = np.asarray(inputs.get("target_tissue", ()), dtype=float)
+        if target_tissue.shape == (3,) and np.all(np.isfinite(target_tissue)):
+            self.target_ct = _transform(self.tissue2ct, target_tissue)
         tip_ct = _transform(self.tissue2ct, position_t)
         points = np.vstack([tip_ct, self.target_ct, self.entry_ct, tip_ct + self._offsets])
         displacement = np.asarray(self.field(points, volume, self.field_params), dtype=float)

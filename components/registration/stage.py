@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -262,6 +263,15 @@ class RegisteredTarget(Component):
     ------
     target_true : Point (x_mm, y_mm, z_mm)
         The target's true position in EM (``tissue.target2em``), mm.
+    target_placement : Point (x_mm, y_mm, z_mm), optional
+        Where the true registration places the CT target in EM, read once, at initialize, from
+        the producer's initial value (a seeded ``TargetSource``, the same point the tissue
+        coupling fixes in tissue); unconnected or NaN, ``target_em_mm`` holds.
+    register : Scalar (enable,), optional
+        The registration is made at the first instant this is above 0.5 (``BreathHoldGate
+        .plan_window``: in the plan hold, seed section 2.3.5), raising the event ``registered``
+        (FRE, TREs); unconnected (1), at initialize. Before it the registered target is the
+        true one (no controller runs before the plan hold ends).
 
     Outputs
     -------
@@ -293,7 +303,17 @@ class RegisteredTarget(Component):
         Lung motion since the scan in the probe cloud (default false, see above).
     """
 
-    INPUTS = (PortSpec("target_true", POINT_FIELDS, "Point", None, "true target, EM, mm"),)
+    INPUTS = (
+        PortSpec("target_true", POINT_FIELDS, "Point", None, "true target, EM, mm"),
+        PortSpec(
+            "target_placement",
+            POINT_FIELDS,
+            "Point",
+            (math.nan, math.nan, math.nan),
+            "target in EM at the registration (NaN: target_em_mm), mm",
+        ),
+        PortSpec("register", ("enable",), "Scalar", (1.0,), "above 0.5: register (once)"),
+    )
     OUTPUTS = (
         PortSpec("target_registered", POINT_FIELDS, "Point", None, "target in EM, estimated reg."),
         PortSpec("target_true", POINT_FIELDS, "Point", None, "true target in EM (passthrough)"),
@@ -323,8 +343,31 @@ class RegisteredTarget(Component):
         self._offset_sum_mm = 0.0
         self._offset_max_mm = 0.0
         self._n_steps = 0
+        self._initial_placement: np.ndarray = np.full(3, np.nan)
+        self._register_at_start = True
+        self.registered = False
+
+    def set_initial_inputs(self, inputs: Mapping[str, np.ndarray]) -> None:
+        if "target_placement" in inputs:
+            self._initial_placement = np.asarray(inputs["target_placement"], dtype=float)
+        if "register" in inputs:
+            self._register_at_start = float(np.asarray(inputs["register"]).reshape(-1)[0]) >= 0.5
 
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
+        self.registered = False
+        placement = np.asarray(self._initial_placement, dtype=float)
+        if placement.shape == (3,) and np.all(np.isfinite(placement)):
+            self.target_true_mm = placement.copy()
+        else:
+            self.target_true_mm = np.asarray(self.params["target_em_mm"], dtype=float).copy()
+        self.target_registered_mm = self.target_true_mm.copy()
+        if self._register_at_start:
+            self._register()
+        return self._outputs()
+
+    def _register(self) -> None:
+        """One simulated registration (``ctx.rng`` only); fixes the error ``E``."""
+        self.registered = True
         rng = self.ctx.rng
         p = self.params
         airways = _Airways.sample(rng, p["lung_motion"])
@@ -336,6 +379,9 @@ class RegisteredTarget(Component):
         else:
             target_ct = np.asarray(p["target_ct_mm"], dtype=float)
         target_em = np.asarray(p["target_em_mm"], dtype=float)
+        placement = np.asarray(self._initial_placement, dtype=float)
+        if placement.shape == (3,) and np.all(np.isfinite(placement)):
+            target_em = placement
         ct2em_true = make_transform(rotation, target_em - rotation @ target_ct)
         fiducial, result, estimated = airways.register(
             rng, ct2em_true, target_ct, p["noise"], p["use_icp"]
@@ -358,7 +404,7 @@ class RegisteredTarget(Component):
                 )
             ),
         }
-        return self._outputs()
+        self.ctx.raise_event("registered", **self._metrics)
 
     def _outputs(self) -> dict[str, np.ndarray]:
         return {
@@ -367,8 +413,12 @@ class RegisteredTarget(Component):
         }
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
+        if not self.registered and float(inputs["register"][0]) >= 0.5:
+            self._register()
         self.target_true_mm = np.asarray(inputs["target_true"], dtype=float).copy()
         self.target_registered_mm = transform_points(self.error_em, self.target_true_mm)
+        if not self.registered:
+            return self._outputs()
         offset = float(np.linalg.norm(self.target_registered_mm - self.target_true_mm))
         self._offset_sum_mm += offset
         self._offset_max_mm = max(self._offset_max_mm, offset)

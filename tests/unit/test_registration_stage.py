@@ -147,3 +147,44 @@ def test_registered_target_repeats_with_the_seed_and_without_icp_is_the_fiducial
     assert not np.allclose(a.error_em, c.error_em)
     f, _ = registered_target(seed=2, use_icp=False, target_mode="point")
     assert f.metrics()["tre_true_mm"] == pytest.approx(f.metrics()["tre_fiducial_mm"])
+
+
+def test_registered_target_registers_when_told_with_the_same_draws():
+    from components.registration import RegisteredTarget
+
+    at_start, _ = registered_target(seed=6)
+    later = RegisteredTarget("registered", 4_000_000, {}, ComponentContext("registered", 6))
+    later.set_initial_inputs({"register": np.array([0.0])})
+    out = later.initialize(0)
+    assert not later.registered
+    # before the registration the registered target is the true one, and nothing is counted
+    moved = np.array([5.0, -4.0, 61.0])
+    out = later.step(0, {"target_true": moved, "register": np.array([0.0])})
+    np.testing.assert_allclose(out["target_registered"], moved)
+    assert "offset_max_mm" not in later.metrics()
+    out = later.step(4_000_000, {"target_true": moved, "register": np.array([1.0])})
+    assert later.registered
+    events = later.ctx.drain_events()
+    assert [name for name, _ in events] == ["registered"]
+    assert events[0][1]["fre_mm"] == pytest.approx(at_start.metrics()["fre_mm"])
+    np.testing.assert_array_equal(later.error_em, at_start.error_em)
+    # a later high input does not register again
+    error = later.error_em.copy()
+    later.step(8_000_000, {"target_true": moved, "register": np.array([1.0])})
+    np.testing.assert_array_equal(later.error_em, error)
+
+
+def test_registered_target_is_placed_by_the_placement_input():
+    from components.registration import RegisteredTarget
+
+    rt = RegisteredTarget("registered", 4_000_000, {}, ComponentContext("registered", 2))
+    rt.set_initial_inputs({"target_placement": np.array([-3.0, 7.0, 45.0])})
+    out = rt.initialize(0)
+    np.testing.assert_allclose(out["target_true"], [-3.0, 7.0, 45.0])
+    assert rt.metrics()["tre_true_mm"] == pytest.approx(
+        np.linalg.norm(out["target_registered"] - out["target_true"])
+    )
+    # NaN (the unconnected default) keeps the parameter
+    nan = RegisteredTarget("registered", 4_000_000, {}, ComponentContext("registered", 2))
+    nan.set_initial_inputs({"target_placement": np.full(3, np.nan)})
+    np.testing.assert_allclose(nan.initialize(0)["target_true"], [5.0, -4.0, 60.0])

@@ -168,3 +168,17 @@ def test_bad_parameters_are_listed():
     assert "entry_axis_tissue: expected a non-zero direction" in text
     assert "field: expected an importable field module, got 'nowhere:field'" in text
     assert "half_width_mm: expected > 0" in text
+
+
+def test_the_target_input_replaces_the_parameter_and_nan_keeps_it():
+    coupling = make(target_tissue_mm=[0.0, 0.0, 50.0])
+    base = {
+        "needle_tip2tissue": np.asarray(TIP_AT_30MM),
+        "volume_ml": np.array([750.0]),
+        "insertion_mm": np.array([30.0]),
+    }
+    kept = coupling.step(0, {**base, "target_tissue": np.full(3, np.nan)})
+    moved = coupling.step(0, {**base, "target_tissue": np.array([4.0, -2.0, 65.0])})
+    plain = make(target_tissue_mm=[4.0, -2.0, 65.0]).step(0, base)
+    np.testing.assert_allclose(moved["target2em"], plain["target2em"])
+    assert not np.allclose(kept["target2em"], moved["target2em"])
