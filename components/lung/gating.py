@@ -25,6 +25,10 @@ State machine (codes on ``gate_state``; each entry raises an event named after t
                  run left the active phases after having entered them
     free (7):    gating off: breath_hold 0 and steer_enable 1 always (steering through the
                  breathing, for comparison); entered once, at the first step
+    plan (8):    with plan_hold, the first hold: breath_hold 1, steer_enable 0, plan_window 1
+                 (register and replan before deployment, seed section 2.3.5); when the
+                 plan_ready input rises -------------------------------> release
+                 (hold_limit and hold_lost as in steer; the next hold plans again)
 
     steer, pause: the hold lasted max_hold_s (counted from the plateau)  -> event hold_limit,
                   then release (on_max_hold: release) or abort the run (on_max_hold: abort)
@@ -61,7 +65,7 @@ import numpy as np
 
 from twin.component import Component, ComponentContext, ParamSpec, PortSpec
 
-STATES = ("idle", "breathe", "hold_request", "steer", "pause", "release", "done", "free")
+STATES = ("idle", "breathe", "hold_request", "steer", "pause", "release", "done", "free", "plan")
 STATE_CODES = {state: code for code, state in enumerate(STATES)}
 """``gate_state`` value of each state."""
 
@@ -88,6 +92,9 @@ class BreathHoldGate(Component):
         ``segment_source: insertion``.
     segments_done : Scalar (count,)
         Completed segments reported by the controller; used with ``segment_source: count``.
+    plan_ready : Scalar (flag,)
+        With ``plan_hold``: the plan hold ends when it rises (``PlanningStage.plan_ready``);
+        unconnected it is 1 and the plan hold is a plain hold.
     steer_finished : Scalar (flag,)
         >= 0.5 ends the protocol (state done, hold released); unconnected it stays 0.
 
@@ -99,6 +106,9 @@ class BreathHoldGate(Component):
         1 while the controller may steer, else 0 (zero input).
     gate_state : Scalar (code,)
         The state's code (:data:`STATE_CODES`).
+    plan_window : Scalar (enable,)
+        1 in the plan state (to ``PlanningStage.plan_window``, ``RegisteredTarget.register``),
+        and in the free state (gating off: register and plan at once, without a hold).
 
     Rate
     ----
@@ -127,6 +137,9 @@ class BreathHoldGate(Component):
     max_request_s : float
         Longest wait for the lung to reach a hold after a request, or to leave it after a
         release; longer aborts the run (default 15 s, several breaths at 15 per minute).
+    plan_hold : bool
+        Make the first hold the plan hold (state plan): register and replan before deployment
+        (default false).
     active_phases : list of str
         Phases in which the protocol runs (empty, the default: every phase); before them the
         gate idles (no hold, steer_enable 0), after them it is done.
@@ -137,11 +150,13 @@ class BreathHoldGate(Component):
         PortSpec("insertion_mm", ("insertion_mm",), "Scalar", None, "insertion setpoint, mm"),
         PortSpec("segments_done", ("count",), "Scalar", None, "segments completed (count mode)"),
         PortSpec("steer_finished", ("flag",), "Scalar", None, ">= 0.5: the steer is finished"),
+        PortSpec("plan_ready", ("flag",), "Scalar", (1.0,), ">= 0.5: the plan exists (plan_hold)"),
     )
     OUTPUTS = (
         PortSpec("breath_hold", ("breath_hold",), "Scalar", None, "breath-hold request, 0/1"),
         PortSpec("steer_enable", ("enable",), "Scalar", None, "1 while steering is allowed"),
         PortSpec("gate_state", ("code",), "Scalar", None, "gate state code"),
+        PortSpec("plan_window", ("enable",), "Scalar", None, "1 while holding for the plan"),
     )
     PARAMETERS = (
         ParamSpec("gating", True, "bool", "", "run the breath-hold protocol"),
@@ -159,6 +174,7 @@ class BreathHoldGate(Component):
         ParamSpec("on_max_hold", "release", "str", "", "at max_hold_s", ON_MAX_HOLD),
         ParamSpec("max_request_s", 15.0, "float", "s", "longest wait for the lung", minimum=0.0),
         ParamSpec("active_phases", [], "names", "", "phases in which the protocol runs"),
+        ParamSpec("plan_hold", False, "bool", "", "first hold registers and replans"),
     )
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
@@ -191,6 +207,7 @@ class BreathHoldGate(Component):
         self.segment_end_mm: float | None = None
         self.count_at_segment_start: float | None = None
         self.holds = 0
+        self.planned = False
         self.hold_limits = 0
         self.holds_lost = 0
         self.longest_hold_ns = 0
@@ -230,7 +247,7 @@ class BreathHoldGate(Component):
                 self._enter("hold_request", t_ns)
         if self.state == "hold_request":
             self._hold_request(t_ns)
-        elif self.state in ("steer", "pause"):
+        elif self.state in ("steer", "pause", "plan"):
             self._holding(t_ns, inputs)
         elif self.state == "release":
             if self._lung_phase != LUNG_HOLD:
@@ -249,7 +266,8 @@ class BreathHoldGate(Component):
         if self._lung_phase == LUNG_HOLD:
             self.hold_started_ns = t_ns
             self.holds += 1
-            self._enter("steer", t_ns, hold_s=0.0)
+            planning = self.params["plan_hold"] and not self.planned
+            self._enter("plan" if planning else "steer", t_ns, hold_s=0.0)
         elif t_ns - self.entered_ns >= self.max_request_ns:
             self._abort(
                 t_ns,
@@ -278,7 +296,11 @@ class BreathHoldGate(Component):
                 return
             self._enter("release", t_ns, hold_s=hold_ns / 1e9)
             return
-        if self.state == "steer":
+        if self.state == "plan":
+            if float(inputs["plan_ready"][0]) >= 0.5:
+                self.planned = True
+                self._enter("release", t_ns, hold_s=hold_ns / 1e9)
+        elif self.state == "steer":
             if self._segment_done(inputs):
                 self.segments += 1
                 self._enter("pause", t_ns, hold_s=hold_ns / 1e9)
@@ -324,12 +346,13 @@ class BreathHoldGate(Component):
         )
 
     def _outputs(self) -> dict[str, list[float]]:
-        hold = self.state in ("hold_request", "steer", "pause")
+        hold = self.state in ("hold_request", "steer", "pause", "plan")
         enable = self.state in ("steer", "free")
         return {
             "breath_hold": [1.0 if hold else 0.0],
             "steer_enable": [1.0 if enable else 0.0],
             "gate_state": [float(STATE_CODES[self.state])],
+            "plan_window": [1.0 if self.state in ("plan", "free") else 0.0],
         }
 
     def metrics(self) -> dict[str, float]:

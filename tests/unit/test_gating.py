@@ -54,7 +54,15 @@ def make(phases=("",), **params):
     return gate
 
 
-def simulate(gate, seconds, lung=None, speed_mm_per_s=5.0, count_every_s=None, finish_at_s=None):
+def simulate(
+    gate,
+    seconds,
+    lung=None,
+    speed_mm_per_s=5.0,
+    count_every_s=None,
+    finish_at_s=None,
+    plan_ready_at_s=None,
+):
     """Step gate, toy lung and a toy controller that inserts while enabled; return the trace
     (one row per step: lung phase, breath_hold, steer_enable, gate_state, insertion) and the
     events as (time s, name, data)."""
@@ -67,6 +75,7 @@ def simulate(gate, seconds, lung=None, speed_mm_per_s=5.0, count_every_s=None, f
     for k in range(round(seconds / DT_S)):
         phase = lung.step(breath_hold)
         finished = 1.0 if finish_at_s is not None and k * DT_S >= finish_at_s else 0.0
+        ready = 1.0 if plan_ready_at_s is None or k * DT_S >= plan_ready_at_s else 0.0
         out = gate.step(
             k * PERIOD_NS,
             {
@@ -74,11 +83,14 @@ def simulate(gate, seconds, lung=None, speed_mm_per_s=5.0, count_every_s=None, f
                 "insertion_mm": np.array([insertion]),
                 "segments_done": np.array([count]),
                 "steer_finished": np.array([finished]),
+                "plan_ready": np.array([ready]),
             },
         )
         breath_hold = out["breath_hold"][0]
         enable = out["steer_enable"][0]
-        rows.append((phase, breath_hold, enable, out["gate_state"][0], insertion))
+        rows.append(
+            (phase, breath_hold, enable, out["gate_state"][0], insertion, out["plan_window"][0])
+        )
         events += [(k * DT_S, name, data) for name, data in gate.ctx.drain_events()]
         if enable:
             insertion += speed_mm_per_s * DT_S
@@ -254,3 +266,46 @@ def test_idles_outside_the_active_phases_and_is_done_after_them():
 def test_tolerance_must_be_shorter_than_the_segment():
     with pytest.raises(ScenarioError, match="segment_tolerance_mm: expected less than"):
         make(segment_length_mm=0.01, segment_tolerance_mm=0.05)
+
+
+def test_plan_hold_comes_first_and_ends_when_the_plan_is_ready():
+    gate = make(plan_hold=True)
+    trace, events = simulate(gate, 40.0, plan_ready_at_s=2.0)
+    cycle = ["hold_request", "steer", "pause", "release", "breathe"]
+    assert names(events)[:10] == ["breathe", "hold_request", "plan", "release", "breathe", *cycle]
+    t_plan = next(t for t, name, _ in events if name == "plan")
+    t_release = next(t for t, name, _ in events if name == "release")
+    # released at the step after the plan became ready (or after the plan state was entered)
+    assert t_release == pytest.approx(max(t_plan, 2.0) + DT_S, abs=DT_S / 2)
+    phase, hold, enable, state, window = (
+        trace[:, 0],
+        trace[:, 1],
+        trace[:, 2],
+        trace[:, 3],
+        trace[:, 5],
+    )
+    planning = state == STATE_CODES["plan"]
+    assert planning.any()
+    # the plan hold is a hold with zero input, and the only time plan_window is high
+    assert np.all(hold[planning] == 1.0) and np.all(enable[planning] == 0.0)
+    assert np.all(phase[planning] == 2)
+    np.testing.assert_array_equal(window == 1.0, planning)
+    # no insertion before the plan: the first steer window starts at 0 mm
+    steers = [d for _, name, d in events if name == "steer"]
+    assert steers[0]["insertion_mm"] == pytest.approx(0.0)
+    # the plan hold counts as a breath hold
+    assert gate.metrics()["breath_holds"] == names(events).count("plan") + len(steers)
+
+
+def test_a_plan_that_never_comes_is_held_at_most_max_hold_then_tried_again():
+    gate = make(plan_hold=True, max_hold_s=3.0)
+    _, events = simulate(gate, 30.0, plan_ready_at_s=1e9)
+    assert "steer" not in names(events)
+    assert names(events).count("plan") >= 2
+    assert "hold_limit" in names(events)
+
+
+def test_without_gating_plan_window_is_high_at_once():
+    gate = make(gating=False, plan_hold=True)
+    trace, _ = simulate(gate, 1.0)
+    assert np.all(trace[:, 5] == 1.0)
