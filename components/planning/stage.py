@@ -21,13 +21,15 @@ curvature); only a target with no plan in free space aborts the run. The number 
 of scenes drawn are metrics. ``obstacles: none`` plans in free space (the single arc).
 
 Waypoints (pure pursuit). The plan is a chain of constant-curvature arcs; the controller aims
-at one point. It is given the point of the plan ``lookahead_mm`` of arc length beyond the plan
-point nearest the estimated tip (never moving back along the plan), and the registered target
-itself once that passes the plan's end. Aiming at the plan's joints instead let the piece-wise
-controller cut the corners into the vessels (2 of 10 seeds). The plan is fixed in tissue: its
-points move with the registered target's displacement since the plan (a translation: the
-breathing field is smooth over the few centimetres of a plan). A single-arc plan is followed the
-same way; its end is the target.
+at one point. Until the estimated tip passes the plan's last joint (the start of its last arc:
+from there on the plan is one arc to the target, which aiming at the target reproduces) it is
+given the point of the plan ``lookahead_mm`` of arc length beyond the plan point nearest the tip
+(never moving back along the plan); then, and for a single-arc plan from the start, the
+registered target itself. Aiming at the joints instead let the piece-wise controller cut the
+corners into the vessels (2 of 10 seeds); pursuing the plan to its end left too little
+insertion to take out the lateral error at the target (seed 1: 1.74 mm at 10 mm lookahead).
+The plan is fixed in tissue: its points move with the registered target's displacement since
+the plan (a translation: the breathing field is smooth over the few centimetres of a plan).
 
 Inputs
 ------
@@ -72,8 +74,9 @@ needle_radius_mm, margin_mm : float
 follow_plan : bool
     Hand the controller the pursuit point (default true); false: always the target.
 lookahead_mm : float
-    Arc length from the tip's nearest plan point to the pursuit point, mm (default 10: one
-    segment of the piece-wise controller).
+    Arc length from the tip's nearest plan point to the pursuit point, mm (default 20: two
+    segments of the piece-wise controller; at 10 the tip reached the last joint with a lateral
+    error the last arc could not take out, seed 1: 1.99 mm against 0.13 mm).
 max_iterations : int
     RRT iterations before a scene counts as having no plan (default 1500).
 """
@@ -171,7 +174,7 @@ class PlanningStage(Component):
         ParamSpec("needle_radius_mm", 0.6, "float", "mm", "needle radius", minimum=0.0),
         ParamSpec("margin_mm", 1.0, "float", "mm", "clearance margin", minimum=0.0),
         ParamSpec("follow_plan", True, "bool", "", "pursue the plan (false: the target)"),
-        ParamSpec("lookahead_mm", 10.0, "float", "mm", "pursuit lookahead", minimum=0.0),
+        ParamSpec("lookahead_mm", 20.0, "float", "mm", "pursuit lookahead", minimum=0.0),
         ParamSpec("max_iterations", 1500, "int", "", "RRT iterations per scene", minimum=1),
     )
 
@@ -189,6 +192,7 @@ class PlanningStage(Component):
         self.scenes_drawn = 0
         self.search_time_s = 0.0
         self.progress_index = 0
+        self.last_joint_s = 0.0
         self.target_at_plan = np.zeros(3)
         self.min_true_clearance_mm = math.inf
 
@@ -259,6 +263,7 @@ class PlanningStage(Component):
         self.scene = scene
         trajectory = result.trajectory
         self.target_at_plan = target.copy()
+        self.last_joint_s = trajectory.length_mm - trajectory.segments[-1].length_mm
         self.ctx.raise_event(
             "planned",
             method=result.method,
@@ -281,8 +286,9 @@ class PlanningStage(Component):
         ahead = positions[self.progress_index :]
         nearest = self.progress_index + int(np.argmin(np.linalg.norm(ahead - tip, axis=1)))
         self.progress_index = nearest
-        goal_s = trajectory.arc_length_mm[nearest] + self.params["lookahead_mm"]
-        if goal_s >= trajectory.length_mm:
+        progress_s = trajectory.arc_length_mm[nearest]
+        goal_s = progress_s + self.params["lookahead_mm"]
+        if progress_s >= self.last_joint_s or goal_s >= trajectory.length_mm:
             return target
         index = int(np.searchsorted(trajectory.arc_length_mm, goal_s))
         return positions[index] + shift

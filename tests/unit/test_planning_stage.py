@@ -68,12 +68,14 @@ def test_every_plan_respects_the_curvature_limit_and_clears_the_vessels(seed):
     assert stage.scene.signed_distance(chord).min() < stage.limits.required_clearance_mm
 
 
-def test_the_waypoint_pursues_the_plan_a_lookahead_ahead_and_moves_with_the_target():
-    stage = make(seed=2)
+def test_the_waypoint_pursues_the_plan_to_its_last_joint_and_moves_with_the_target():
+    stage = make(seed=2, lookahead_mm=10.0)
     step(stage, 1.0)
     trajectory = stage.result.trajectory
     assert len(trajectory.segments) > 1
     s = trajectory.arc_length_mm
+    last_joint = trajectory.segments[-1].start_arc_length_mm
+    assert last_joint > 10.0
     out = step(stage, 0.0, k=1)
     expected = trajectory.positions_mm[np.searchsorted(s, 10.0)]
     np.testing.assert_allclose(out["waypoint"], expected)
@@ -81,18 +83,17 @@ def test_the_waypoint_pursues_the_plan_a_lookahead_ahead_and_moves_with_the_targ
     moved = TARGET + [0.0, 2.0, 0.0]
     out = step(stage, 0.0, target=moved, k=2)
     np.testing.assert_allclose(out["waypoint"], expected + [0.0, 2.0, 0.0])
-    # the tip halfway along the plan: the pursuit point is 10 mm further
-    half = int(np.searchsorted(s, 25.0))
-    tip = trajectory.poses[half]
-    out = step(stage, 0.0, tip=tip, k=3)
-    np.testing.assert_allclose(
-        out["waypoint"], trajectory.positions_mm[np.searchsorted(s, s[half] + 10.0)]
-    )
-    # it never moves back along the plan, and within a lookahead of the end it is the target
+    # the tip partway to the last joint: the pursuit point is 10 mm further along
+    partway = int(np.searchsorted(s, 0.5 * last_joint))
+    out = step(stage, 0.0, tip=trajectory.poses[partway], k=3)
+    pursued = trajectory.positions_mm[np.searchsorted(s, s[partway] + 10.0)]
+    np.testing.assert_allclose(out["waypoint"], pursued)
+    # it never moves back along the plan
     out = step(stage, 0.0, tip=LAUNCH, k=4)
-    assert np.linalg.norm(out["waypoint"] - trajectory.positions_mm[half]) < 10.5
-    near_end = trajectory.poses[int(np.searchsorted(s, trajectory.length_mm - 5.0))]
-    out = step(stage, 0.0, tip=near_end, k=5)
+    np.testing.assert_allclose(out["waypoint"], pursued)
+    # past the last joint the plan is one arc to the target: the waypoint is the target
+    beyond = trajectory.poses[int(np.searchsorted(s, last_joint + 0.5))]
+    out = step(stage, 0.0, tip=beyond, k=5)
     np.testing.assert_allclose(out["waypoint"], TARGET)
     # without following, the waypoint is the target all along
     plain = make(seed=2, follow_plan=False)
@@ -100,14 +101,13 @@ def test_the_waypoint_pursues_the_plan_a_lookahead_ahead_and_moves_with_the_targ
     np.testing.assert_allclose(step(plain, 0.0, k=1)["waypoint"], TARGET)
 
 
-def test_free_space_plans_one_arc_that_ends_at_the_target():
+def test_free_space_plans_one_arc_and_hands_over_the_target():
     stage = make(obstacles="none")
     out = step(stage, 1.0)
     trajectory = stage.result.trajectory
     assert len(trajectory.segments) == 1
     np.testing.assert_allclose(trajectory.positions_mm[-1], TARGET, atol=1e-6)
-    ahead = trajectory.positions_mm[np.searchsorted(trajectory.arc_length_mm, 10.0)]
-    np.testing.assert_allclose(out["waypoint"], ahead)  # 10 mm along the arc
+    np.testing.assert_allclose(out["waypoint"], TARGET)
     assert "steered_min_clearance_mm" not in stage.metrics()
 
 
