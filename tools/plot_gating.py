@@ -5,10 +5,11 @@ Example::
     python -m twin run scenarios/invivo-lung-breathhold.yaml
     python tools/plot_gating.py runs/invivo-lung-breathhold-1.mcap --out gating.png
 
-Top: the lung volume (``lung/volume_ml``) with the gate's windows shaded (steer green, pause
-orange) and the gate's events (hold_request, steer, pause, release, breathe, hold_limit,
-hold_lost, done, free) as vertical lines. Bottom: the needle insertion (setpoint and
-transmission) with the controller's ``reorientation`` events as markers.
+Top: the lung volume (``lung/volume_ml``) with the gate's windows shaded (plan purple, steer
+green, pause orange) and the gate's events (hold_request, plan, steer, pause, release, breathe,
+hold_limit, hold_lost, done, free) as vertical lines, the registration and the plan (events
+``registered``, ``planned``) as stars. Bottom: the needle insertion (setpoint and transmission)
+with the controller's ``reorientation`` events as markers.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from twin.recording import open_recording  # noqa: E402
 
 GATE_COLORS = {
     "hold_request": "tab:purple",
+    "plan": "tab:pink",
     "steer": "tab:green",
     "pause": "tab:orange",
     "release": "tab:red",
@@ -87,6 +89,8 @@ def plot(path: Path, out: Path, gate: str = "gate", controller: str = "controlle
             ax.axvspan(start, stop, color="tab:green", alpha=0.18, lw=0)
         for start, stop in windows(gate_events, "pause", end_s):
             ax.axvspan(start, stop, color="tab:orange", alpha=0.25, lw=0)
+        for start, stop in windows(gate_events, "plan", end_s):
+            ax.axvspan(start, stop, color="tab:pink", alpha=0.35, lw=0)
     ax_v.plot(t_vol, volume, color="k", lw=0.8, label="lung volume")
     labelled = set()
     for event in gate_events:
@@ -99,10 +103,18 @@ def plot(path: Path, out: Path, gate: str = "gate", controller: str = "controlle
             label=None if name in labelled else f"gate: {name}",
         )
         labelled.add(name)
+    stages = [e for e in read_events(recording) if e["name"] in ("registered", "planned")]
+    for event in stages:
+        t = event["stamp_ns"] / 1e9
+        ax_v.plot(
+            t, _value_at(t_vol, volume, t), "*", ms=11, label=f"{event['source']}: {event['name']}"
+        )
     ax_v.set_ylabel("volume above PEEP (mL)")
     ax_v.legend(loc="upper right", fontsize=7, ncol=4)
-    holds = sum(1 for e in gate_events if e["name"] == "steer")
-    ax_v.set_title(f"{path.name}: {holds} breath holds (green: steer, orange: pause)")
+    holds = sum(1 for e in gate_events if e["name"] in ("steer", "plan"))
+    ax_v.set_title(
+        f"{path.name}: {holds} breath holds (pink: register and plan, green: steer, orange: pause)"
+    )
 
     ax_i.plot(t_sp, setpoint, color="tab:blue", lw=1.0, label="insertion setpoint")
     ax_i.plot(t_tr, insertion, color="tab:cyan", lw=0.8, ls=":", label="needle insertion")

@@ -27,7 +27,7 @@ State machine (codes on ``gate_state``; each entry raises an event named after t
                  breathing, for comparison); entered once, at the first step
     plan (8):    with plan_hold, the first hold: breath_hold 1, steer_enable 0, plan_window 1
                  (register and replan before deployment, seed section 2.3.5); when the
-                 plan_ready input rises -------------------------------> release
+                 plan_ready input rises, plan_min_s after entry at the earliest --> release
                  (hold_limit and hold_lost as in steer; the next hold plans again)
 
     steer, pause: the hold lasted max_hold_s (counted from the plateau)  -> event hold_limit,
@@ -140,6 +140,9 @@ class BreathHoldGate(Component):
     plan_hold : bool
         Make the first hold the plan hold (state plan): register and replan before deployment
         (default false).
+    plan_min_s : float
+        Shortest plan hold, s: the time the procedure takes to localize the fiducials and
+        replan, which the twin's computation does not take (default 0).
     active_phases : list of str
         Phases in which the protocol runs (empty, the default: every phase); before them the
         gate idles (no hold, steer_enable 0), after them it is done.
@@ -175,6 +178,7 @@ class BreathHoldGate(Component):
         ParamSpec("max_request_s", 15.0, "float", "s", "longest wait for the lung", minimum=0.0),
         ParamSpec("active_phases", [], "names", "", "phases in which the protocol runs"),
         ParamSpec("plan_hold", False, "bool", "", "first hold registers and replans"),
+        ParamSpec("plan_min_s", 0.0, "float", "s", "shortest plan hold", minimum=0.0),
     )
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
@@ -183,6 +187,7 @@ class BreathHoldGate(Component):
         self.pause_ns = _seconds_to_ns(p["pause_s"])
         self.max_hold_ns = _seconds_to_ns(p["max_hold_s"])
         self.max_request_ns = _seconds_to_ns(p["max_request_s"])
+        self.plan_min_ns = _seconds_to_ns(p["plan_min_s"])
         self._reset()
 
     @classmethod
@@ -297,7 +302,8 @@ class BreathHoldGate(Component):
             self._enter("release", t_ns, hold_s=hold_ns / 1e9)
             return
         if self.state == "plan":
-            if float(inputs["plan_ready"][0]) >= 0.5:
+            planned_long_enough = t_ns - self.entered_ns >= self.plan_min_ns
+            if planned_long_enough and float(inputs["plan_ready"][0]) >= 0.5:
                 self.planned = True
                 self._enter("release", t_ns, hold_s=hold_ns / 1e9)
         elif self.state == "steer":

@@ -297,6 +297,14 @@ def test_plan_hold_comes_first_and_ends_when_the_plan_is_ready():
     assert gate.metrics()["breath_holds"] == names(events).count("plan") + len(steers)
 
 
+def test_the_plan_hold_lasts_at_least_plan_min_s():
+    gate = make(plan_hold=True, plan_min_s=3.0)
+    _, events = simulate(gate, 20.0, plan_ready_at_s=0.0)
+    t_plan = next(t for t, name, _ in events if name == "plan")
+    t_release = next(t for t, name, _ in events if name == "release")
+    assert t_release - t_plan == pytest.approx(3.0, abs=DT_S)
+
+
 def test_a_plan_that_never_comes_is_held_at_most_max_hold_then_tried_again():
     gate = make(plan_hold=True, max_hold_s=3.0)
     _, events = simulate(gate, 30.0, plan_ready_at_s=1e9)
