@@ -10,6 +10,11 @@
 # targeting_error_mm / targeting_error_tracker_mm (tip to the registered target, what the seed
 # measures) and targeting_error_ct_mm (tip to the true target, registration error included).
 #
+# The EKF and the lookup baseline assume the quasi-static deadband plateau (2C = 108 deg) that
+# the piece-wise controller's rotations, made with the insertion stopped, go through (see
+# gelatin-5dof-ekf-piecewise; seeds 1-10: 1.43 mm tracker / 2.13 mm CT with the loop measured
+# while inserting, 0.37 / 1.78 mm with the plateau).
+#
 # Aiming is not modelled: the needle launches from the EM origin along +z, and the patient is
 # placed (the true ct2em's translation) so that the true target lies in the needle's reachable
 # workspace at 45-55 mm depth (as gelatin-5dof-ekf-piecewise's TargetSource).
@@ -66,9 +71,8 @@ services:
     parameters:
       sensor: 5dof
       radius_mm: 100
-      deadband: asymmetric
-      left_deg: 38.3
-      right_deg: 17.2
+      deadband: static
+      deadband_deg: 108
       initial_hysteresis: right_edge
       roll_offset_deg: 57.29577951308232
   rigid:
@@ -80,9 +84,8 @@ services:
     period: 25 ms
     parameters:
       axis_source: measured
-      deadband: asymmetric
-      left_deg: 38.3
-      right_deg: 17.2
+      deadband: static
+      deadband_deg: 108
       initial_hysteresis: right_edge
       roll_offset_deg: 57.29577951308232
   controller:

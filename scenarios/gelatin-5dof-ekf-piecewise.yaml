@@ -3,11 +3,13 @@
 # through the deadband and leaves the tip at the middle of it. Targets near 50 mm deep, as the
 # seed's (under 4 mm over trajectories averaging 50 mm).
 #
-# The EKF and the lookup baseline are those of gelatin-5dof-ekf (see its header for how their
-# deadband was calibrated). The controller rotates with the insertion stopped, so it uses the
-# truth model's quasi-static plateau: 2C about 108 deg at 35 mm (Fig 3.4, measured with
+# The controller rotates with the insertion stopped, so it uses the truth model's quasi-static
+# plateau: 2C about 108 deg at 35 mm (Fig 3.4, measured with
 #   python -m components.estimators.deadband --model stick_slip --insertion-mm 35
-# ), as a static deadband; after homing the twist sits about -32 deg from the middle.
+# ), as a static deadband; after homing the twist sits about -32 deg from the middle. The EKF and
+# the lookup baseline assume the same plateau: the twist they must follow is made in those
+# rotations. With the loop measured while inserting (C_l 38.3, C_r 17.2 deg, gelatin-5dof-ekf's,
+# for continuous SMC) each reorientation left 15-40 deg of roll error at the next insertion.
 name: gelatin-5dof-ekf-piecewise
 description: Gelatin phantom, helical needle (stick_slip torsion), 5DOF Aurora, EKF + piece-wise SMC
 duration: 60 s
@@ -61,9 +63,8 @@ services:
     parameters:
       sensor: 5dof
       radius_mm: 100
-      deadband: asymmetric
-      left_deg: 38.3
-      right_deg: 17.2
+      deadband: static
+      deadband_deg: 108
       initial_hysteresis: right_edge
       roll_offset_deg: 57.29577951308232
   rigid:
@@ -75,9 +76,8 @@ services:
     period: 25 ms
     parameters:
       axis_source: measured
-      deadband: asymmetric
-      left_deg: 38.3
-      right_deg: 17.2
+      deadband: static
+      deadband_deg: 108
       initial_hysteresis: right_edge
       roll_offset_deg: 57.29577951308232
   controller:
