@@ -1,49 +1,48 @@
 # In vivo breath-hold steering (seed section 2.3.5): a ventilated lung, the breath-hold gate and
 # the needle embedded in breathing tissue, with the 5DOF EKF + piece-wise SMC of
-# gelatin-5dof-ekf-piecewise (see its header for the deadband calibration).
+# gelatin-5dof-ekf-piecewise. The README's main scenario; docs/lung-procedure.md explains it.
 #
-# - lung: volume-controlled ventilator FMU (defaults: 750 mL, 15 bpm, PEEP 10, leak after 10 s).
-#   Its `seed` parameter (breath-to-breath volume variation) is tied to nothing: fixed at 7, so
-#   every run seed breathes the same breaths; the run seed varies the tracker noise only.
-# - gate: BreathHoldGate (gating on). It requests a hold, opens steer_enable for one 10 mm
-#   segment (the piece-wise controller does "reorient, insert" in each window), pauses 1 s,
-#   releases, waits 2 breathing cycles. `--set gate.gating=false` steers through the breathing.
-# - tissue: TissueCoupling. The needle FMU integrates in the tissue frame (= CT frame = EM frame
-#   at the CT volume, 750 mL, the hold plateau); it is driven by the insertion relative to the
-#   tissue; the tracker and the monitor read the tip in EM (tissue.tip2em), and the target is a
-#   tissue-fixed point (its true position tissue.target2em, following the breathing).
-# - registered: RegisteredTarget (components.registration.stage). One simulated registration at
-#   initialize (ctx.rng: 4 live chest-wall fiducials, probe cloud in the airway tree, trimmed ICP,
-#   as RegistrationStage; the CT target is a random airway leaf, placed by the true ct2em at
-#   [5, -4, 60] mm in EM) gives a fixed rigid error E = ct2em_est @ inv(ct2em_true). The
-#   controller aims at E @ tissue.target2em every step (it follows the breathing and carries the
-#   registration error); the TwoFrameTargetingMonitor scores the true tip against it (tracker
-#   frame, targeting_error_mm = targeting_error_tracker_mm) and against tissue.target2em (CT
-#   frame, targeting_error_ct_mm). No lung motion since the scan (lung_motion: false): the tissue
-#   coupling models the lung during the procedure, and ICP registering to airways moved by
-#   ProbeSetup's motion would put that motion (mean 9.7 mm at the target) into the rigid E.
-# - target: fixed in tissue at [5, -4, 60] mm (tissue frame), a trajectory of about 60 mm
-#   (inside the 40-75 mm of the seed's trials: 43, 48, 74 mm); other depths with
-#   `--set tissue.target_tissue_mm=[x,y,z]` (and registered.target_em_mm to place the registration's
-#   CT target there too). The tissue's own frames coincide at the CT volume (tissue2ct, ct2em
-#   identity); the registration error enters through the registered target only.
+# - target: a seeded TargetSource in the needle's reachable workspace, 40-75 mm deep (the seed's
+#   trials: 43, 48, 74 mm), in the tissue frame (= CT = EM at the CT volume, 750 mL, the hold
+#   plateau). The tissue fixes it in tissue; the registration places the patient by it.
+# - lung: volume-controlled ventilator FMU (750 mL, 15 bpm, PEEP 10, leak after 10 s). Its `seed`
+#   parameter (breath-to-breath variation) is fixed at 7: every run seed breathes the same
+#   breaths; the run seed draws the target, the registration, the vessels and the tracker noise.
+# - gate: BreathHoldGate. The first hold is the plan hold (plan_hold): the registration and the
+#   plan are made in it, then the gate releases. Per segment afterwards: hold, one 10 mm segment
+#   (the piece-wise controller's "reorient, insert"), 1 s pause with zero input while the EKF
+#   keeps receiving measurements, release, two breathing cycles. `--set gate.gating=false`
+#   steers through the breathing (and skips the plan hold: the plan is made at once).
+# - tissue: TissueCoupling: the needle FMU integrates in the tissue frame, driven by the
+#   insertion relative to the tissue; the tracker, the monitor and the EKF see the tip in EM.
+# - registered: RegisteredTarget: in the plan hold, one simulated registration (4 live
+#   chest-wall fiducials, probe cloud in the airway tree, trimmed ICP) fixes the rigid error
+#   E = ct2em_est @ inv(ct2em_true); the registered target is E @ tissue.target2em.
+# - planner: PlanningStage: in the plan hold, from the EKF's launch pose to the registered
+#   target, around 2 vessels crossing the straight path (a straight needle would not clear
+#   them); the controller aims at the plan's joints, then at the registered target.
+# - monitor: TwoFrameTargetingMonitor: the true tip against the registered target (tracker frame,
+#   targeting_error_mm = targeting_error_tracker_mm) and the true one (CT frame).
+# - ekf: the piece-wise controller turns the base with the insertion stopped; the band that holds
+#   then is the quasi-static plateau of the stick-slip truth (2C = 108.5 deg: `python -m
+#   components.estimators.deadband --model stick_slip --insertion-mm 35`), not the loop
+#   measured while inserting (C_l 38.3, C_r 17.2 deg), which left 15-40 deg of roll error after
+#   each reorientation (seed 1: 2.21 -> 0.36 mm). Between steer windows the tip rides the tissue:
+#   free_process_std_mm lets the position follow the tracker, and free_consider_roll keeps that
+#   unmodelled motion out of the roll.
 #
-# Work in progress (issue 5). Seeds 1-10, registration in the loop: tracker frame gated mean
-# 2.18 mm, worst 2.22 mm (2.18 / 2.21 mm before registration; the issue asks for under 2 mm;
-# 2.57 mm before the EKF's free_process_std_mm); CT frame mean 2.23 mm, worst 2.45 mm; FRE mean
-# 3.84 mm (2.13-5.21), TRE at the target after ICP mean 0.39 mm, worst 1.08 mm. Ungated (before
-# registration, tracker frame) 1.60 mm.
-# Between holds the tip rides the tissue (up to 4.1 mm); without the free-motion noise the EKF
-# lagged it (0.9 mm at the hold start, covariance tight) and the first insertion of the hold
-# folded that residual into the roll (40-47 deg roll error). The stick-slip twist is ~0 at every
-# hold boundary (the insertion has released it); what remains is the twist left after each
-# reorientation (~7 deg) released by the next insertion, which the EKF's deadband does not model.
+# Figures (docs/lung-procedure.md): python tools/seed_table.py scenarios/invivo-lung-breathhold.yaml
+#   --seeds 1-10 --columns targeting_error_ct_mm,trajectory_length_mm,breath_holds,fre_mm
 name: invivo-lung-breathhold
 description: In vivo breathing lung, breath-hold gating, tissue coupling, 5DOF EKF + piece-wise SMC
 duration: 200 s
 seed: 1
 
 components:
+  target:
+    class: components.planning:TargetSource
+    period: 25 ms
+    parameters: {mode: reachable_cone, insertion_mm: [40, 75]}
   lung:
     fmu: ../fmus/build/lung.fmu
     period: 4 ms
@@ -51,7 +50,8 @@ components:
   gate:
     class: components.lung.gating:BreathHoldGate
     period: 4 ms
-    parameters: {gating: true, active_phases: [steer]}
+    # plan_min_s: a nominal time to localize the fiducials and replan (chosen, not the seed's)
+    parameters: {gating: true, plan_hold: true, plan_min_s: 4.0, active_phases: [steer]}
   tissue:
     class: components.lung.tissue:TissueCoupling
     period: 4 ms
@@ -80,6 +80,9 @@ components:
     class: components.registration.stage:RegisteredTarget
     period: 4 ms
     parameters: {target_mode: leaf, target_em_mm: [5.0, -4.0, 60.0], noise: live}
+  planner:
+    class: components.planning.stage:PlanningStage
+    period: 25 ms
   monitor:
     class: components.registration.targeting:TwoFrameTargetingMonitor
     period: 4 ms
@@ -95,15 +98,18 @@ services:
     parameters:
       sensor: 5dof
       radius_mm: 100
-      deadband: asymmetric
-      left_deg: 38.3
-      right_deg: 17.2
+      # the quasi-static plateau of the stick-slip truth (see the header)
+      deadband: static
+      deadband_deg: 108
       initial_hysteresis: right_edge
       roll_offset_deg: 57.29577951308232
       # between steer windows the tip rides the breathing tissue, which the EKF's process model
       # does not describe: per-step noise of the size of that motion (rms 0.07 mm, peak 0.43 mm
       # per 25 ms at the tip), so the estimate follows the tracker and starts each hold on it
       free_process_std_mm: 0.1
+      # and that motion tells nothing about the roll: outside the windows the update leaves the
+      # roll and the hysteresis state alone (Schmidt consider states)
+      free_consider_roll: true
   controller:
     class: components.controllers:PiecewiseSlidingModeController
     period: 25 ms
@@ -116,6 +122,9 @@ services:
       initial_twist_deg: -32
 
 connections:
+  # the seeded target, fixed in tissue (tissue frame = EM at the CT volume)
+  - target.target -> tissue.target_tissue
+  - target.target -> registered.target_placement
   # lung and gate
   - gate.breath_hold -> lung.breath_hold: {delay: 1 ms}
   - lung.phase -> gate.lung_phase
@@ -129,9 +138,16 @@ connections:
   - needle.tip2em -> tissue.needle_tip2tissue: {delay: 1 ms}
   - tissue.effective_insertion_mm -> needle.insertion_mm
   - tissue.effective_insertion_mm -> torsion.insertion_mm
-  # registration: the controller aims at the registered target (E @ tissue.target2em)
+  # registration and planning in the first hold (the gate's plan state); the controller aims
+  # at the plan's waypoints, the last of them the registered target (E @ tissue.target2em)
+  - gate.plan_window -> registered.register
   - tissue.target2em -> registered.target_true
-  - registered.target_registered -> controller.target
+  - gate.plan_window -> planner.plan_window
+  - registered.target_registered -> planner.target
+  - ekf.estimated_tip2em -> planner.launch2em
+  - tissue.tip2em -> planner.true_tip2em
+  - planner.plan_ready -> gate.plan_ready: {delay: 1 ms}
+  - planner.waypoint -> controller.target
   - registered.target_registered -> monitor.target_registered
   - registered.target_true -> monitor.target_true
   # estimation and control (as gelatin-5dof-ekf-piecewise)

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import bisect
+import importlib.util
 from pathlib import Path
 
 from twin.recording import open_recording
 from twin.runner import RunOptions, run_scenario
 
-SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+ROOT = Path(__file__).resolve().parents[2]
+SCENARIOS = ROOT / "scenarios"
 LUNG_HOLD = 2
 
 
@@ -25,13 +27,13 @@ def _at(times, values, t_ns):
 
 
 def test_breath_hold_steer_inserts_only_during_holds(tmp_path):
-    # a 40 mm target (the scenario's is at 60 mm) keeps the run short: 4 holds
+    # a 40 mm target (the scenario's are 40-75 mm deep) keeps the run short: 5 holds
     result = run_scenario(
         SCENARIOS / "invivo-lung-breathhold.yaml",
         RunOptions(
             seed=1,
             out_dir=tmp_path,
-            overrides={"tissue": {"target_tissue_mm": [3.0, -2.0, 40.0]}},
+            overrides={"target": {"mode": "point", "point_mm": [3.0, -2.0, 40.0]}},
         ),
     )
     assert result.status == "completed" and result.reason == "monitor.steer_finished"
@@ -55,3 +57,27 @@ def test_breath_hold_steer_inserts_only_during_holds(tmp_path):
     advancing = [t for t, a, b in zip(t_sp[1:], insertion, insertion[1:], strict=False) if b > a]
     assert advancing
     assert all(_at(t_phase, phase, t) == LUNG_HOLD for t in advancing)
+
+    # register and plan in the first hold, before any insertion (seed section 2.3.5)
+    events = [(t, m["source"], m["name"]) for _, t, m in recording.decoded_messages(["events"])]
+    t_plan = next(t for t, source, name in events if (source, name) == ("gate", "plan"))
+    t_registered = next(t for t, source, name in events if name == "registered")
+    t_planned = next(t for t, source, name in events if name == "planned")
+    assert t_plan <= t_registered <= t_planned < min(advancing)
+    assert _at(t_phase, phase, t_planned) == LUNG_HOLD
+    # the target was placed by the target source and fixed in tissue
+    _, first_target = next((t, m) for _, t, m in recording.decoded_messages(["target/target"]))
+    assert [first_target[k] for k in ("x_mm", "y_mm", "z_mm")] == [3.0, -2.0, 40.0]
+    # the steered path kept clear of the plan's vessels (a short path may have room for none)
+    assert result.metrics["planner.planned"] == 1.0
+    if result.metrics["planner.vessels"] > 0:
+        assert result.metrics["planner.steered_min_clearance_mm"] > 0.0
+    else:
+        assert "planner.steered_min_clearance_mm" not in result.metrics
+
+    # the gating plot renders from the recording
+    spec = importlib.util.spec_from_file_location("plot_gating", ROOT / "tools/plot_gating.py")
+    plot_gating = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(plot_gating)
+    png = plot_gating.plot(Path(result.mcap), tmp_path / "gating.png")
+    assert png.stat().st_size > 20_000
