@@ -328,6 +328,20 @@ def load_scenario(
     return _validate(path, text, data, lines, seed=seed, overrides=overrides or {})
 
 
+def load_scenario_text(
+    text: str,
+    path: str | Path,
+    *,
+    seed: int | None = None,
+    overrides: Mapping[str, Mapping[str, Any]] | None = None,
+) -> Scenario:
+    """Like :func:`load_scenario` for scenario text that is not (or no longer) in ``path``,
+    e.g. the one a recording carries; its paths resolve relative to ``path``."""
+    path = Path(path)
+    data, lines = parse_yaml(text, str(path))
+    return _validate(path, text, data, lines, seed=seed, overrides=overrides or {})
+
+
 def read_yaml_file(path: Path, what: str) -> tuple[str, Any, _Lines]:
     """Read and parse a YAML file (a scenario, a campaign); ScenarioError if it cannot."""
     try:

@@ -10,7 +10,16 @@ import sys
 
 from twin.errors import TwinError
 
-VERBS = ("run", "validate", "info", "fmus", "serve", "calibrate", "sweep")
+VERBS = (
+    "run",
+    "validate",
+    "info",
+    "fmus",
+    "serve",
+    "calibrate",
+    "sweep",
+    "replay",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
