@@ -51,6 +51,11 @@ class RunOptions:
         (each service its own OS process, ``twin serve``).
     record : bool
         Write the MCAP recording.
+    foxglove : bool
+        Add the Foxglove-typed channels (``twin.foxglove``) to the recording.
+    live_port : int or None
+        Serve the Foxglove view live on ``ws://127.0.0.1:<port>`` (0: a free port, see
+        ``Runner.live_server``); None: no server.
     """
 
     seed: int | None = None
@@ -58,6 +63,8 @@ class RunOptions:
     out_dir: Path | None = None
     services: str = "inprocess"
     record: bool = True
+    foxglove: bool = True
+    live_port: int | None = None
 
 
 @dataclass(frozen=True)
@@ -156,6 +163,7 @@ class Runner:
         self.service_pids: dict[str, int] = {}
         self.master: Master | None = None
         self.outcome: Outcome | None = None
+        self.live_server: Any = None
 
     def run(self) -> RunResult:
         from twin.fmubuild import ensure_built, fmu_sha256
@@ -167,7 +175,7 @@ class Runner:
                 built = ensure_built(Path(decl.source))
                 fmu_hashes[decl.name] = fmu_sha256(built)
         components: dict[str, tuple[Any, ComponentContext]] = {}
-        recorder = bus = None
+        recorder = bus = view_sink = None
         hosts: list[Any] = []
         outcome: Outcome | None = None
         metrics: dict[str, float] = {}
@@ -197,8 +205,19 @@ class Runner:
             services = [d for d in scenario.components if d.host == "service"]
             if services:
                 bus, hosts = self._start_services(services)
-            self.master = Master(scenario, components, bus=bus, sink=recorder)
+            if (
+                recorder is not None and self.options.foxglove
+            ) or self.options.live_port is not None:
+                from twin.foxglove import start_views
+
+                view_sink, self.live_server = start_views(
+                    recorder, self.options.live_port, record=self.options.foxglove
+                )
+            sink = view_sink or recorder
+            self.master = Master(scenario, components, bus=bus, sink=sink)
             self.master.initialize(0)
+            if view_sink is not None:
+                view_sink.add_component_shapes({n: c for n, (c, _) in components.items()})
             progress = None
             if self.on_progress is not None:
                 hook = self.on_progress
@@ -224,6 +243,10 @@ class Runner:
             for host in hosts:
                 _reap(host)
             wall = time.perf_counter() - wall_start
+            if view_sink is not None:
+                view_sink.finish()
+            if self.live_server is not None:
+                self.live_server.close()
             if recorder is not None:
                 recorder.add_metadata(
                     "twin.result",

@@ -171,6 +171,31 @@ class TargetSource(Component):
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
         return {"target": self.target_mm.copy()}
 
+    def scene_shapes(self, frame: str) -> list[Any]:
+        """The reachable workspace's boundary for 3D views (:mod:`twin.foxglove`): rings at
+        depths through the insertion range and eight meridians, in ``frame`` (the needle's
+        start frame), mm."""
+        from twin.foxglove import Lines
+
+        radius = float(self.params["bounding_radius_mm"])
+        z_min, z_max = _checked_range(self.params["insertion_mm"], radius)
+        depths = np.linspace(z_min, z_max, 5)
+        angles = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
+        color = (0.3, 0.7, 0.9, 0.6)
+        shapes: list[Any] = []
+        for i, z in enumerate(depths):
+            rho = float(lateral_reach_mm(z, radius))
+            ring = [[rho * np.cos(a), rho * np.sin(a), float(z)] for a in angles]
+            shapes.append(Lines(f"workspace-ring-{i}", frame, ring, color, 0.3, loop=True))
+        along = np.linspace(0.0, z_max, 30)
+        for k, a in enumerate(angles[::6]):
+            rho = lateral_reach_mm(along, radius)
+            meridian = [
+                [r * np.cos(a), r * np.sin(a), float(z)] for r, z in zip(rho, along, strict=True)
+            ]
+            shapes.append(Lines(f"workspace-meridian-{k}", frame, meridian, color, 0.2))
+        return shapes
+
     def metrics(self) -> dict[str, float]:
         x, y, z = self.target_mm.tolist()
         return {"target_x_mm": x, "target_y_mm": y, "target_z_mm": z}
