@@ -1,0 +1,319 @@
+"""Recorded-session analysis on one recorded gelatin-5dof-ekf run: counterfactual re-estimation
+and re-simulation, replay onto the bus, Foxglove channels in the file and live on loopback."""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import json
+import queue
+import struct
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from twin.counterfactual import (
+    CounterfactualError,
+    compare_messages,
+    reestimate,
+    resimulate,
+)
+from twin.recording import open_recording
+from twin.replay import (
+    BusPublisher,
+    PauseControl,
+    ReplayOptions,
+    TopicFilter,
+    iter_messages,
+    replay,
+)
+from twin.runner import Runner, RunOptions
+from twin.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+FIVE_DOF = ROOT / "scenarios" / "gelatin-5dof-ekf.yaml"
+
+
+class _LiveClient:
+    """Connects to the run's live server from the runner's progress hook (the master's thread,
+    so the run waits while it reads): records what is advertised and the first message."""
+
+    def __init__(self) -> None:
+        self.stack = contextlib.ExitStack()
+        self.ws = None
+        self.advertised: dict[int, dict] = {}
+        self.subscribed: dict | None = None
+        self.first_message: tuple[int, bytes] | None = None
+
+    def __call__(self, t_ns: int, runner: Runner) -> None:
+        from websockets.sync.client import connect
+
+        if self.first_message is not None:
+            return
+        if self.ws is None:
+            url = f"ws://127.0.0.1:{runner.live_server.port}"
+            self.ws = self.stack.enter_context(
+                connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10)
+            )
+        while True:
+            try:
+                frame = self.ws.recv(timeout=0.05 if self.subscribed else 2.0)
+            except TimeoutError:
+                break
+            if isinstance(frame, bytes):
+                opcode, sub_id, log_time = struct.unpack_from("<BIQ", frame)
+                assert opcode == 1 and sub_id == 1
+                self.first_message = (log_time, frame[13:])
+                self.stack.close()
+                return
+            message = json.loads(frame)
+            if message["op"] == "advertise":
+                self.advertised |= {c["id"]: c for c in message["channels"]}
+        if self.subscribed is None:
+            tip = next(
+                (c for c in self.advertised.values() if c["topic"] == "foxglove/needle/tip2em"),
+                None,
+            )
+            if tip is not None:
+                self.subscribed = tip
+                self.ws.send(
+                    json.dumps(
+                        {"op": "subscribe", "subscriptions": [{"id": 1, "channelId": tip["id"]}]}
+                    )
+                )
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory, built_fmus):
+    """One recorded 5DOF EKF steer, served live while it ran."""
+    out = tmp_path_factory.mktemp("recorded")
+    client = _LiveClient()
+    scenario = load_scenario(FIVE_DOF)
+    result = Runner(scenario, RunOptions(out_dir=out, live_port=0), on_progress=client).run()
+    assert result.status == "completed"
+    return Path(result.mcap), client
+
+
+def test_swap_with_the_same_estimator_reproduces_its_estimates_exactly(recorded, tmp_path):
+    path, _ = recorded
+    out = tmp_path / "swap-ekf.mcap"
+    result = reestimate(path, "estimator", "TipEKF", out_path=out)
+    assert result.swap.component == "ekf" and result.swap.same_as_recorded
+    assert result.steps == open_recording(path).channel("ekf/estimated_tip2em").message_count
+    assert {d.topic for d in result.differences} == {"ekf/estimated_tip2em", "ekf/uncertainty"}
+    assert result.identical
+    for d in result.differences:
+        assert d.identical == d.samples > 500
+    # The copy holds the recording plus the new estimates, payload for payload the same.
+    copy = open_recording(out)
+    old = [m.payload for m in iter_messages(open_recording(path)) if m.topic == "ekf/uncertainty"]
+    new = [m.payload for m in copy.messages(["swap/ekf/uncertainty"])]
+    assert new == old
+    assert copy.message_count == open_recording(path).message_count + 2 * result.steps
+    assert copy.metadata["twin.swap"]["class"] == "components.estimators:TipEKF"
+
+
+def test_swap_with_another_estimator_reports_the_difference(recorded):
+    path, _ = recorded
+    result = reestimate(path, "estimator", "DeadbandLookup")
+    assert result.swap.class_path == "components.estimators:DeadbandLookupEstimator"
+    assert not result.swap.same_as_recorded and not result.identical
+    (pose,) = [d for d in result.differences if d.topic == "ekf/estimated_tip2em"]
+    assert pose.identical < pose.samples
+    assert pose.angle_difference_deg[0] > 1.0
+    (truth,) = result.truth
+    assert truth.truth_topic == "needle/tip2em"
+    # The recorded EKF beats the lookup on the same data, as the run's own monitors said.
+    assert truth.swapped_angle_deg[0] > truth.recorded_angle_deg[0]
+    # A scenario component as NAME brings its class and its parameters.
+    as_configured = reestimate(path, "ekf", "lookup")
+    assert as_configured.swap.params["left_deg"] == 38.3
+
+
+def test_swap_targets_resolve_and_errors_name_what_was_expected(recorded):
+    from twin.counterfactual import recorded_scenario, resolve_target
+
+    path, _ = recorded
+    scenario = recorded_scenario(open_recording(path))
+    # Three estimators in the scenario; the role picks the one in the loop (feeds the controller).
+    assert resolve_target(scenario, "estimator").name == "ekf"
+    assert resolve_target(scenario, "controller").name == "controller"
+    assert resolve_target(scenario, "rigid").name == "rigid"
+    with pytest.raises(CounterfactualError, match="no-such-thing.*TipEKF"):
+        reestimate(path, "estimator", "no-such-thing")
+    with pytest.raises(CounterfactualError, match="expected a component of gelatin-5dof-ekf"):
+        reestimate(path, "planner", "TipEKF")
+    with pytest.raises(CounterfactualError, match="runs in the master"):
+        reestimate(path, "monitor", "components.needle.monitor:SteerMonitor")
+
+
+def test_resimulate_with_the_same_controller_reproduces_every_message(recorded, tmp_path):
+    path, _ = recorded
+    out = tmp_path / "resim.mcap"
+    result = resimulate(path, {"controller": "SlidingModeController"}, out_path=out)
+    assert result.swaps[0].component == "controller" and result.swaps[0].same_as_recorded
+    assert result.identical, result.first_difference
+    assert result.new_messages == result.recorded_messages == open_recording(path).message_count
+    assert result.new_result["targeting_error_mm"] == result.recorded_result["targeting_error_mm"]
+    assert not result.fmu_changes
+    # The comparison itself sees a difference: the recording against its re-estimated copy.
+    swapped = tmp_path / "swapped.mcap"
+    reestimate(path, "estimator", "TipEKF", out_path=swapped)
+    same, first, _, _ = compare_messages(open_recording(path), open_recording(swapped))
+    assert not same and "new swap/ekf/" in first
+
+
+class _Collect:
+    def __init__(self) -> None:
+        self.sent: list[tuple[str, bytes]] = []
+        self.ticks: list[int] = []
+
+    def channel(self, topic):
+        return lambda payload: self.sent.append((topic, payload))
+
+    def clock(self, t_ns):
+        self.ticks.append(t_ns)
+
+
+def test_replay_window_filter_loop_and_clock(recorded):
+    path, _ = recorded
+    recording = open_recording(path)
+    every = list(iter_messages(recording))
+    assert every == list(recording.messages())
+    sink = _Collect()
+    options = ReplayOptions(
+        rate=0,
+        topics=TopicFilter(("tracker/*",), r"^ekf/estimated"),
+        start_offset_ns=2_000_000_000,
+        end_ns=3_000_000_000,
+        loop=True,
+        loops=2,
+        clock_period_ns=100_000_000,
+    )
+    stats = replay(recording, sink, options)
+    wanted = [
+        (m.topic, m.payload)
+        for m in every
+        if (m.topic.startswith("tracker/") or m.topic.startswith("ekf/estimated"))
+        and 2_000_000_000 <= m.log_time_ns < 3_000_000_000
+    ]
+    assert len(wanted) == 4 * 40
+    assert sink.sent == wanted + wanted
+    assert stats.messages == 2 * len(wanted) and stats.passes == 2
+    assert sink.ticks[:10] == [2_000_000_000 + k * 100_000_000 for k in range(10)]
+
+
+def test_replay_pause_from_another_thread_holds_the_stream(recorded):
+    path, _ = recorded
+    recording = open_recording(path)
+    control = PauseControl()
+    seen: list[str] = []
+
+    class Pausing(_Collect):
+        def channel(self, topic):
+            def put(payload):
+                seen.append(topic)
+                if len(seen) == 10:
+                    control.toggle()
+                    assert control.paused
+                    import threading
+
+                    threading.Timer(0.05, control.toggle).start()
+
+            return put
+
+    stats = replay(recording, Pausing(), ReplayOptions(rate=0, end_ns=500_000_000), control=control)
+    assert stats.paused_s > 0.0
+    assert stats.messages == len(seen) > 10
+
+
+def test_replay_publishes_on_the_bus(recorded):
+    path, _ = recorded
+    recording = open_recording(path)
+    topic = "tracker/measured_tip2em"
+    with BusPublisher(recording, "replaytest") as bus:
+        inbox: queue.SimpleQueue = queue.SimpleQueue()
+        config = zenoh.Config()
+        config.insert_json5("mode", '"client"')
+        config.insert_json5("connect/endpoints", json.dumps([bus.endpoint]))
+        config.insert_json5("scouting/multicast/enabled", "false")
+        with zenoh.open(config) as listener:
+            sub = listener.declare_subscriber(
+                "twin/replaytest/**",
+                lambda s: inbox.put((str(s.key_expr), s.payload.to_bytes(), str(s.encoding))),
+            )
+            # Probe until the subscription has reached the replay's session.
+            probe = bus.channel("probe")
+            while True:
+                probe(b"{}")
+                try:
+                    inbox.get(timeout=0.05)
+                    break
+                except queue.Empty:
+                    pass
+            stats = replay(recording, bus, ReplayOptions(rate=0, topics=TopicFilter((topic,))))
+            got = []
+            while len(got) < stats.messages:
+                item = inbox.get(timeout=5)
+                if item[0].endswith(topic):
+                    got.append(item)
+            sub.undeclare()
+    recorded_payloads = [m.payload for m in recording.messages([topic])]
+    assert [g[1] for g in got] == recorded_payloads
+    assert got[0][0] == f"twin/replaytest/{topic}"
+    assert got[0][2] == "application/json;twin.Pose"
+
+
+def test_foxglove_channels_decode_with_the_plain_mcap_reader(recorded):
+    from mcap.reader import make_reader
+
+    from twin.protobuf import Schema
+
+    path, _ = recorded
+    poses = {
+        m.log_time_ns: json.loads(m.payload)
+        for m in open_recording(path).messages(["ekf/estimated_tip2em"])
+    }
+    frames = {}
+    scene = paths = 0
+    with path.open("rb") as stream:
+        for schema, channel, message in make_reader(stream).iter_messages():
+            if not channel.topic.startswith("foxglove/"):
+                continue
+            assert channel.message_encoding == "protobuf" and schema.encoding == "protobuf"
+            decoded = Schema(schema.data).decode(schema.name, message.data)
+            if channel.topic == "foxglove/ekf/estimated_tip2em":
+                assert schema.name == "foxglove.FrameTransform"
+                frames[message.log_time] = decoded
+            elif channel.topic == "foxglove/scene":
+                names = {e["id"] for e in decoded["entities"]}
+                assert "workspace-ring-0" in names
+                scene += 1
+            elif channel.topic == "foxglove/needle/tip2em/path":
+                (entity,) = decoded["entities"]
+                assert entity["frame_id"] == "em" and entity["lines"][0]["points"]
+                paths += 1
+    assert scene == 1 and paths > 50
+    assert sorted(frames) == sorted(poses)
+    t, frame = sorted(frames.items())[-1]
+    pose = poses[t]
+    assert frame["parent_frame_id"] == "em" and frame["child_frame_id"] == "estimated_tip"
+    assert frame["translation"]["x"] == pytest.approx(pose["x_mm"] * 1e-3, abs=1e-15)
+    assert frame["rotation"]["w"] == pose["qw"]
+    assert frame["timestamp"]["seconds"] * 10**9 + frame["timestamp"]["nanos"] == t
+
+
+def test_live_server_serves_the_view_on_loopback(recorded):
+    from twin.protobuf import Schema
+
+    _, client = recorded
+    topics = {c["topic"]: c for c in client.advertised.values()}
+    assert topics["foxglove/needle/tip2em"]["schemaName"] == "foxglove.FrameTransform"
+    assert "foxglove/scene" in topics
+    assert client.first_message is not None
+    log_time, payload = client.first_message
+    schema = Schema(base64.b64decode(client.subscribed["schema"]))
+    frame = schema.decode("foxglove.FrameTransform", payload)
+    assert frame["parent_frame_id"] == "em" and frame["child_frame_id"] == "tip"
+    assert frame["timestamp"]["seconds"] * 10**9 + frame["timestamp"]["nanos"] == log_time
