@@ -19,6 +19,7 @@ VERBS = (
     "calibrate",
     "sweep",
     "replay",
+    "report",
 )
 
 
