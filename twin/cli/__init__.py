@@ -20,6 +20,7 @@ VERBS = (
     "sweep",
     "replay",
     "report",
+    "import",
 )
 
 
