@@ -192,6 +192,8 @@ class ReplayStats:
     sim_span_ns: int
     wall_s: float
     paused_s: float
+    cpu_s: float = 0.0
+    """CPU time of this process (all its threads, zenoh's included) during the replay."""
 
     @property
     def real_time_factor(self) -> float:
@@ -275,6 +277,7 @@ def replay(
     paused = 0.0
     span = 0
     wall_start = time.perf_counter()
+    cpu_start = time.process_time()
     next_progress = wall_start
     perf = time.perf_counter
     while True:
@@ -313,7 +316,9 @@ def replay(
             break
         if options.loops is not None and passes >= options.loops:
             break
-    return ReplayStats(count, passes, span, perf() - wall_start, paused)
+    return ReplayStats(
+        count, passes, span, perf() - wall_start, paused, time.process_time() - cpu_start
+    )
 
 
 class BusPublisher:

@@ -290,7 +290,7 @@ def plot_trajectories(runs: Sequence[RunData], path: Path) -> Path:
                 ax.scatter(*s.values[-1], marker="*", s=150, color="red", label=f"{topic} (final)")
             elif "plan" in topic and s.fields[:3] == POINT_FIELDS:
                 ax.plot(*s.values[:, :3].T, ":", color="k", label=topic)
-        ax.set_title(run.label)
+        ax.set_title(run.label, fontsize=10)
         ax.set_xlabel("x (mm)")
         ax.set_ylabel("y (mm)")
         ax.set_zlabel("z (mm)")
@@ -322,7 +322,7 @@ def plot_errors(runs: Sequence[RunData], path: Path) -> Path:
             bottom.plot(s.t_s, s.values[:, 0], lw=0.8, label=f"{topic} (as the run scored it)")
         top.set_yscale("symlog", linthresh=0.1)
         top.set_ylabel("mm")
-        top.set_title(f"{run.label}: distances and position errors")
+        top.set_title(f"{run.label}\ndistances and position errors", fontsize=10)
         bottom.set_ylabel("angular error (deg)")
         bottom.set_xlabel("sim time (s)")
         for ax in (top, bottom):
@@ -332,40 +332,38 @@ def plot_errors(runs: Sequence[RunData], path: Path) -> Path:
 
 
 def plot_angular_histograms(runs: Sequence[RunData], path: Path) -> Path:
-    fig, axes = _figure(1)
-    ax = axes[0]
+    fig, axes = _figure(len(runs))
     bins = np.linspace(0.0, 60.0, 61)
-    for run in runs:
+    for ax, run in zip(axes, runs, strict=True):
         for topic, s in run.series.items():
             if s.fields == ("deg",):
-                label = f"{run.label}: {topic}" if len(runs) > 1 else topic
-                ax.hist(s.values[:, 0], bins=bins, histtype="step", lw=1.5, label=label)
-    ax.set_xlabel("angular error (deg)")
-    ax.set_ylabel("samples")
-    ax.set_title("angular error")
-    ax.legend(fontsize=7)
+                values = s.values[:, 0]
+                label = f"{topic} (mean {values.mean():.2f} deg)"
+                ax.hist(values, bins=bins, histtype="step", lw=1.5, label=label)
+        ax.set_xlabel("angular error (deg)")
+        ax.set_ylabel("samples")
+        ax.set_title(f"{run.label}\nangular error", fontsize=10)
+        ax.legend(fontsize=7)
     return _save(fig, path)
 
 
 def plot_gating(runs: Sequence[RunData], path: Path) -> Path:
     fig, axes = _figure(len(runs))
+    fig.set_size_inches(7.5 * len(runs), 4.5)
     for ax, run in zip(axes, runs, strict=True):
-        shown = 0
+        names: list[str] = []
         for topic, s in run.series.items():
             if len(s.fields) == 1 and _GATING_PORT.match(topic.partition("/")[2]):
                 values = s.values[:, 0]
                 span = np.ptp(values) or 1.0
-                ax.step(
-                    s.t_s, shown * 1.5 + (values - values.min()) / span, where="post", label=topic
-                )
-                shown += 1
+                offset = 1.5 * len(names)
+                ax.step(s.t_s, offset + (values - values.min()) / span, where="post", lw=1.2)
+                names.append(f"{topic}\n[{values.min():.3g}, {values.max():.3g}]")
         _shade_phases(ax, run, labels=True)
-        what = "ventilator and gating" if shown else "phases (no ventilator or gate recorded)"
-        ax.set_title(f"{run.label}: {what}")
+        what = "ventilator and gating" if names else "phases (no ventilator or gate recorded)"
+        ax.set_title(f"{run.label}\n{what}", fontsize=10)
         ax.set_xlabel("sim time (s)")
-        ax.set_yticks([])
-        if shown:
-            ax.legend(fontsize=7, loc="upper right")
+        ax.set_yticks([1.5 * k + 0.5 for k in range(len(names))], names, fontsize=7)
     return _save(fig, path)
 
 
@@ -392,7 +390,7 @@ def plot_uncertainty(runs: Sequence[RunData], path: Path) -> Path:
                 bottom.fill_between(t, 0, 2 * spread, alpha=0.3, label=f"{component} 2 sigma")
                 bottom.plot(t, angle, lw=0.8, label=f"{estimate} error")
         top.set_ylabel("position error (mm)")
-        top.set_title(f"{run.label}: estimator uncertainty")
+        top.set_title(f"{run.label}\nestimator uncertainty", fontsize=10)
         bottom.set_ylabel("angular error (deg)")
         bottom.set_xlabel("sim time (s)")
         for ax in (top, bottom):

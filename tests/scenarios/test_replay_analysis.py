@@ -317,3 +317,39 @@ def test_live_server_serves_the_view_on_loopback(recorded):
     frame = schema.decode("foxglove.FrameTransform", payload)
     assert frame["parent_frame_id"] == "em" and frame["child_frame_id"] == "tip"
     assert frame["timestamp"]["seconds"] * 10**9 + frame["timestamp"]["nanos"] == log_time
+
+
+def test_report_writes_pngs_and_a_self_contained_html(recorded, tmp_path):
+    from html.parser import HTMLParser
+
+    from twin.report import PLOTS, write_report
+
+    path, _ = recorded
+    recording = open_recording(path)
+    report = write_report([path, path], tmp_path / "report")
+    assert report.html_path == tmp_path / "report" / "report.html"
+    assert [p.name for p in report.plots] == list(PLOTS)
+
+    class Images(HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.images = {}
+
+        def handle_starttag(self, tag, attrs):
+            if tag == "img":
+                attrs = dict(attrs)
+                self.images[attrs["alt"]] = base64.b64decode(attrs["src"].partition(",")[2])
+
+    parser = Images()
+    parser.feed(report.html_path.read_text())
+    for plot in report.plots:
+        assert plot.read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
+        assert parser.images[plot.stem] == plot.read_bytes()
+    first, second = report.metrics
+    assert first == second
+    expected = float(recording.metadata["twin.result"]["targeting_error_mm"])
+    assert float(first["targeting_error_mm (mm)"]) == pytest.approx(expected, rel=1e-3)
+    assert first["deadline misses"] == "0"
+    ekf = first["ekf/estimated_tip2em vs needle/tip2em: angular error mean / p95 / max (deg)"]
+    rigid = first["rigid/estimated_tip2em vs needle/tip2em: angular error mean / p95 / max (deg)"]
+    assert float(ekf.split(" / ")[0]) < float(rigid.split(" / ")[0])
