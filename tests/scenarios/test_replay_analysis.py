@@ -95,10 +95,17 @@ def recorded(tmp_path_factory, built_fmus):
     return Path(result.mcap), client
 
 
-def test_swap_with_the_same_estimator_reproduces_its_estimates_exactly(recorded, tmp_path):
+@pytest.fixture(scope="module")
+def swapped_same(recorded, tmp_path_factory):
+    """The recording re-estimated with its own EKF, and the copy it wrote."""
     path, _ = recorded
-    out = tmp_path / "swap-ekf.mcap"
-    result = reestimate(path, "estimator", "TipEKF", out_path=out)
+    out = tmp_path_factory.mktemp("swap") / "swap-ekf.mcap"
+    return reestimate(path, "estimator", "TipEKF", out_path=out), out
+
+
+def test_swap_with_the_same_estimator_reproduces_its_estimates_exactly(recorded, swapped_same):
+    path, _ = recorded
+    result, out = swapped_same
     assert result.swap.component == "ekf" and result.swap.same_as_recorded
     assert result.steps == open_recording(path).channel("ekf/estimated_tip2em").message_count
     assert {d.topic for d in result.differences} == {"ekf/estimated_tip2em", "ekf/uncertainty"}
@@ -148,7 +155,9 @@ def test_swap_targets_resolve_and_errors_name_what_was_expected(recorded):
         reestimate(path, "monitor", "components.needle.monitor:SteerMonitor")
 
 
-def test_resimulate_with_the_same_controller_reproduces_every_message(recorded, tmp_path):
+def test_resimulate_with_the_same_controller_reproduces_every_message(
+    recorded, swapped_same, tmp_path
+):
     path, _ = recorded
     out = tmp_path / "resim.mcap"
     result = resimulate(path, {"controller": "SlidingModeController"}, out_path=out)
@@ -158,8 +167,7 @@ def test_resimulate_with_the_same_controller_reproduces_every_message(recorded, 
     assert result.new_result["targeting_error_mm"] == result.recorded_result["targeting_error_mm"]
     assert not result.fmu_changes
     # The comparison itself sees a difference: the recording against its re-estimated copy.
-    swapped = tmp_path / "swapped.mcap"
-    reestimate(path, "estimator", "TipEKF", out_path=swapped)
+    _, swapped = swapped_same
     same, first, _, _ = compare_messages(open_recording(path), open_recording(swapped))
     assert not same and "new swap/ekf/" in first
 

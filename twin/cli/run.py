@@ -36,6 +36,17 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     p.add_argument("--no-record", action="store_true", help="do not write an MCAP recording")
+    p.add_argument(
+        "--live",
+        nargs="?",
+        type=int,
+        const=8765,
+        metavar="PORT",
+        help="serve the Foxglove view on ws://127.0.0.1:PORT while it runs (default 8765)",
+    )
+    p.add_argument(
+        "--no-foxglove", action="store_true", help="leave the Foxglove channels out of the MCAP"
+    )
     p.set_defaults(func=main)
 
 
@@ -101,11 +112,27 @@ def main(args: argparse.Namespace) -> int:
         out_dir=args.out,
         services=args.services,
         record=not args.no_record,
+        foxglove=not args.no_foxglove,
+        live_port=args.live,
     )
     scenario = load_scenario(args.scenario, seed=options.seed, overrides=options.overrides)
     progress = _Progress(scenario.duration_ns, enabled=not args.json)
+    hook: Any = progress
+    if args.live is not None:
+        announced: list[int] = []
+
+        def hook(t_ns: int, runner: Runner) -> None:
+            if not announced and runner.live_server is not None:
+                announced.append(runner.live_server.port)
+                print(
+                    f"live view on ws://127.0.0.1:{runner.live_server.port} "
+                    "(Foxglove: Open connection, Foxglove WebSocket)",
+                    file=sys.stderr,
+                )
+            progress(t_ns, runner)
+
     try:
-        result = Runner(scenario, options, on_progress=progress).run()
+        result = Runner(scenario, options, on_progress=hook).run()
     except TwinError:
         raise
     finally:
