@@ -361,3 +361,74 @@ def test_report_writes_pngs_and_a_self_contained_html(recorded, tmp_path):
     ekf = first["ekf/estimated_tip2em vs needle/tip2em: angular error mean / p95 / max (deg)"]
     rigid = first["rigid/estimated_tip2em vs needle/tip2em: angular error mean / p95 / max (deg)"]
     assert float(ekf.split(" / ")[0]) < float(rigid.split(" / ")[0])
+
+
+def test_replay_options_and_filters_name_what_was_expected(recorded):
+    from twin.recording import RecordingError
+
+    path, _ = recorded
+    with pytest.raises(RecordingError, match="--rate: expected >= 0"):
+        ReplayOptions(rate=-1)
+    with pytest.raises(RecordingError, match=r"--end: expected after --start \(2 s\), got 1 s"):
+        ReplayOptions(start_offset_ns=2_000_000_000, end_ns=1_000_000_000)
+    with pytest.raises(RecordingError, match="--regex '\\(': not a valid regex"):
+        TopicFilter(regex="(")
+    with pytest.raises(RecordingError, match="no topic matches the filter"):
+        replay(open_recording(path), _Collect(), ReplayOptions(topics=TopicFilter(("nope/*",))))
+
+
+def test_cli_replay_and_swap(recorded, tmp_path, capsys):
+    from twin.cli import main
+
+    path, _ = recorded
+    assert main(["replay", str(path), "--rate", "0", "--topics", "tracker/*", "--no-clock"]) == 0
+    out = capsys.readouterr().out
+    count = sum(
+        c.message_count for c in open_recording(path).channels if c.topic.startswith("tracker/")
+    )
+    assert f"replayed   {count} messages, 1 pass(es)" in out
+    swapped = tmp_path / "rigid.mcap"
+    assert main(["replay", str(path), "--swap", "estimator=rigid", "--out", str(swapped)]) == 0
+    out = capsys.readouterr().out
+    assert "ekf: components.estimators:RigidRollEstimator (counterfactual)" in out
+    assert "vs truth" in out and swapped.exists()
+    assert main(["replay", str(path), "--swap", "estimator"]) == 1
+    assert "--swap: expected TARGET=NAME, got 'estimator'" in capsys.readouterr().err
+
+
+def test_keyboard_pauses_and_stops_only_on_a_terminal(monkeypatch):
+    import os
+    import pty
+    import sys
+    import time
+
+    from twin.cli.replay import _keyboard
+
+    control = PauseControl()
+    main_fd, terminal_fd = pty.openpty()
+    terminal = os.fdopen(terminal_fd, "r")
+    monkeypatch.setattr(sys, "stdin", terminal)
+
+    def wait_for(condition):
+        deadline = time.monotonic() + 10
+        while not condition() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return condition()
+
+    try:
+        with _keyboard(control):
+            os.write(main_fd, b" ")
+            assert wait_for(lambda: control.paused)
+            os.write(main_fd, b" ")
+            assert wait_for(lambda: not control.paused)
+            os.write(main_fd, b"q")
+            assert wait_for(lambda: control.stopped)
+    finally:
+        terminal.close()
+        os.close(main_fd)
+    # Not a terminal: nothing listens.
+    with open(os.devnull) as null:
+        monkeypatch.setattr(sys, "stdin", null)
+        other = PauseControl()
+        with _keyboard(other):
+            assert not other.paused
