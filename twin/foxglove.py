@@ -12,7 +12,9 @@ From the twin's own signals, with no knowledge of what they mean:
 - every Point port (``x_mm, y_mm, z_mm``) becomes a sphere on ``foxglove/<component>/<port>``,
   in the scene frame (the most common parent frame of the poses);
 - shapes a component declares with ``scene_shapes()`` (lines and spheres in a named frame,
-  :class:`Lines`, :class:`Sphere`) go on ``foxglove/scene`` once, when the run starts.
+  :class:`Lines`, :class:`Sphere`) go on ``foxglove/scene`` when the run starts, and again
+  after every event the component raises (entities of the same name replace the old ones: a
+  planner draws its plan once it has one).
 
 Lengths are converted from the twin's mm to Foxglove's metres. Messages are protobuf with the
 schemas of ``foxglove.messages`` (one writer per file: the recorder's plain mcap writer writes
@@ -328,6 +330,8 @@ class ViewSink:
         self._topics: dict[int, str] = {}
         self._drawn: set[int] = set()
         self._next_id = 0
+        self._components: Mapping[str, Any] = {}
+        self._events_channel: int | None = None
 
     def add_channel(self, topic: str, schema_name: str, schema: Mapping[str, Any]) -> int:
         if self.inner is not None:
@@ -336,6 +340,8 @@ class ViewSink:
             channel = self._next_id
             self._next_id += 1
         self._topics[channel] = topic
+        if topic == "events":
+            self._events_channel = channel
         fields = [f for f in schema.get("required", ()) if f != "stamp_ns"]
         if self.view.add_signal(topic, fields):
             self._drawn.add(channel)
@@ -346,12 +352,21 @@ class ViewSink:
             self.inner.write(channel_id, log_time_ns, payload)
         if channel_id in self._drawn:
             self.view.on_value(self._topics[channel_id], log_time_ns, payload)
+        elif channel_id == self._events_channel and self._components:
+            source = decode_json(payload).get("source")
+            component = self._components.get(source)
+            if component is not None and callable(getattr(component, "scene_shapes", None)):
+                shapes = component_shapes({source: component}, self.view.scene_frame)
+                if shapes:
+                    self.view.add_shapes(shapes, log_time_ns)
 
     def finish(self) -> None:
         self.view.finish()
 
     def add_component_shapes(self, components: Mapping[str, Any]) -> None:
-        """Draw the shapes of components that declare ``scene_shapes(default_frame)``."""
+        """Draw the shapes of components that declare ``scene_shapes(default_frame)``; they
+        are drawn again after each event such a component raises."""
+        self._components = dict(components)
         self.view.add_shapes(component_shapes(components, self.view.scene_frame), 0)
 
 

@@ -293,6 +293,24 @@ class PlanningStage(Component):
         index = int(np.searchsorted(trajectory.arc_length_mm, goal_s))
         return positions[index] + shift
 
+    def scene_shapes(self, frame: str) -> list[Any]:
+        """The plan and its vessels for 3D views (:mod:`twin.foxglove`), EM frame, mm, once
+        planned (nothing before); ``frame`` is the view's scene frame (the tracker's, ``em``)."""
+        if self.result is None or self.result.trajectory is None:
+            return []
+        from twin.foxglove import Lines
+
+        shapes: list[Any] = [
+            Lines("plan", frame, self.result.trajectory.positions_mm.tolist(), (0.1, 0.8, 0.3, 1.0))
+        ]
+        for i, (a, b, r) in enumerate(
+            zip(self.scene.starts, self.scene.ends, self.scene.radii, strict=True)
+        ):
+            shapes.append(
+                Lines(f"vessel-{i}", frame, [a.tolist(), b.tolist()], (0.8, 0.1, 0.1, 0.7), 2 * r)
+            )
+        return shapes
+
     def metrics(self) -> dict[str, float]:
         """Plan figures. ``planning_time_s`` is the wall time of the query that found the plan,
         ``search_time_s`` that of every scene drawn (those without a plan included); wall times

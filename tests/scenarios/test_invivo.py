@@ -75,6 +75,22 @@ def test_breath_hold_steer_inserts_only_during_holds(tmp_path):
     else:
         assert "planner.steered_min_clearance_mm" not in result.metrics
 
+    # the Foxglove scene draws the plan and its vessels once planned (the plain mcap reader and
+    # the schemas in the file)
+    from mcap.reader import make_reader
+
+    from twin.protobuf import Schema
+
+    drawn = []
+    with Path(result.mcap).open("rb") as stream:
+        for schema, _channel, message in make_reader(stream).iter_messages(["foxglove/scene"]):
+            decoded = Schema(schema.data).decode(schema.name, message.data)
+            drawn.append((message.log_time, {e["id"] for e in decoded["entities"]}))
+    plan_drawn = [t for t, ids in drawn if "plan" in ids]
+    assert plan_drawn and min(plan_drawn) >= t_planned
+    vessels = int(result.metrics["planner.vessels"])
+    assert any({f"vessel-{i}" for i in range(vessels)} <= ids for _, ids in drawn)
+
     # the gating plot renders from the recording
     spec = importlib.util.spec_from_file_location("plot_gating", ROOT / "tools/plot_gating.py")
     plot_gating = importlib.util.module_from_spec(spec)

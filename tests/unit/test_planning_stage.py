@@ -134,3 +134,15 @@ def test_bad_parameters_are_scenario_errors():
     with pytest.raises(ScenarioError, match="min_radius_mm"):
         make(min_radius_mm=-1.0)
     assert math.isfinite(make().limits.required_clearance_mm)
+
+
+def test_scene_shapes_draw_the_plan_and_its_vessels_once_planned():
+    stage = make(seed=2)
+    assert stage.scene_shapes("em") == []
+    step(stage, 1.0)
+    shapes = stage.scene_shapes("em")
+    names = [s.name for s in shapes]
+    assert names[0] == "plan" and names.count("plan") == 1
+    assert len(names) == 1 + len(stage.scene)
+    np.testing.assert_allclose(shapes[0].points_mm[-1], TARGET, atol=1e-6)
+    assert shapes[1].width_mm == 2 * stage.scene.radii[0]
