@@ -10,7 +10,18 @@ import sys
 
 from twin.errors import TwinError
 
-VERBS = ("run", "validate", "info", "fmus", "serve", "calibrate", "sweep")
+VERBS = (
+    "run",
+    "validate",
+    "info",
+    "fmus",
+    "serve",
+    "calibrate",
+    "sweep",
+    "dataset",
+    "train",
+    "evaluate",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
