@@ -232,3 +232,16 @@ def test_evaluate_json_last_line(tiny, tiny_models, capsys):
     assert last["n_steers"] == 1 and last["kind"] == "quatnet3d"
     assert math.isfinite(last["mean_angular_error_deg"])
     assert {"rigid", "lookup", "ekf", "fd10", "fd20"} <= set(last["methods"])
+
+
+def test_mc_dropout_service_spreads_and_repeats():
+    """MC-dropout (the ensemble's alternative): a spread above zero, the same for the same seed."""
+    runs = []
+    for _ in range(2):
+        service = _service(AxangNetEstimator, uncertainty="mc_dropout", mc_samples=8)
+        for k in range(5):
+            pose = join_pose([0.0, 0.1 * k, 1.0 * k], [0.0, 0.0, 0.0, 1.0])
+            out = service.step(k, _inputs(pose, base_roll=0.1 * k))
+        runs.append(np.asarray(out["uncertainty"]))
+    assert runs[0][1] > 0.0
+    assert np.array_equal(runs[0], runs[1])
