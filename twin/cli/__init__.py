@@ -21,6 +21,9 @@ VERBS = (
     "replay",
     "report",
     "import",
+    "dataset",
+    "train",
+    "evaluate",
 )
 
 
