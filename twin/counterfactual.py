@@ -188,7 +188,8 @@ def _packages_of(class_path: str, role: str | None) -> list[str]:
 def resolve_class(name: str, packages: list[str]) -> str:
     """A class path for ``name``: itself if it has a ``:``, else a Component class of the first
     of ``packages`` that has one by that name (exact, then prefix, then substring;
-    case-insensitive)."""
+    case-insensitive). A package may also name classes kept out of its namespace (say, to
+    import torch only when used) in a ``SWAP_CLASSES`` mapping of class name to class path."""
     if ":" in name:
         load_class(name)
         return name
@@ -205,11 +206,16 @@ def resolve_class(name: str, packages: list[str]) -> str:
             for attr, obj in vars(module).items()
             if inspect.isclass(obj) and issubclass(obj, Component) and obj is not Component
         ]
+        extra: Mapping[str, str] = getattr(module, "SWAP_CLASSES", {})
+        classes += [c for c in extra if c not in classes]
         known += classes
         key = name.casefold()
         for how in ("exact", "prefix", "substring"):
             hits = sorted(a for a in classes if _name_matches(a.casefold(), key, how))
             if len(hits) == 1:
+                if hits[0] in extra:
+                    load_class(extra[hits[0]])
+                    return extra[hits[0]]
                 return f"{package}:{hits[0]}"
             if len(hits) > 1:
                 raise CounterfactualError(
@@ -459,10 +465,14 @@ def reestimate(
         component.terminate()
         if writer is not None:
             writer.close()
+    # ports of the same name and layout are compared (AxangNet's uncertainty is not the EKF's)
     differences = tuple(
         _difference(f"{decl.name}/{p}", recorded[f"{decl.name}/{p}"], swapped[p])
         for p in old_outputs
         if p in swapped
+        and all(
+            len(v) == len(recorded[f"{decl.name}/{p}"].port.fields) for v in swapped[p].values()
+        )
     )
     truth_errors = tuple(
         _truth_error(port, topic, recorded[f"{decl.name}/{port}"], swapped[port], truth_at[topic])

@@ -17,6 +17,12 @@ from components.estimators.deadband import DeadbandCalibration, DeadbandModel, c
 from components.estimators.ekf import TipEKF
 from components.estimators.monitor import AngularErrorMonitor, angular_error_deg
 
+SWAP_CLASSES = {
+    "AxangNetEstimator": "components.estimators.learned.services:AxangNetEstimator",
+    "QuatNet3DEstimator": "components.estimators.learned.services:QuatNet3DEstimator",
+}
+"""Estimators ``twin replay --swap estimator=NAME`` finds by name without importing torch here."""
+
 __all__ = [
     "AngularErrorMonitor",
     "DeadbandCalibration",
@@ -24,6 +30,7 @@ __all__ = [
     "DeadbandModel",
     "FiniteDifferenceAxis",
     "RigidRollEstimator",
+    "SWAP_CLASSES",
     "TipEKF",
     "angular_error_deg",
     "calibrate_deadband",

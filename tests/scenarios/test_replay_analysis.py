@@ -138,6 +138,20 @@ def test_swap_with_another_estimator_reports_the_difference(recorded):
     assert as_configured.swap.params["left_deg"] == 38.3
 
 
+def test_swap_in_the_learned_axangnet_reports_the_difference(recorded):
+    path, _ = recorded
+    result = reestimate(path, "estimator", "AxangNet")
+    assert result.swap.class_path == "components.estimators.learned.services:AxangNetEstimator"
+    (pose,) = [d for d in result.differences if d.topic == "ekf/estimated_tip2em"]
+    assert pose.identical == 0 and pose.angle_difference_deg[0] > 0.5
+    # its uncertainty port has another layout than the EKF's: not compared
+    assert all(d.topic != "ekf/uncertainty" for d in result.differences)
+    (truth,) = result.truth
+    assert truth.truth_topic == "needle/tip2em"
+    # on the recorded 5DOF measurements the learned roll beats the deadband EKF's
+    assert truth.swapped_angle_deg[0] < truth.recorded_angle_deg[0]
+
+
 def test_swap_targets_resolve_and_errors_name_what_was_expected(recorded):
     from twin.counterfactual import recorded_scenario, resolve_target
 
