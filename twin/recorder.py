@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import importlib.metadata
 import platform
+import struct
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from twin.messages import ENCODING, schema_bytes
@@ -31,6 +33,69 @@ from twin.recording import (
 SCHEMA_ENCODING = "jsonschema"
 RECORDED_PACKAGES = ("needle-twin", "mcap", "fmpy", "casadi", "eclipse-zenoh", "numpy", "scipy")
 _SEQUENCE_MODULUS = 2**32  # MCAP's message sequence field is a uint32
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, 2 times
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_FIXED_BYTES = 2 + 4 + 8 + 8
+
+
+class _ChunkAppender:
+    """Appends Message records to the chunk of an mcap ``Writer`` without its per-message objects.
+
+    ``Writer.add_message`` builds a record object and packs its fields one by one (about 18 us a
+    message here, more than the rest of a 250 Hz tick); this does the same bookkeeping (file
+    statistics, the chunk's time range and message index) with one ``struct.pack``, so the file
+    is byte-identical (``tests/unit/test_recorder.py`` compares both). It reads the writer's
+    private state, so it is only used when that state looks as expected (mcap 1.x); otherwise
+    the recorder uses ``add_message``.
+    """
+
+    def __init__(self, writer: Writer):
+        self._stats = writer._Writer__statistics  # type: ignore[attr-defined]
+        self._chunk = writer._Writer__chunk_builder  # type: ignore[attr-defined]
+        self._chunk_size = int(writer._Writer__chunk_size)  # type: ignore[attr-defined]
+        self._finalize = writer._Writer__finalize_chunk  # type: ignore[attr-defined]
+        if self._chunk is None or not hasattr(self._chunk.record_writer, "_buffer"):
+            raise AttributeError("the writer has no chunk builder with a buffer")
+
+    @classmethod
+    def attach(cls, writer: Writer) -> _ChunkAppender | None:
+        try:
+            return cls(writer)
+        except AttributeError:
+            return None
+
+    def append(self, channel_id: int, time_ns: int, sequence: int, data: bytes) -> None:
+        stats = self._stats
+        if stats.message_count == 0 or time_ns < stats.message_start_time:
+            stats.message_start_time = time_ns
+        if time_ns > stats.message_end_time:
+            stats.message_end_time = time_ns
+        stats.channel_message_counts[channel_id] += 1
+        stats.message_count += 1
+        chunk = self._chunk
+        if chunk.num_messages == 0 or time_ns < chunk.message_start_time:
+            chunk.message_start_time = time_ns
+        if time_ns > chunk.message_end_time:
+            chunk.message_end_time = time_ns
+        index = chunk.message_indices.get(channel_id)
+        if index is None:
+            index = chunk.message_indices[channel_id] = MessageIndex(channel_id, [])
+        buffer = chunk.record_writer._buffer
+        index.records.append((time_ns, buffer.tell()))
+        chunk.num_messages += 1
+        buffer.write(
+            _MESSAGE_HEAD.pack(
+                _MESSAGE_OPCODE,
+                _MESSAGE_FIXED_BYTES + len(data),
+                channel_id,
+                sequence,
+                time_ns,
+                time_ns,
+            )
+        )
+        buffer.write(data)
+        if buffer.tell() > self._chunk_size:
+            self._finalize()
 
 
 class Recorder:
@@ -47,6 +112,9 @@ class Recorder:
         after every write.
     clock : callable returning float seconds
         Wall clock for the flush interval (``time.monotonic``); tests pass a fake one.
+    fast : bool
+        Append messages to the chunk directly (:class:`_ChunkAppender`, the same bytes about 4x
+        faster); False goes through ``Writer.add_message``.
     """
 
     def __init__(
@@ -56,6 +124,7 @@ class Recorder:
         metadata: Mapping[str, str] | None = None,
         flush_interval_s: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
+        fast: bool = True,
     ):
         if flush_interval_s < 0:
             raise RecordingError(f"flush_interval_s: expected >= 0, got {flush_interval_s}")
@@ -64,6 +133,7 @@ class Recorder:
         self._file: IO[bytes] = self.path.open("wb")
         self._writer = Writer(self._file, compression=CompressionType.ZSTD, use_chunking=True)
         self._writer.start(profile="", library="needle-twin")
+        self._appender = _ChunkAppender.attach(self._writer) if fast else None
         self._flush_interval_s = flush_interval_s
         self._clock = clock
         self._schemas: dict[tuple[str, str, bytes], int] = {}
@@ -133,13 +203,16 @@ class Recorder:
             )
         if log_time_ns < 0:
             raise RecordingError(f"{self.path}: expected log_time_ns >= 0, got {log_time_ns}")
-        self._writer.add_message(
-            channel_id,
-            log_time=log_time_ns,
-            data=payload,
-            publish_time=log_time_ns,
-            sequence=self._sequence,
-        )
+        if self._appender is not None:
+            self._appender.append(channel_id, log_time_ns, self._sequence, payload)
+        else:
+            self._writer.add_message(
+                channel_id,
+                log_time=log_time_ns,
+                data=payload,
+                publish_time=log_time_ns,
+                sequence=self._sequence,
+            )
         self._sequence = (self._sequence + 1) % _SEQUENCE_MODULUS
         if self._clock() - self._last_flush >= self._flush_interval_s:
             self.flush()

@@ -21,7 +21,7 @@ from twin.master import Master, Outcome
 from twin.recorder import result_metadata
 from twin.scenario import ComponentDecl, Scenario, load_class, load_scenario
 
-SERVICE_MODES = ("inprocess", "process")
+SERVICE_MODES = ("inprocess", "thread", "process")
 RESULT_KEYS = (
     "scenario",
     "seed",
@@ -47,8 +47,10 @@ class RunOptions:
     out_dir : path, optional
         Directory of the recording (its file name still comes from ``record.path``).
     services : str
-        ``"inprocess"`` (each service in a thread with its own zenoh session) or ``"process"``
-        (each service its own OS process, ``twin serve``).
+        ``"inprocess"`` (services called directly in this process, no bus: the fast default,
+        :mod:`twin.direct`), ``"thread"`` (each service in a thread with its own zenoh session)
+        or ``"process"`` (each service its own OS process, ``twin serve``). All three record the
+        same messages.
     record : bool
         Write the MCAP recording.
     """
@@ -254,6 +256,10 @@ class Runner:
         )
 
     def _start_services(self, services: list[ComponentDecl]) -> tuple[Any, list[Any]]:
+        if self.options.services == "inprocess":
+            from twin.direct import DirectBus
+
+            return DirectBus(self.scenario), []
         from twin.bus import BusMaster, source_key
         from twin.service import ServiceSpec, spawn_service_process, start_service_thread
 

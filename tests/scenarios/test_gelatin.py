@@ -57,6 +57,15 @@ def test_process_services_record_identical_messages(reference, tmp_path):
     assert messages(proc.mcap) == messages(reference.mcap)
 
 
+def test_direct_calls_record_the_bus_messages(reference, tmp_path):
+    # The default (inprocess) calls the controller directly; on threads it goes over zenoh.
+    threaded = run_scenario(SCENARIO, RunOptions(seed=3, out_dir=tmp_path, services="thread"))
+    assert threaded.status == "completed"
+    assert threaded.steps == reference.steps
+    assert messages(threaded.mcap) == messages(reference.mcap)
+    assert threaded.metrics == reference.metrics
+
+
 def test_noise_off_is_more_accurate_and_other_seed_differs(reference, tmp_path):
     quiet = run_scenario(
         SCENARIO,

@@ -45,12 +45,14 @@ def _run_meta() -> dict[str, str]:
     )
 
 
-def _write_sample(path: Path, clock: FakeClock | None = None) -> list[tuple[str, int, bytes]]:
+def _write_sample(
+    path: Path, clock: FakeClock | None = None, fast: bool = True
+) -> list[tuple[str, int, bytes]]:
     """Three channels, interleaved, log times not sorted, a flush every 4 writes (several
     chunks); returns what was written."""
     clock = clock or FakeClock()
     written: list[tuple[str, int, bytes]] = []
-    with Recorder(path, metadata=_run_meta(), flush_interval_s=1.0, clock=clock) as rec:
+    with Recorder(path, metadata=_run_meta(), flush_interval_s=1.0, clock=clock, fast=fast) as rec:
         tip = rec.add_channel("needle/tip2em", "twin.Position", port_schema(TIP))
         event = rec.add_channel("master/events", "twin.Event", EVENT_SCHEMA)
         phase = rec.add_channel("master/phase", "twin.Phase", PHASE_SCHEMA)
@@ -95,6 +97,27 @@ def test_round_trip_preserves_topics_times_payloads_and_order(tmp_path):
     assert only == [m for m in written if m[0] != "needle/tip2em"]
     first = next(rec.decoded_messages(["needle/tip2em"]))
     assert first == ("needle/tip2em", 0, {"stamp_ns": 0, "x_mm": 0.0, "y_mm": 1e-300, "z_mm": 0})
+
+
+def test_fast_append_writes_the_bytes_of_add_message(tmp_path):
+    _write_sample(tmp_path / "fast.mcap", fast=True)
+    _write_sample(tmp_path / "plain.mcap", fast=False)
+    assert (tmp_path / "fast.mcap").read_bytes() == (tmp_path / "plain.mcap").read_bytes()
+    # Past the writer's chunk size (chunks closed by size, not by flushes), times out of order.
+    files = {}
+    for fast in (True, False):
+        path = tmp_path / f"big-{fast}.mcap"
+        with Recorder(path, flush_interval_s=1e9, fast=fast) as rec:
+            assert (rec._appender is not None) is fast
+            tip = rec.add_channel("needle/tip2em", "twin.Position", port_schema(TIP))
+            event = rec.add_channel("events", "twin.Event", EVENT_SCHEMA)
+            for n in range(30_000):
+                t_ns = (n ^ 5) * 4_000_000
+                rec.write(tip if n % 7 else event, t_ns, encode_json({"stamp_ns": t_ns, "n": n}))
+        files[fast] = path.read_bytes()
+    assert files[True] == files[False]
+    assert len(files[True]) > 100_000
+    assert open_recording(tmp_path / "big-True.mcap").message_count == 30_000
 
 
 def test_messages_carry_publish_time_and_increasing_sequence(tmp_path):

@@ -32,7 +32,8 @@ def register(sub: Any) -> None:
         "--services",
         choices=SERVICE_MODES,
         default="inprocess",
-        help="host services in this process (default) or one OS process each",
+        help="call services directly in this process (default), or behind the zenoh bus on "
+        "threads of this process or one OS process each",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     p.add_argument("--no-record", action="store_true", help="do not write an MCAP recording")
