@@ -288,6 +288,12 @@ def convert_parameter(spec: ParamSpec, value: Any) -> Any:
 
 def as_port_value(port: PortSpec, value: Sequence[float], owner: str) -> np.ndarray:
     """Convert a step's output to a float vector, with a clear error when it does not fit."""
+    if (
+        type(value) is np.ndarray
+        and value.dtype == np.float64
+        and value.shape == (len(port.fields),)
+    ):
+        return value  # what FMUs return: the conversion below would give this very array
     array = np.asarray(value, dtype=float).reshape(-1)
     if array.shape[0] != port.size:
         raise PortError(

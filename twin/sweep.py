@@ -806,6 +806,7 @@ def run_campaign(
     *,
     restart: bool = False,
     retry_failed: bool = False,
+    scheduler: str | None = None,
 ) -> CampaignResult:
     """Run every spec of a campaign that ``out_dir`` has not finished yet, then write the table.
 
@@ -824,6 +825,10 @@ def run_campaign(
         Discard what ``out_dir`` holds (also another campaign's results) and start over.
     retry_failed : bool
         Run again the runs that raised (status ``failed``) in an earlier attempt.
+    scheduler : str, optional
+        Run on a Dask cluster instead of local worker processes: ``tcp://HOST:PORT`` of a
+        running scheduler, or ``local-dask`` to start one here (``jobs`` workers); see
+        :mod:`twin.sweep_dask`. The table and the resume are the same.
 
     Raises
     ------
@@ -870,7 +875,21 @@ def run_campaign(
                 if progress is not None:
                     progress(n_done, len(specs), _row(entry, parameters))
 
-            _dispatch(campaign, todo, out_dir, jobs, finished)
+            if scheduler is None:
+                _dispatch(campaign, todo, out_dir, jobs, finished)
+            else:
+                from twin.sweep_dask import dispatch_dask
+
+                dispatch_dask(
+                    scheduler,
+                    campaign.scenario_path,
+                    campaign.services,
+                    campaign.record,
+                    todo,
+                    out_dir,
+                    jobs,
+                    finished,
+                )
         finally:
             log.close()
     rows = tuple(_row(done[s.key], parameters) for s in specs if s.key in done)

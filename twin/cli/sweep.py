@@ -1,5 +1,6 @@
-"""``twin sweep CAMPAIGN --out DIR``: run a campaign of seeded runs on local worker processes,
-write DIR/results.csv, print a summary per parameter combination (or one JSON line).
+"""``twin sweep CAMPAIGN --out DIR``: run a campaign of seeded runs on local worker processes
+(or a Dask cluster: ``--scheduler tcp://HOST:PORT`` or ``--scheduler local-dask``), write
+DIR/results.csv, print a summary per parameter combination (or one JSON line).
 
 Rerunning the same command resumes an interrupted campaign without redoing finished runs.
 """
@@ -21,7 +22,18 @@ def register(sub: Any) -> None:
     )
     p.add_argument("campaign", type=Path, help="campaign YAML file")
     p.add_argument("--out", type=Path, required=True, help="directory for progress and results")
-    p.add_argument("--jobs", type=int, help="worker processes (default: one per CPU)")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        help="worker processes, or runs in flight on a Dask cluster (default: one per CPU, "
+        "or the cluster's worker threads)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on a Dask cluster: tcp://HOST:PORT of its scheduler, or local-dask to start "
+        "one on this machine for the campaign (the workers need needle-twin, not its files)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     p.add_argument(
         "--restart",
@@ -135,6 +147,7 @@ def main(args: argparse.Namespace) -> int:
             progress=bar,
             restart=args.restart,
             retry_failed=args.retry_failed,
+            scheduler=args.scheduler,
         )
     except KeyboardInterrupt:
         bar.close()
