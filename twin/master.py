@@ -313,11 +313,36 @@ class Master:
         self._publish(node, t_ns + node.stamp_offset_ns, outputs or {})
         return node.ctx.drain_events()
 
-    def _step_remote(self, node: RemoteNode, t_ns: int) -> list[tuple[str, dict[str, Any]]]:
+    def _joins(self, group: list[Node], name: str) -> bool:
+        """Whether service ``name``, next at this instant, may be ticked before ``group``'s
+        replies are in: it reads no output of the group at this instant, and no member before it
+        ends the current phase (its tick carries the phase)."""
+        node = self.nodes[name]
+        if not isinstance(node, RemoteNode):
+            return False
+        members = {n.name for n in group}
+        if any(b.signal.component in members and b.delay_ns == 0 for b in node.bindings):
+            return False
+        phases = self.scenario.phases
+        current = phases[self.phase_index] if self.phase_index < len(phases) else None
+        return current is None or current.until is None or current.until[0] not in members
+
+    def _tick_remote(self, group: list[Node], t_ns: int) -> None:
+        """Tick every service of ``group`` (independent at ``t_ns``) before waiting for any, so
+        they step in parallel; :meth:`_collect_remote` then takes each reply in schedule order,
+        and the recording keeps that order. (Should a service abort, those ticked after it in
+        the group have stepped at that instant, though their replies are not recorded.)"""
         assert self.bus is not None
-        expect = {b.port: b.signal.at(t_ns - b.delay_ns)[0] for b in node.bindings}
         try:
-            self.bus.tick(node.name, t_ns, self.phase, expect)
+            for node in group:
+                expect = {b.port: b.signal.at(t_ns - b.delay_ns)[0] for b in node.bindings}
+                self.bus.tick(node.name, t_ns, self.phase, expect)
+        except BusError as exc:
+            raise RunAborted(str(exc)) from exc
+
+    def _collect_remote(self, node: Node, t_ns: int) -> list[tuple[str, dict[str, Any]]]:
+        assert self.bus is not None
+        try:
             outputs, events = self.bus.wait(node.name, t_ns, self.deadline_s)
         except BusError as exc:
             raise RunAborted(str(exc)) from exc
@@ -351,17 +376,23 @@ class Master:
                 while heap and heap[0][0] == t_ns:
                     _, _, name = heapq.heappop(heap)
                     node = self.nodes[name]
-                    if isinstance(node, LocalNode):
-                        raised = self._step_local(node, t_ns)
-                    else:
-                        raised = self._step_remote(node, t_ns)
-                    steps += 1
-                    if raised:
-                        stop = self._handle_events(node, t_ns, raised) or stop
-                    counters[name] += 1
-                    decl = node.decl
-                    nxt = decl.offset_ns + counters[name] * decl.period_ns
-                    heapq.heappush(heap, (nxt, node.index, name))
+                    group = [node]
+                    if isinstance(node, RemoteNode):
+                        while heap and heap[0][0] == t_ns and self._joins(group, heap[0][2]):
+                            group.append(self.nodes[heapq.heappop(heap)[2]])
+                        self._tick_remote(group, t_ns)
+                    for node in group:
+                        if isinstance(node, LocalNode):
+                            raised = self._step_local(node, t_ns)
+                        else:
+                            raised = self._collect_remote(node, t_ns)
+                        steps += 1
+                        if raised:
+                            stop = self._handle_events(node, t_ns, raised) or stop
+                        counters[node.name] += 1
+                        decl = node.decl
+                        nxt = decl.offset_ns + counters[node.name] * decl.period_ns
+                        heapq.heappush(heap, (nxt, node.index, node.name))
                 stop = self._check_signal_phase(t_ns) or stop
                 if progress is not None and t_ns >= next_progress:
                     progress(t_ns)
