@@ -449,7 +449,7 @@ record: false
 """
 
 
-def bench_sweep(runs: int, out: Path) -> list[Row]:
+def bench_sweep(runs: int, repeat: int, out: Path) -> list[Row]:
     import distributed
 
     from twin.sweep import load_campaign, run_campaign
@@ -465,12 +465,16 @@ def bench_sweep(runs: int, out: Path) -> list[Row]:
         assert result.n_failed == 0
         return time.perf_counter() - start
 
-    local = {jobs: timed(jobs, None) for jobs in (1, 2)}
+    local: dict[int, float] = {}
+    dask: dict[int, float] = {}
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
     ) as cluster:
         timed(2, cluster.scheduler_address)  # warm the workers (imports, bundle)
-        dask = {jobs: timed(jobs, cluster.scheduler_address) for jobs in (1, 2)}
+        for _ in range(repeat):  # interleaved, best of: others' load hits both alike
+            for jobs in (1, 2):
+                local[jobs] = min(local.get(jobs, np.inf), timed(jobs, None))
+                dask[jobs] = min(dask.get(jobs, np.inf), timed(jobs, cluster.scheduler_address))
     return [
         Row(
             "sweep",
@@ -501,14 +505,21 @@ def bench_sweep(runs: int, out: Path) -> list[Row]:
 
 
 def _peak_rss_mb(command: list[str]) -> float:
+    """Peak RSS of a child process, sampled every 20 ms (``ru_maxrss`` from ``wait4`` would
+    carry this parent's size over from the fork)."""
+    import psutil
+
     env = dict(
         os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
     )
-    child = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, cwd=ROOT)
-    _, status, usage = os.wait4(child.pid, 0)
-    child.returncode = os.waitstatus_to_exitcode(status)
+    child = psutil.Popen(command, env=env, stdout=subprocess.DEVNULL, cwd=ROOT)
+    peak = 0.0
+    while child.poll() is None:
+        with contextlib.suppress(psutil.Error):  # it may have just exited
+            peak = max(peak, child.memory_info().rss / 2**20)
+        time.sleep(0.02)
     assert child.returncode == 0, command
-    return usage.ru_maxrss / 1024.0
+    return peak
 
 
 def _campaign_worker_peak_mb(runs: int, out: Path) -> float:
@@ -528,7 +539,7 @@ def _campaign_worker_peak_mb(runs: int, out: Path) -> float:
             for child in me.children(recursive=True):
                 with contextlib.suppress(psutil.Error):  # it may have just exited
                     peak = max(peak, child.memory_info().rss / 2**20)
-            stop.wait(0.05)
+            stop.wait(0.02)
 
     watcher = threading.Thread(target=poll, daemon=True)
     watcher.start()
@@ -614,7 +625,7 @@ def main(argv: list[str] | None = None) -> int:
             "lockstep": lambda: bench_lockstep(args.ticks),
             "recorder": lambda: bench_recorder(100_000, 10_000.0, 3.0),
             "replay": lambda: bench_replay(out),
-            "sweep": lambda: bench_sweep(args.sweep_runs, out),
+            "sweep": lambda: bench_sweep(args.sweep_runs, min(args.repeat, 2), out),
             "memory": lambda: bench_memory(out),
         }
         for name in SECTIONS:
