@@ -93,15 +93,40 @@ def _loop_rtf(path: Path, services: str, record: bool, out: Path) -> tuple[float
     return result.real_time_factor, result.sim_time_s / (runner.outcome.ended_perf_s - started[0])
 
 
+def _plain_mcap_rtf(out: Path) -> float:
+    """RTF the way it ran before the fast paths: the controller over the bus on a thread, every
+    message through mcap's ``Writer.add_message``."""
+    from twin import recorder
+
+    attach = recorder._ChunkAppender.attach
+    recorder._ChunkAppender.attach = classmethod(lambda cls, writer: None)  # type: ignore
+    try:
+        return _loop_rtf(GELATIN, "thread", True, out)[0]
+    finally:
+        recorder._ChunkAppender.attach = attach  # type: ignore
+
+
 def bench_rtf(repeat: int, out: Path) -> list[Row]:
     rows = []
     best: dict[tuple[str, bool], tuple[float, float]] = {}
+    before = 0.0
     for _ in range(repeat):
         for services in ("inprocess", "thread"):
             for record in (True, False):
                 rtf, loop = _loop_rtf(GELATIN, services, record, out)
                 old = best.get((services, record), (0.0, 0.0))
                 best[(services, record)] = (max(old[0], rtf), max(old[1], loop))
+        before = max(before, _plain_mcap_rtf(out))
+    rows.append(
+        Row(
+            "rtf",
+            f"gelatin-6dof-smc RTF, recorded, default mode / as before (best of {repeat})",
+            best[("inprocess", True)][0] / before,
+            "x",
+            "bus on a thread + mcap add_message: RTF",
+            before,
+        )
+    )
     for record in (True, False):
         label = "recorded" if record else "not recorded"
         direct, bus = best[("inprocess", record)], best[("thread", record)]
@@ -468,7 +493,7 @@ def bench_sweep(runs: int, repeat: int, out: Path) -> list[Row]:
     local: dict[int, float] = {}
     dask: dict[int, float] = {}
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
     ) as cluster:
         timed(2, cluster.scheduler_address)  # warm the workers (imports, bundle)
         for _ in range(repeat):  # interleaved, best of: others' load hits both alike

@@ -141,7 +141,7 @@ def _client(scheduler: str, jobs: int | None, n_runs: int) -> tuple[Any, Any]:
     if scheduler == LOCAL_DASK:
         workers = max(1, min(jobs or os.cpu_count() or 1, n_runs))
         cluster = LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0"
         )
         return Client(cluster), cluster
     if not scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://", "ws://", "wss://")):
