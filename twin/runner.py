@@ -22,7 +22,7 @@ from twin.master import Master, Outcome
 from twin.recorder import result_metadata
 from twin.scenario import ComponentDecl, Scenario, load_class, load_scenario
 
-SERVICE_MODES = ("inprocess", "process")
+SERVICE_MODES = ("inprocess", "thread", "process")
 RESULT_KEYS = (
     "scenario",
     "seed",
@@ -48,10 +48,17 @@ class RunOptions:
     out_dir : path, optional
         Directory of the recording (its file name still comes from ``record.path``).
     services : str
-        ``"inprocess"`` (each service in a thread with its own zenoh session) or ``"process"``
-        (each service its own OS process, ``twin serve``).
+        ``"inprocess"`` (services called directly in this process, no bus: the fast default,
+        :mod:`twin.direct`), ``"thread"`` (each service in a thread with its own zenoh session)
+        or ``"process"`` (each service its own OS process, ``twin serve``). All three record the
+        same messages.
     record : bool
         Write the MCAP recording.
+    foxglove : bool
+        Add the Foxglove-typed channels (``twin.foxglove``) to the recording.
+    live_port : int or None
+        Serve the Foxglove view live on ``ws://127.0.0.1:<port>`` (0: a free port, see
+        ``Runner.live_server``); None: no server.
     """
 
     seed: int | None = None
@@ -59,6 +66,8 @@ class RunOptions:
     out_dir: Path | None = None
     services: str = "inprocess"
     record: bool = True
+    foxglove: bool = True
+    live_port: int | None = None
 
 
 @dataclass(frozen=True)
@@ -158,6 +167,7 @@ class Runner:
         self.master: Master | None = None
         self.outcome: Outcome | None = None
         self.hil = HilSession(scenario, self.run_id)  # hardware, emulators, replays, real time
+        self.live_server: Any = None
 
     def run(self) -> RunResult:
         from twin.fmubuild import ensure_built, fmu_sha256
@@ -169,7 +179,7 @@ class Runner:
                 built = ensure_built(Path(decl.source))
                 fmu_hashes[decl.name] = fmu_sha256(built)
         components: dict[str, tuple[Any, ComponentContext]] = {}
-        recorder = bus = None
+        recorder = bus = view_sink = None
         hosts: list[Any] = []
         outcome: Outcome | None = None
         metrics: dict[str, float] = {}
@@ -209,9 +219,20 @@ class Runner:
                 from twin.sources import SOURCES_METADATA
 
                 recorder.add_metadata(SOURCES_METADATA, self.hil.sources())
+            if (
+                recorder is not None and self.options.foxglove
+            ) or self.options.live_port is not None:
+                from twin.foxglove import start_views
+
+                view_sink, self.live_server = start_views(
+                    recorder, self.options.live_port, record=self.options.foxglove
+                )
+            sink = view_sink or recorder
             pacer = self.hil.make_pacer(recorder)
-            self.master = Master(scenario, components, bus=bus, sink=recorder, pacer=pacer)
+            self.master = Master(scenario, components, bus=bus, sink=sink, pacer=pacer)
             self.master.initialize(0)
+            if view_sink is not None:
+                view_sink.add_component_shapes({n: c for n, (c, _) in components.items()})
             progress = None
             if self.on_progress is not None:
                 hook = self.on_progress
@@ -229,7 +250,8 @@ class Runner:
             if bus is not None:
                 for decl in services:
                     metrics.update(self._stop_service(bus, decl.name, outcome))
-                metrics.update(bus.guard.metrics("bus."))
+                if hasattr(bus, "guard"):  # the zenoh bus (the direct one decodes nothing)
+                    metrics.update(bus.guard.metrics("bus."))
         finally:
             self.hil.hold(outcome.reason if outcome else "error")
             for name, (component, _) in components.items():
@@ -243,6 +265,10 @@ class Runner:
                 _reap(host)
             self.hil.close()
             wall = time.perf_counter() - wall_start
+            if view_sink is not None:
+                view_sink.finish()
+            if self.live_server is not None:
+                self.live_server.close()
             if recorder is not None:
                 recorder.add_metadata(
                     "twin.result",
@@ -273,6 +299,17 @@ class Runner:
         )
 
     def _start_services(self, services: list[ComponentDecl]) -> tuple[Any, list[Any]]:
+        # in-process services are called directly, unless something else needs the zenoh bus:
+        # a remote service, a device emulator, or a secured bus
+        if (
+            self.options.services == "inprocess"
+            and not self.hil.needs_bus
+            and self.scenario.bus_security is None
+            and all(d.origin.origin != "remote" for d in services)
+        ):
+            from twin.direct import DirectBus
+
+            return DirectBus(self.scenario), []
         from twin.bus import BusMaster, source_key
         from twin.service import ServiceSpec, spawn_service_process, start_service_thread
 

@@ -10,7 +10,22 @@ import sys
 
 from twin.errors import TwinError
 
-VERBS = ("run", "validate", "info", "fmus", "serve", "calibrate", "sweep", "emulate")
+VERBS = (
+    "run",
+    "validate",
+    "info",
+    "fmus",
+    "serve",
+    "calibrate",
+    "sweep",
+    "replay",
+    "report",
+    "import",
+    "dataset",
+    "train",
+    "evaluate",
+    "emulate",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
