@@ -147,7 +147,9 @@ def fuzzer():
 
 def test_bad_messages_on_every_controller_key_are_dropped_and_counted(tmp_path, fuzzer):
     sim = local_copy(SIM, tmp_path, **{"duration: 30 s": "duration: 3 s"})
-    reference = run_scenario(sim, RunOptions(seed=2, out_dir=tmp_path / "ref"))
+    # the controller behind the zenoh bus (on a thread): what faces a peer's messages
+    bus = {"services": "thread"}
+    reference = run_scenario(sim, RunOptions(seed=2, out_dir=tmp_path / "ref", **bus))
     sent: dict[str, int] = {}
 
     def fuzz(t_ns, runner):
@@ -179,7 +181,9 @@ def test_bad_messages_on_every_controller_key_are_dropped_and_counted(tmp_path, 
         sent["controller"] = fuzzer.publish(runner.master.bus.endpoint, to_controller)
         sent["master"] = fuzzer.publish(runner.master.bus.endpoint, to_master)
 
-    fuzzed = run_scenario(sim, RunOptions(seed=2, out_dir=tmp_path / "fuzz"), on_progress=fuzz)
+    fuzzed = run_scenario(
+        sim, RunOptions(seed=2, out_dir=tmp_path / "fuzz", **bus), on_progress=fuzz
+    )
     assert sent and fuzzed.status == reference.status == "completed"
     assert fuzzed.metrics["controller.rejected_messages"] == sent["controller"]
     assert fuzzed.metrics["bus.rejected_messages"] == sent["master"]
