@@ -472,18 +472,32 @@ class FmuComponent:
                 raise FmuError(f"{self.name} has no input '{port}' (inputs: {self._in_names})")
             self._in_np[s] = value
 
-    def _read_outputs(self, t_ns: int) -> dict[str, np.ndarray]:
+    @property
+    def output_slices(self) -> tuple[tuple[str, slice], ...]:
+        """Each output port and its slice of :meth:`step_flat`'s vector, in interface order."""
+        return self._out_items
+
+    def _read_flat(self, t_ns: int) -> np.ndarray:
         if self._n_out:
             status = self._fmi["fmi2GetReal"](
                 self._component, self._out_vr, self._n_out, self._out_buf
             )
             if status != 0:
                 raise self._fail("fmi2GetReal", status, t_ns)
-        values = self._out_np.copy()
+        return self._out_np.copy()
+
+    def _read_outputs(self, t_ns: int) -> dict[str, np.ndarray]:
+        values = self._read_flat(t_ns)
         return {name: values[s] for name, s in self._out_items}
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         """``doStep(t, period)`` with the given inputs; returns the outputs at ``t + period``."""
+        values = self.step_flat(t_ns, inputs)
+        return {name: values[s] for name, s in self._out_items}
+
+    def step_flat(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> np.ndarray:
+        """:meth:`step`, with every output in one fresh vector (sliced as
+        :attr:`output_slices` says): a caller that needs a few ports makes only their views."""
         buf = self._in_np
         slices = self._in_slices
         for port, value in inputs.items():
@@ -499,7 +513,7 @@ class FmuComponent:
         status = fmi["fmi2DoStep"](self._component, t_ns / 1e9, self._h_s, 1)
         if status != 0:
             raise self._fail("fmi2DoStep", status, t_ns)
-        return self._read_outputs(t_ns)
+        return self._read_flat(t_ns)
 
     def metrics(self) -> dict[str, float]:
         return {}
