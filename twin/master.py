@@ -36,6 +36,7 @@ from twin.scenario import ComponentDecl, Scenario
 
 EVENTS_TOPIC = "events"
 PHASE_TOPIC = "runner/phase"
+_FLOAT64 = np.dtype(np.float64)
 
 
 class Sink(Protocol):
@@ -60,7 +61,12 @@ class Bus(Protocol):
 
 @dataclass
 class Signal:
-    """The published history of one output: stamps (ns, increasing) and values."""
+    """The published history of one output: stamps (ns, increasing) and values.
+
+    A signal no consumer reads (``history`` False: no connection, no phase condition) keeps its
+    newest value only, so ``values[-1]`` is its latest; one that is read keeps what its
+    consumers may still ask for (``keep_ns``), pruned so that long runs stay bounded.
+    """
 
     component: str
     port: PortSpec
@@ -69,6 +75,11 @@ class Signal:
     stamps: list[int] = field(default_factory=list)
     values: list[np.ndarray] = field(default_factory=list)
     keep_ns: int = 0
+    history: bool = False
+
+    def __post_init__(self) -> None:
+        # what as_port_value passes through unchanged (the master checks this inline)
+        self.shape = (len(self.port.fields),)
 
     def at(self, t_ns: int) -> tuple[int | None, np.ndarray]:
         """The value published at or before ``t_ns`` and its stamp (None: the port's initial)."""
@@ -78,18 +89,28 @@ class Signal:
         return self.stamps[i], self.values[i]
 
     def append(self, stamp_ns: int, value: np.ndarray) -> None:
-        if self.stamps and stamp_ns <= self.stamps[-1]:
+        stamps = self.stamps
+        if not stamps:
+            stamps.append(stamp_ns)
+            self.values.append(value)
+            return
+        last = stamps[-1]
+        if stamp_ns <= last:
             # A producer republished at an earlier or equal stamp: keep history increasing.
-            if stamp_ns == self.stamps[-1]:
+            if stamp_ns == last:
                 self.values[-1] = value
                 return
             raise RunAborted(
                 f"{self.component}.{self.port.name}: stamp {stamp_ns} ns is before "
-                f"the previous {self.stamps[-1]} ns"
+                f"the previous {last} ns"
             )
-        self.stamps.append(stamp_ns)
+        if not self.history:
+            stamps[0] = stamp_ns
+            self.values[0] = value
+            return
+        stamps.append(stamp_ns)
         self.values.append(value)
-        if len(self.stamps) > 64:
+        if len(stamps) > 64:
             self._prune(stamp_ns)
 
     def _prune(self, now_ns: int) -> None:
@@ -127,6 +148,15 @@ class LocalNode(Node):
         self.component = component
         self.ctx = ctx
         self._inputs: dict[str, np.ndarray] = {}
+        # A component with ``step_flat`` (FmuComponent) returns all outputs as one vector: the
+        # master slices out the signals that are read or recorded (``flat_published``) and
+        # holds the vector for the others (``flat_held``), filled in when the run ends.
+        self.step_flat: Callable[[int, Mapping[str, np.ndarray]], np.ndarray] | None = None
+        self.flat_plan: tuple[tuple[Signal, slice], ...] = ()  # every output, in order
+        self.flat_published: tuple[tuple[Signal, slice], ...] = ()
+        self.flat_held: tuple[tuple[Signal, slice], ...] = ()
+        self.flat_stamp: int | None = None  # the stamp of the last flat publish
+        self.held: tuple[int, np.ndarray] | None = None  # not yet filled into flat_held
 
 
 class RemoteNode(Node):
@@ -203,6 +233,9 @@ class Master:
                     )
             self._event_channel = sink.add_channel(EVENTS_TOPIC, "twin.Event", EVENT_SCHEMA)
             self._phase_channel = sink.add_channel(PHASE_TOPIC, "twin.Phase", PHASE_SCHEMA)
+        for node in self.nodes.values():
+            if isinstance(node, LocalNode):
+                self._plan_flat(node)
 
     @property
     def phase(self) -> str:
@@ -226,22 +259,95 @@ class Master:
             # measured from a stamp that may lead the producer's instant by one period (FMUs).
             needed = conn.delay_ns + consumer.decl.period_ns + producer.stamp_offset_ns
             signal.keep_ns = max(signal.keep_ns, needed)
+            signal.history = True
             if isinstance(consumer, RemoteNode):
                 signal.to_bus = True
+        for phase in self.scenario.phases:
+            if phase.until_signal is not None:
+                # read at each instant, possibly before the producer's newest stamp (FMUs)
+                condition = phase.until_signal
+                producer = self.nodes[condition.component]
+                signal = producer.outputs[condition.port]
+                signal.keep_ns = max(signal.keep_ns, producer.stamp_offset_ns)
+                signal.history = True
+
+    def _plan_flat(self, node: LocalNode) -> None:
+        step_flat = getattr(node.component, "step_flat", None)
+        slices = getattr(node.component, "output_slices", None)
+        if step_flat is None or slices is None:
+            return
+        plan: list[tuple[Signal, slice]] = []
+        for name, s in slices:
+            signal = node.outputs.get(name)
+            if signal is None:
+                return  # the vector is not the interface's outputs: the generic path says so
+            plan.append((signal, s))
+        if len(plan) != len(node.outputs):
+            return
+        # the sink records every output; signals nobody reads need only their newest value
+        keep = self.sink is not None
+        node.step_flat = step_flat
+        node.flat_plan = tuple(plan)
+        node.flat_published = tuple((sig, s) for sig, s in plan if keep or sig.history)
+        node.flat_held = tuple((sig, s) for sig, s in plan if not (keep or sig.history))
+
+    def _fill_held(self, node: LocalNode) -> None:
+        """Give the signals nobody reads their newest value (``values[-1]``)."""
+        if node.held is not None:
+            stamp_ns, values = node.held
+            node.held = None
+            for signal, s in node.flat_held:
+                signal.append(stamp_ns, values[s])
+
+    def _fill_all_held(self) -> None:
+        for node in self.nodes.values():
+            if isinstance(node, LocalNode):
+                self._fill_held(node)
+
+    def _publish_flat(self, node: LocalNode, stamp_ns: int, values: np.ndarray) -> None:
+        """:meth:`_publish` for a :attr:`LocalNode.step_flat` vector, in the same order."""
+        last = node.flat_stamp
+        if last is not None and stamp_ns <= last:
+            # not increasing: the generic path raises or replaces, signal by signal
+            self._publish(node, stamp_ns, {sig.port.name: values[s] for sig, s in node.flat_plan})
+            return
+        node.flat_stamp = stamp_ns
+        sink = self.sink
+        bus = self.bus
+        for signal, s in node.flat_published:
+            value = values[s]
+            signal.append(stamp_ns, value)
+            if sink is not None:
+                sink.write(signal.channel, stamp_ns, encode_value(signal.port, stamp_ns, value))
+            if signal.to_bus and bus is not None:
+                bus.publish(node.name, signal.port, stamp_ns, value)
+        if node.flat_held:
+            node.held = (stamp_ns, values)
 
     def _publish(self, node: Node, stamp_ns: int, outputs: Mapping[str, Any]) -> None:
+        signals = node.outputs
+        sink = self.sink
+        bus = None
+        if isinstance(node, LocalNode):
+            bus = self.bus
+            if node.step_flat is not None:
+                self._fill_held(node)  # before any newer value of the same signals
+                if outputs:
+                    node.flat_stamp = stamp_ns
         for port_name, raw in outputs.items():
-            signal = node.outputs.get(port_name)
+            signal = signals.get(port_name)
             if signal is None:
                 raise RunAborted(f"{node.name} returned unknown output '{port_name}'")
-            value = as_port_value(signal.port, raw, node.name)
+            # as_port_value's own pass-through test, inline: what FMUs return passes as is
+            if type(raw) is np.ndarray and raw.dtype == _FLOAT64 and raw.shape == signal.shape:
+                value = raw
+            else:
+                value = as_port_value(signal.port, raw, node.name)
             signal.append(stamp_ns, value)
-            if self.sink is not None:
-                self.sink.write(
-                    signal.channel, stamp_ns, encode_value(signal.port, stamp_ns, value)
-                )
-            if signal.to_bus and self.bus is not None and isinstance(node, LocalNode):
-                self.bus.publish(node.name, signal.port, stamp_ns, value)
+            if sink is not None:
+                sink.write(signal.channel, stamp_ns, encode_value(signal.port, stamp_ns, value))
+            if signal.to_bus and bus is not None:
+                bus.publish(node.name, signal.port, stamp_ns, value)
 
     def _enter_phase(self, t_ns: int, reason: str) -> None:
         if self.sink is not None:
@@ -308,13 +414,20 @@ class Master:
         inputs = node._inputs
         for b in node.bindings:
             inputs[b.port] = b.signal.at(t_ns - b.delay_ns)[1]
+        step_flat = node.step_flat
         try:
-            outputs = node.component.step(t_ns, inputs)
+            if step_flat is not None:
+                values = step_flat(t_ns, inputs)
+            else:
+                outputs = node.component.step(t_ns, inputs)
         except RunAborted:
             raise
         except TwinError as exc:
             raise RunAborted(f"{node.name} failed at t={t_ns / 1e9:.3f} s: {exc}") from exc
-        self._publish(node, t_ns + node.stamp_offset_ns, outputs or {})
+        if step_flat is not None:
+            self._publish_flat(node, t_ns + node.stamp_offset_ns, values)
+        else:
+            self._publish(node, t_ns + node.stamp_offset_ns, outputs or {})
         return node.ctx.drain_events()
 
     def _joins(self, group: list[Node], name: str) -> bool:
@@ -412,6 +525,8 @@ class Master:
             ended = time.perf_counter()
             self._record_abort(t_ns, exc.reason)
             return Outcome("aborted", exc.reason, t_ns, tuple(self.events), steps, ended)
+        finally:
+            self._fill_all_held()
         reason = f"duration {self.scenario.duration_ns / 1e9:g} s reached"
         return self._outcome("completed", reason, end_ns, steps)
 
@@ -420,6 +535,7 @@ class Master:
 
     def interrupted(self, reason: str) -> Outcome:
         """Record an abort at the current instant (Ctrl-C) and return its outcome."""
+        self._fill_all_held()
         self._record_abort(self.now_ns, reason)
         return Outcome("aborted", reason, self.now_ns, tuple(self.events), 0, time.perf_counter())
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import textwrap
 
+import numpy as np
 import pytest
 
 from twin.component import ComponentContext
@@ -242,3 +243,67 @@ def test_an_interrupt_is_recorded_at_the_instant_it_stopped(tmp_path):
             "data": {"reason": "interrupted (Ctrl-C)"},
         },
     )
+
+
+FMU_LOOP = """
+    name: fmu-loop
+    duration: 400 ms
+    components:
+      src: {{class: "toys:Counter", period: 4 ms}}
+      torsion: {{fmu: {fmu}, period: 4 ms, parameters: {{model: deadband}}}}
+      reader: {{class: "toys:AddOne", period: 4 ms}}
+    connections:
+      - src.count -> torsion.base_roll_rad
+      - torsion.tip_roll_rad -> reader.x
+"""
+
+
+def _fmu_master(tmp_path, fmu, sink):
+    path = tmp_path / "fmu.yaml"
+    path.write_text(textwrap.dedent(FMU_LOOP.format(fmu=fmu)))
+    scenario = load_scenario(path)
+    comps = {d.name: _instantiate(d, scenario.seed) for d in scenario.components}
+    return Master(scenario, comps, sink=sink), comps
+
+
+def test_fmu_outputs_nobody_reads_keep_only_their_newest_value(tmp_path, built_fmus):
+    fmu = built_fmus["torsion"].path
+    unrecorded, comps = _fmu_master(tmp_path, fmu, None)
+    recorded, comps_rec = _fmu_master(tmp_path, fmu, ListSink())
+    try:
+        for master in (unrecorded, recorded):
+            master.initialize(0)
+            assert master.run(0).status == "completed"
+        sink = recorded.sink
+        twist = unrecorded.nodes["torsion"].outputs["twist_rad"]
+        # not read, not recorded: one value, the last step's (stamped t + period)
+        assert twist.stamps == [400_000_000]
+        last = sink.on("torsion/twist_rad")[-1]
+        assert last[0] == 400_000_000 and twist.values[-1].tolist() == [last[1]["value"]]
+        # read: the history its reader may still ask for, bounded
+        tip = unrecorded.nodes["torsion"].outputs["tip_roll_rad"]
+        assert 2 <= len(tip.stamps) <= 65
+        reader = [m["value"] for _, m in sink.on("reader/y")]
+        tips = [m["value"] for _, m in sink.on("torsion/tip_roll_rad")]
+        # the reader at t sees the tip stamped t (published by the step at t - 4 ms)
+        assert reader == [t + 1.0 for t in tips[:-1]]
+        assert len(sink.on("torsion/twist_rad")) == 101  # recorded: every step and the initial
+    finally:
+        for c, _ in (*comps.values(), *comps_rec.values()):
+            c.terminate()
+
+
+def test_fmu_stamp_before_the_previous_aborts(tmp_path, built_fmus):
+    from twin.errors import RunAborted
+
+    master, comps = _fmu_master(tmp_path, built_fmus["torsion"].path, None)
+    try:
+        master.initialize(0)
+        master.run(0)
+        node = master.nodes["torsion"]
+        values = np.zeros(2)
+        with pytest.raises(RunAborted, match=r"torsion.tip_roll_rad: stamp 4000000 ns is before"):
+            master._publish_flat(node, 4_000_000, values)
+    finally:
+        for c, _ in comps.values():
+            c.terminate()
