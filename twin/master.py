@@ -31,6 +31,7 @@ from twin.messages import (
     encode_json,
     encode_value,
     port_schema,
+    value_encoder,
 )
 from twin.scenario import ComponentDecl, Scenario
 
@@ -80,6 +81,11 @@ class Signal:
     def __post_init__(self) -> None:
         # what as_port_value passes through unchanged (the master checks this inline)
         self.shape = (len(self.port.fields),)
+        # the recorded message (twin.messages.value_encoder, set when there is a sink)
+        self.encode: Callable[[int, np.ndarray], bytes] = self._encode
+
+    def _encode(self, stamp_ns: int, value: np.ndarray) -> bytes:
+        return encode_value(self.port, stamp_ns, value)
 
     def at(self, t_ns: int) -> tuple[int | None, np.ndarray]:
         """The value published at or before ``t_ns`` and its stamp (None: the port's initial)."""
@@ -226,6 +232,7 @@ class Master:
         if sink is not None:
             for node in self.nodes.values():
                 for signal in node.outputs.values():
+                    signal.encode = value_encoder(signal.port)
                     signal.channel = sink.add_channel(
                         f"{signal.component}/{signal.port.name}",
                         f"twin.{signal.port.msg_type}",
@@ -318,7 +325,7 @@ class Master:
             value = values[s]
             signal.append(stamp_ns, value)
             if sink is not None:
-                sink.write(signal.channel, stamp_ns, encode_value(signal.port, stamp_ns, value))
+                sink.write(signal.channel, stamp_ns, signal.encode(stamp_ns, value))
             if signal.to_bus and bus is not None:
                 bus.publish(node.name, signal.port, stamp_ns, value)
         if node.flat_held:
@@ -345,7 +352,7 @@ class Master:
                 value = as_port_value(signal.port, raw, node.name)
             signal.append(stamp_ns, value)
             if sink is not None:
-                sink.write(signal.channel, stamp_ns, encode_value(signal.port, stamp_ns, value))
+                sink.write(signal.channel, stamp_ns, signal.encode(stamp_ns, value))
             if signal.to_bus and bus is not None:
                 bus.publish(node.name, signal.port, stamp_ns, value)
 

@@ -8,7 +8,7 @@ the type; encoding tag ``application/json;twin.<msg_type>``.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import msgspec
@@ -84,6 +84,30 @@ def encode_value(port: PortSpec, stamp_ns: int, value: np.ndarray) -> bytes:
     for name, x in zip(port.fields, value.tolist(), strict=True):
         message[name] = x
     return _encoder.encode(message)
+
+
+def value_encoder(port: PortSpec) -> Callable[[int, np.ndarray], bytes]:
+    """:func:`encode_value` for one port, the same bytes about twice as fast: the message is a
+    msgspec Struct of the port's fields (encoded in declaration order, as the dict is), so no
+    dict is built per message. The master makes one per recorded signal."""
+    names = ("stamp_ns", *port.fields)
+    if len(set(names)) != len(names):  # a field named stamp_ns: the dict's last value wins
+        return lambda stamp_ns, value: encode_value(port, stamp_ns, value)
+    message = msgspec.defstruct(
+        f"{port.msg_type}Message",
+        [(f"f{i}", Any) for i in range(len(names))],
+        rename={f"f{i}": name for i, name in enumerate(names)},
+    )
+    encode = _encoder.encode
+    size = len(port.fields)
+
+    def encode_port_value(stamp_ns: int, value: np.ndarray) -> bytes:
+        values = value.tolist()
+        if len(values) != size:
+            raise ValueError(f"{port.name}: expected {size} values, got {len(values)}")
+        return encode(message(int(stamp_ns), *values))
+
+    return encode_port_value
 
 
 def decode_value(port: PortSpec, payload: bytes) -> tuple[int, np.ndarray]:
