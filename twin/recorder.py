@@ -15,10 +15,12 @@ import platform
 import struct
 import time
 from collections.abc import Callable, Mapping
+from itertools import chain
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
+from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
@@ -36,6 +38,20 @@ _SEQUENCE_MODULUS = 2**32  # MCAP's message sequence field is a uint32
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, 2 times
 _MESSAGE_OPCODE = 0x05
 _MESSAGE_FIXED_BYTES = 2 + 4 + 8 + 8
+_INDEX_HEAD = struct.Struct("<HI")  # channel, byte length of the (time, offset) records
+
+
+class _MessageIndex(MessageIndex):
+    """A chunk's message index that packs its records in one ``struct.pack``: mcap's
+    ``MessageIndex.write`` makes two calls per message (a tenth of a recorded run's time),
+    for the same bytes."""
+
+    def write(self, stream: Any) -> None:
+        records = self.records
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write(_INDEX_HEAD.pack(self.channel_id, len(records) * 16))
+        stream.write(struct.pack(f"<{2 * len(records)}Q", *chain.from_iterable(records)))
+        stream.finish_record()
 
 
 class _ChunkAppender:
@@ -79,7 +95,7 @@ class _ChunkAppender:
             chunk.message_end_time = time_ns
         index = chunk.message_indices.get(channel_id)
         if index is None:
-            index = chunk.message_indices[channel_id] = MessageIndex(channel_id, [])
+            index = chunk.message_indices[channel_id] = _MessageIndex(channel_id, [])
         buffer = chunk.record_writer._buffer
         index.records.append((time_ns, buffer.tell()))
         chunk.num_messages += 1
