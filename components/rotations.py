@@ -40,7 +40,12 @@ def _vec3(v: ArrayLike) -> np.ndarray:
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     # np.cross moves axes and checks shapes: several times slower on the single vectors that
-    # 250 Hz components pass.
+    # 250 Hz components pass. Those take Python floats (the same IEEE products and differences,
+    # so the same bits), without np.stack.
+    if a.shape == (3,) and b.shape == (3,) and a.dtype == b.dtype == np.float64:
+        x0, x1, x2 = a.tolist()
+        y0, y1, y2 = b.tolist()
+        return np.array([x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0])
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
