@@ -438,8 +438,12 @@ def bench_replay(out: Path) -> list[Row]:
         count = sum(1 for _ in open_recording(path).decoded_messages())
         best_ours = min(best_ours, time.perf_counter() - start)
         start = time.perf_counter()
-        with path.open("rb") as f:
-            raw = sum(1 for _ in make_reader(f).iter_messages())
+        with path.open("rb") as f:  # the same JSON channels (not the Foxglove views)
+            raw = sum(
+                1
+                for _, channel, _ in make_reader(f).iter_messages()
+                if channel.message_encoding == "json"
+            )
         best_raw = min(best_raw, time.perf_counter() - start)
     assert raw == count
     return [

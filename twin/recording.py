@@ -135,7 +135,24 @@ class Recording:
     def decoded_messages(
         self, topics: Iterable[str] | None = None
     ) -> Iterator[tuple[str, int, Any]]:
-        """Like :meth:`messages`, with each JSON payload decoded."""
+        """Like :meth:`messages`, with each JSON payload decoded. Without ``topics``: the
+        messages of every JSON channel (the twin's own), not the Foxglove views' protobuf ones.
+
+        Raises
+        ------
+        RecordingError
+            A topic is not in the recording, or its messages are not JSON.
+        """
+        if topics is None:
+            topics = [c.topic for c in self.channels if c.message_encoding == "json"]
+        else:
+            topics = list(topics)
+            for topic in topics:
+                encoding = self.channel(topic).message_encoding
+                if encoding != "json":
+                    raise RecordingError(
+                        f"{self.path}: channel {topic!r} holds {encoding} messages, not JSON"
+                    )
         for topic, log_time_ns, payload in self.messages(topics):
             yield topic, log_time_ns, decode_json(payload)
 

@@ -446,3 +446,17 @@ def test_keyboard_pauses_and_stops_only_on_a_terminal(monkeypatch):
         other = PauseControl()
         with _keyboard(other):
             assert not other.paused
+
+
+def test_decoded_messages_are_the_json_channels_and_name_a_protobuf_one(recorded):
+    from twin.recording import RecordingError
+
+    path, _ = recorded
+    rec = open_recording(path)
+    json_topics = {c.topic for c in rec.channels if c.message_encoding == "json"}
+    assert json_topics and len(json_topics) < len(rec.channels)  # Foxglove views recorded too
+    decoded = list(rec.decoded_messages())
+    assert {t for t, _, _ in decoded} <= json_topics
+    assert len(decoded) == sum(c.message_count for c in rec.channels if c.topic in json_topics)
+    with pytest.raises(RecordingError, match="'foxglove/scene' holds protobuf messages, not JSON"):
+        next(rec.decoded_messages(["foxglove/scene"]))
