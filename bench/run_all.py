@@ -36,6 +36,7 @@ import sys
 import tempfile
 import threading
 import time
+import traceback
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -635,7 +636,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=3, help="best of this many, where timed")
     parser.add_argument("--round-trips", type=int, default=2000)
     parser.add_argument("--ticks", type=int, default=3000)
-    parser.add_argument("--sweep-runs", type=int, default=6)
+    parser.add_argument(
+        "--sweep-runs", type=int, default=20, help="runs of the scaling campaign (amortizes spawn)"
+    )
     parser.add_argument("--json", action="store_true", help="print the rows as JSON at the end")
     args = parser.parse_args(argv)
     only = [s.strip() for s in args.only.split(",") if s.strip()]
@@ -657,15 +660,22 @@ def main(argv: list[str] | None = None) -> int:
             "sweep": lambda: bench_sweep(args.sweep_runs, min(args.repeat, 2), out),
             "memory": lambda: bench_memory(out),
         }
+        failed: list[str] = []
         for name in SECTIONS:
             if name in only:
                 _log(f"{name} ({time.perf_counter() - started:.0f} s)")
-                rows += steps[name]()
+                try:
+                    rows += steps[name]()
+                except Exception:  # one broken section must not lose the others' figures
+                    traceback.print_exc()
+                    failed.append(name)
     print(format_table(rows))
     print(f"({time.perf_counter() - started:.0f} s; load average now {os.getloadavg()[0]:.1f})")
+    if failed:
+        print(f"failed sections (traceback above): {', '.join(failed)}")
     if args.json:
         print(json.dumps([asdict(r) for r in rows]))
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
