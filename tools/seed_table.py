@@ -20,7 +20,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from twin.runner import RunOptions, run_scenario
+from twin.runner import SERVICE_MODES, RunOptions, run_scenario
 from twin.scenario import parse_overrides
 
 
@@ -34,7 +34,7 @@ def main() -> int:
     parser.add_argument("scenario", type=Path)
     parser.add_argument("--seeds", type=seed_range, default=seed_range("1-20"))
     parser.add_argument("--set", dest="overrides", action="append", default=[])
-    parser.add_argument("--services", default="inprocess", choices=("inprocess", "process"))
+    parser.add_argument("--services", default="inprocess", choices=SERVICE_MODES)
     parser.add_argument(
         "--columns",
         type=lambda text: [c for c in text.split(",") if c],
