@@ -83,6 +83,10 @@ components:
   planner:
     class: components.planning.stage:PlanningStage
     period: 25 ms
+    # 2 mm of margin beyond the needle radius: the steered tip strays up to about 1.4 mm from
+    # the plan (piece-wise segments, tissue motion), and with the default 1 mm the needle touched
+    # a vessel in seed 3 (steered clearance -0.43 mm)
+    parameters: {margin_mm: 2.0}
   monitor:
     class: components.registration.targeting:TwoFrameTargetingMonitor
     period: 4 ms
