@@ -25,6 +25,7 @@ from twin.component import Component, ComponentContext, Interface, PortSpec, as_
 from twin.errors import BusError, PortError
 from twin.messages import decode_json, encode_json
 from twin.scenario import ComponentDecl, Scenario, load_class
+from twin.service import select_inputs
 
 
 def _one_line(exc: BaseException) -> str:
@@ -141,7 +142,7 @@ class DirectBus:
     def _step(
         self, service: _DirectService, t_ns: int, phase: str, expect: Mapping[str, int | None]
     ) -> tuple[dict[str, np.ndarray], list[tuple[str, dict[str, Any]]]]:
-        inputs = self._inputs_for(service, t_ns, expect)
+        inputs = select_inputs(service.name, service.interface, service.values, t_ns, expect)
         held = dict(service.held)
         if not service.initialized:
             service.initialized = True
@@ -159,32 +160,6 @@ class DirectBus:
             for consumer, input_name in self._consumers.get((service.name, port_name), ()):
                 consumer.values[input_name][t_ns] = value
         return dict(held), [(str(e[0]), dict(e[1])) for e in events]
-
-    def _inputs_for(
-        self, service: _DirectService, t_ns: int, expect: Mapping[str, int | None]
-    ) -> dict[str, np.ndarray]:
-        unknown = sorted(set(expect) - set(service.values))
-        missing = sorted(set(service.values) - set(expect))
-        if unknown or missing:
-            raise BusError(
-                f"tick at {sim_time(t_ns)} expects inputs {', '.join(sorted(expect)) or 'none'}; "
-                f"connected: {', '.join(sorted(service.values)) or 'none'}"
-            )
-        inputs = {p.name: p.initial_value() for p in service.interface.inputs}
-        for port_name, stamp in expect.items():
-            if stamp is None:
-                continue
-            values = service.values[port_name]
-            if stamp not in values:
-                raise BusError(
-                    f"service '{service.name}': input '{port_name}' has no value stamped "
-                    f"{sim_time(stamp)} at {sim_time(t_ns)}"
-                )
-            # A copy: over the bus the service gets its own array, and may change it in place.
-            inputs[port_name] = np.array(values[stamp], dtype=float)
-            # Keep the used stamp: the next tick may hold it (sample and hold).
-            service.values[port_name] = {s: v for s, v in values.items() if s >= stamp}
-        return inputs
 
     @staticmethod
     def _output_value(service: _DirectService, name: str, value: Any) -> np.ndarray:

@@ -41,7 +41,7 @@ from twin.bus import (
     source_key,
     tick_key,
 )
-from twin.component import ComponentContext, PortSpec, as_port_value, load_class
+from twin.component import ComponentContext, Interface, PortSpec, as_port_value, load_class
 from twin.errors import BusError, PortError
 from twin.messages import encode_json, encode_value
 from twin.safety import MessageGuard
@@ -291,24 +291,8 @@ class ServiceHost:
         self._ack.put(ack)
 
     def _inputs_for(self, tick: Mapping[str, Any]) -> dict[str, np.ndarray]:
-        expect = tick.get("expect") or {}
-        unknown = sorted(set(expect) - set(self._values))
-        missing = sorted(set(self._values) - set(expect))
-        if unknown or missing:
-            raise BusError(
-                f"tick at {sim_time(int(tick['t_ns']))} expects inputs "
-                f"{', '.join(sorted(expect)) or 'none'}; connected: "
-                f"{', '.join(sorted(self._values)) or 'none'}"
-            )
-        inputs = {p.name: p.initial_value() for p in self.interface.inputs}
-        for name, stamp in expect.items():
-            if stamp is None:
-                continue
-            values = self._values[name]
-            inputs[name] = values[int(stamp)]
-            # Keep the used stamp: the next tick may hold it (sample and hold).
-            self._values[name] = {s: v for s, v in values.items() if s >= int(stamp)}
-        return inputs
+        t_ns, expect = int(tick["t_ns"]), tick.get("expect") or {}
+        return select_inputs(self.spec.name, self.interface, self._values, t_ns, expect)
 
     def _output_value(self, name: str, value: Any) -> np.ndarray:
         port = self.interface.output(name)
@@ -334,6 +318,47 @@ class ServiceHost:
         if not self._terminated:
             self._terminated = True
             self.component.terminate()
+
+
+def select_inputs(
+    name: str,
+    interface: Interface,
+    values: dict[str, dict[int, np.ndarray]],
+    t_ns: int,
+    expect: Mapping[str, int | None],
+) -> dict[str, np.ndarray]:
+    """A service's inputs for the tick at ``t_ns``: per input, the value stamped exactly as the
+    master expects (None: the port's initial value), each a copy the step may change in place.
+    ``values`` (input -> stamp -> value, what arrived) keeps the used stamp and later ones, so
+    that the next tick may hold it (sample and hold). Shared by the bus host and the direct calls
+    (:mod:`twin.direct`), so that both give a service the same inputs and errors.
+
+    Raises
+    ------
+    BusError
+        The tick names other inputs than those connected, or a stamp that has not arrived.
+    """
+    unknown = sorted(set(expect) - set(values))
+    missing = sorted(set(values) - set(expect))
+    if unknown or missing:
+        raise BusError(
+            f"tick at {sim_time(t_ns)} expects inputs {', '.join(sorted(expect)) or 'none'}; "
+            f"connected: {', '.join(sorted(values)) or 'none'}"
+        )
+    inputs = {p.name: p.initial_value() for p in interface.inputs}
+    for port_name, stamp in expect.items():
+        if stamp is None:
+            continue
+        arrived = values[port_name]
+        stamp = int(stamp)
+        if stamp not in arrived:
+            raise BusError(
+                f"service '{name}': input '{port_name}' has no value stamped "
+                f"{sim_time(stamp)} at {sim_time(t_ns)}"
+            )
+        inputs[port_name] = np.array(arrived[stamp], dtype=float)
+        values[port_name] = {s: v for s, v in arrived.items() if s >= stamp}
+    return inputs
 
 
 def _valid_tick(message: Mapping[str, Any]) -> bool:
