@@ -18,3 +18,17 @@ def built_fmus() -> dict:
     from twin.fmubuild import build_all
 
     return {r.name: r for r in build_all(ROOT / "fmus")}
+
+
+@pytest.fixture(scope="session")
+def test_fmus(tmp_path_factory) -> dict:
+    """The test FMUs of tests/fmus/ (every FMI type; an FMI 3.0 one), built once per session
+    into a temporary folder: ``{name: path of the .fmu}``."""
+    from twin.fmubuild import build_one
+
+    out = tmp_path_factory.mktemp("test-fmus")
+    return {
+        source.name: build_one(source, out).path
+        for source in sorted((TESTS / "fmus").iterdir())
+        if (source / "modelDescription.xml").is_file()
+    }

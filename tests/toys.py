@@ -80,3 +80,39 @@ class Preset(Component):
 
     def step(self, t_ns, inputs):
         return {}
+
+
+MODE_ITEMS = (("mode", (("off", 1), ("slow", 2), ("fast", 3))),)
+
+
+def typed_values(n):
+    """The n-th step's values of :class:`TypedSource`: u, w, count, mode, enable, label."""
+    return {
+        "u": [0.5 + 0.25 * (n % 3)],
+        "w": [1.0 + 0.5 * (n % 2), -0.25 * (n % 4)],
+        "count": [float(3 * n - 7)],
+        "mode": [float(1 + (n // 2) % 3)],
+        "enable": [0.0 if n % 4 == 3 else 1.0],
+        "label": [f"s{n % 5}"],
+    }
+
+
+class TypedSource(Component):
+    """Typed outputs that change every step (:func:`typed_values` of the step's index); the
+    same values at initialization as at the first step. Outputs: u (real), w (2 reals), count
+    (integer), mode (enumeration off/slow/fast), enable (boolean), label (string)."""
+
+    OUTPUTS = (
+        PortSpec("u", SCALAR, "Scalar"),
+        PortSpec("w", ("value[0]", "value[1]"), "Vector"),
+        PortSpec("count", SCALAR, "Scalar", kinds=("integer",)),
+        PortSpec("mode", ("mode",), "Scalar", (1.0,), kinds=("enumeration",), items=MODE_ITEMS),
+        PortSpec("enable", SCALAR, "Scalar", (1.0,), kinds=("boolean",)),
+        PortSpec("label", SCALAR, "Scalar", ("",), kinds=("string",)),
+    )
+
+    def initialize(self, start_ns):
+        return typed_values(0)
+
+    def step(self, t_ns, inputs):
+        return typed_values(round(t_ns / self.period_ns))

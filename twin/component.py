@@ -6,6 +6,12 @@ the scenario seed and the component's name, so runs repeat exactly.
 
 Values on ports are float64 vectors whose elements are named by the port's ``fields`` (names carry
 units: ``x_mm``, ``roll_rad``). A connection joins an output to an input with the same fields.
+
+A port may type its fields (``PortSpec.kinds``, what FMUs with Integer, Boolean, String and
+Enumeration variables declare): ``integer``, ``boolean`` and ``enumeration`` fields still travel in
+the float64 vector, with whole values (exact up to 2**53) and 0/1 for booleans; a port with a
+``string`` field carries an object array whose string fields hold ``str``. Recordings write each
+field as its JSON type (``3``, ``true``, ``"text"``).
 """
 
 from __future__ import annotations
@@ -20,6 +26,12 @@ import numpy as np
 
 from twin.errors import PortError, Problem, ScenarioError, TwinError
 
+PORT_KINDS = ("real", "integer", "boolean", "enumeration", "string")
+"""What a port field holds; every field of a port without ``kinds`` is ``real``."""
+NUMERIC_KINDS = ("real", "integer", "boolean", "enumeration")
+MAX_EXACT_INTEGER = 2**53
+"""Largest magnitude an integer field keeps exactly in the float64 vector."""
+
 
 @dataclass(frozen=True)
 class PortSpec:
@@ -33,17 +45,24 @@ class PortSpec:
         Names of the vector's elements, with units (``("x_mm", "y_mm", "z_mm")``).
     msg_type : str
         Message type name, used for the JSON schema and the encoding tag ``twin.<msg_type>``.
-    initial : tuple of float or None
-        Value held before the first step publishes one; zeros when None.
+    initial : tuple or None
+        Value held before the first step publishes one (floats; ``str`` for string fields);
+        zeros (empty strings) when None.
     description : str
         One line for docs and ``twin info``.
+    kinds : tuple of str or None
+        Per field, one of :data:`PORT_KINDS`; None: every field ``real``.
+    items : tuple of (field, ((name, value), ...))
+        The items of each ``enumeration`` field, for the schema and the docs.
     """
 
     name: str
     fields: tuple[str, ...]
     msg_type: str = "Vector"
-    initial: tuple[float, ...] | None = None
+    initial: tuple[Any, ...] | None = None
     description: str = ""
+    kinds: tuple[str, ...] | None = None
+    items: tuple[tuple[str, tuple[tuple[str, int], ...]], ...] = ()
 
     def __post_init__(self) -> None:
         if self.initial is not None and len(self.initial) != len(self.fields):
@@ -51,12 +70,43 @@ class PortSpec:
                 f"port {self.name}: expected {len(self.fields)} initial values, "
                 f"got {len(self.initial)}"
             )
+        if self.kinds is not None:
+            if len(self.kinds) != len(self.fields):
+                raise PortError(
+                    f"port {self.name}: expected {len(self.fields)} kinds, got {len(self.kinds)}"
+                )
+            unknown = [k for k in self.kinds if k not in PORT_KINDS]
+            if unknown:
+                raise PortError(
+                    f"port {self.name}: expected kinds among {', '.join(PORT_KINDS)}, "
+                    f"got {', '.join(map(repr, unknown))}"
+                )
 
     @property
     def size(self) -> int:
         return len(self.fields)
 
+    @property
+    def field_kinds(self) -> tuple[str, ...]:
+        """Each field's kind (``real`` for a port without ``kinds``)."""
+        return self.kinds if self.kinds is not None else ("real",) * len(self.fields)
+
+    @property
+    def typed(self) -> bool:
+        """Whether any field is not ``real``."""
+        return self.kinds is not None and any(k != "real" for k in self.kinds)
+
+    @property
+    def has_strings(self) -> bool:
+        return self.kinds is not None and "string" in self.kinds
+
     def initial_value(self) -> np.ndarray:
+        if self.has_strings:
+            start = self.initial if self.initial is not None else (None,) * self.size
+            value = np.empty(self.size, dtype=object)
+            for i, (kind, x) in enumerate(zip(self.field_kinds, start, strict=True)):
+                value[i] = (x if x is not None else "") if kind == "string" else float(x or 0.0)
+            return value
         if self.initial is None:
             return np.zeros(self.size)
         return np.asarray(self.initial, dtype=float)
@@ -68,8 +118,8 @@ class ParamSpec:
 
     ``kind`` is one of ``float``, ``int``, ``str``, ``bool``, ``list`` (a list of numbers),
     ``names`` (a list of strings) or ``dict``; values from YAML are checked and converted
-    against it, and against ``minimum`` (numbers, and every element of a list) and ``size``
-    (the length of a list).
+    against it, against ``minimum`` and ``maximum`` (numbers, and every element of a list) and
+    ``size`` (the length of a list).
     """
 
     name: str
@@ -80,6 +130,7 @@ class ParamSpec:
     choices: tuple[Any, ...] | None = None
     minimum: float | None = None
     size: int | None = None
+    maximum: float | None = None
 
 
 @dataclass(frozen=True)
@@ -242,7 +293,7 @@ def resolve_parameters(
 
 def convert_parameter(spec: ParamSpec, value: Any) -> Any:
     """Check one parameter value against its spec and convert it."""
-    unit = f" ({spec.unit})" if spec.unit else ""
+    unit = f" ({spec.unit})" if spec.unit and spec.unit != "1" else ""
     if spec.choices is not None and value not in spec.choices:
         raise ValueError(f"expected one of {', '.join(map(str, spec.choices))}, got {value!r}")
     if spec.kind == "float":
@@ -283,24 +334,59 @@ def convert_parameter(spec: ParamSpec, value: Any) -> Any:
         values = out if isinstance(out, list) else [out]
         if not all(v >= spec.minimum for v in values):
             raise ValueError(f"expected a number >= {spec.minimum:g}{unit}, got {value!r}")
+    if spec.maximum is not None and spec.kind in ("float", "int", "list"):
+        values = out if isinstance(out, list) else [out]
+        if not all(v <= spec.maximum for v in values):
+            raise ValueError(f"expected a number <= {spec.maximum:g}{unit}, got {value!r}")
     return out
 
 
-def as_port_value(port: PortSpec, value: Sequence[float], owner: str) -> np.ndarray:
-    """Convert a step's output to a float vector, with a clear error when it does not fit."""
+def as_port_value(port: PortSpec, value: Sequence[Any], owner: str) -> np.ndarray:
+    """Convert a step's output to a float vector (an object array for a port with string
+    fields), with a clear error when it does not fit."""
+    if port.has_strings:
+        return _typed_value(port, value, owner)
     if (
         type(value) is np.ndarray
         and value.dtype == np.float64
         and value.shape == (len(port.fields),)
     ):
         return value  # what FMUs return: the conversion below would give this very array
-    array = np.asarray(value, dtype=float).reshape(-1)
+    try:
+        array = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise PortError(
+            f"{owner}.{port.name}: expected {port.size} numbers ({', '.join(port.fields)}), "
+            f"got {value!r}"
+        ) from None
     if array.shape[0] != port.size:
         raise PortError(
             f"{owner}.{port.name}: expected {port.size} values ({', '.join(port.fields)}), "
             f"got {array.shape[0]}"
         )
     return array
+
+
+def _typed_value(port: PortSpec, value: Sequence[Any], owner: str) -> np.ndarray:
+    items = list(value.tolist() if isinstance(value, np.ndarray) else value)
+    if len(items) != port.size:
+        raise PortError(
+            f"{owner}.{port.name}: expected {port.size} values ({', '.join(port.fields)}), "
+            f"got {len(items)}"
+        )
+    out = np.empty(port.size, dtype=object)
+    for i, (field_name, kind, x) in enumerate(
+        zip(port.fields, port.field_kinds, items, strict=True)
+    ):
+        if kind == "string":
+            if not isinstance(x, str):
+                raise PortError(f"{owner}.{port.name}.{field_name}: expected a string, got {x!r}")
+            out[i] = x
+        elif isinstance(x, str) or isinstance(x, bool) and kind == "real":
+            raise PortError(f"{owner}.{port.name}.{field_name}: expected a number, got {x!r}")
+        else:
+            out[i] = float(x)
+    return out
 
 
 def load_class(path: str) -> type[Component]:

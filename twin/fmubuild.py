@@ -6,12 +6,14 @@ headers into ``binaries/linux64/<modelIdentifier>.so`` and zips it with the mode
 the sources into ``fmus/build/<name>.fmu``. The file is written to a temporary name in the same
 folder and moved into place with :func:`os.replace`, so a parallel run never sees half an FMU.
 
-Shared code: every FMU is compiled together with the ``*.c`` of ``fmus/common/`` (the FMI
-scaffolding all our FMUs share, see ``fmus/common/fmi2_common.h``), with ``-I`` on that folder,
+Shared code: every FMI 2.0 FMU is compiled together with the ``*.c`` of ``fmus/common/`` (the
+FMI 2.0 scaffolding all our FMUs share, see ``fmus/common/fmi2_common.h``), with ``-I`` on that
+folder,
 and its ``*.c``/``*.h`` are shipped in the FMU's ``sources/`` beside its own, so a source FMU
 stays self-contained. The common folder is the ``common/`` beside the FMU's source folder, or the
 repository's ``fmus/common/`` when there is none (a source folder copied elsewhere). It has no
-``modelDescription.xml``, so it is never taken for an FMU.
+``modelDescription.xml``, so it is never taken for an FMU. An FMI 3.0 source folder
+(``fmiVersion="3.0"``) is built alone, into ``binaries/x86_64-linux/``.
 
 Staleness: the zip comment holds a SHA-256 over the source files (the common ones included) and
 the compiler flags; an FMU whose digest differs (or that is missing or unreadable) is rebuilt, so
@@ -33,6 +35,7 @@ from pathlib import Path
 from twin.errors import FmuError
 
 PLATFORM = "linux64"
+PLATFORM_FMI3 = "x86_64-linux"
 CC = "gcc"
 CFLAGS = ("-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall")
 LDLIBS = ("-lm",)
@@ -107,6 +110,14 @@ def common_dir_for(source: Path | str) -> Path:
     return beside if beside.is_dir() else _REPO_COMMON_DIR
 
 
+def _is_fmi3(source: Path) -> bool:
+    try:
+        root = ET.parse(source / "modelDescription.xml").getroot()
+    except (ET.ParseError, OSError):
+        return False
+    return root.get("fmiVersion") == "3.0"
+
+
 def _source_files(source: Path) -> list[Path]:
     files = [source / "modelDescription.xml"]
     files += sorted(p for p in (source / "sources").iterdir() if p.is_file())
@@ -122,6 +133,8 @@ def _common_files(common: Path) -> list[Path]:
 def _sources_entries(source: Path) -> list[Path]:
     """The files of the FMU's ``sources/`` folder: its own, then the common ones."""
     own = _source_files(source)[1:]
+    if _is_fmi3(source):
+        return own
     common = _common_files(common_dir_for(source))
     clash = sorted({f.name for f in own} & {f.name for f in common})
     if clash:
@@ -142,7 +155,7 @@ def source_sha256(source: Path | str) -> str:
     for file in _source_files(source):
         digest.update(b"\0" + file.relative_to(source).as_posix().encode() + b"\0")
         digest.update(file.read_bytes())
-    for file in _common_files(common):
+    for file in [] if _is_fmi3(source) else _common_files(common):
         digest.update(b"\0" + f"{COMMON}/{file.name}".encode() + b"\0")
         digest.update(file.read_bytes())
     return digest.hexdigest()
@@ -176,7 +189,8 @@ def _compile(source: Path, identifier: str, work: Path) -> Path:
     binary = work / f"{identifier}.so"
     common = common_dir_for(source)
     sources = sorted(str(p) for p in (source / "sources").glob("*.c"))
-    sources += sorted(str(p) for p in common.glob("*.c"))
+    if not _is_fmi3(source):
+        sources += sorted(str(p) for p in common.glob("*.c"))
     cmd = [
         CC,
         *CFLAGS,
@@ -228,7 +242,8 @@ def build_one(source: Path | str, out_dir: Path | str, force: bool = False) -> B
     try:
         binary = _compile(source, identifier, work)
         entries = [("modelDescription.xml", source / "modelDescription.xml", 0o644)]
-        entries.append((f"binaries/{PLATFORM}/{identifier}.so", binary, 0o755))
+        platform = PLATFORM_FMI3 if _is_fmi3(source) else PLATFORM
+        entries.append((f"binaries/{platform}/{identifier}.so", binary, 0o755))
         entries += [(f"sources/{f.name}", f, 0o644) for f in sources]
         _write_zip(tmp, entries, _DIGEST_PREFIX + digest.encode("ascii"))
         problems = check_fmu(tmp)
@@ -339,7 +354,8 @@ def check_fmu(path: Path | str) -> list[str]:
     if cs is None:
         problems.append("no <CoSimulation> element: not a co-simulation FMU")
     elif path.is_file() and path.suffix != ".xml":
-        binary = f"binaries/{PLATFORM}/{cs.get('modelIdentifier')}.so"
+        platform = PLATFORM_FMI3 if root.get("fmiVersion") == "3.0" else PLATFORM
+        binary = f"binaries/{platform}/{cs.get('modelIdentifier')}.so"
         with zipfile.ZipFile(path) as zf:
             if binary not in zf.namelist():
                 problems.append(f"missing {binary}")

@@ -14,7 +14,8 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from twin.component import Event, PortSpec
+from twin.component import MAX_EXACT_INTEGER, Event, PortSpec
+from twin.errors import PortError
 
 ENCODING = "json"
 
@@ -40,11 +41,25 @@ def encoding_tag(msg_type: str) -> str:
     return f"application/json;twin.{msg_type}"
 
 
+_JSON_TYPES = {
+    "real": "number",
+    "integer": "integer",
+    "enumeration": "integer",
+    "boolean": "boolean",
+    "string": "string",
+}
+
+
 def port_schema(port: PortSpec) -> dict[str, Any]:
-    """JSON Schema of a port's message."""
+    """JSON Schema of a port's message (a typed field as its JSON type; an enumeration lists its
+    item values and names them in its description)."""
     properties: dict[str, Any] = {"stamp_ns": {"type": "integer", "description": "sim time, ns"}}
-    for name in port.fields:
-        properties[name] = {"type": "number"}
+    items = dict(port.items)
+    for name, kind in zip(port.fields, port.field_kinds, strict=True):
+        properties[name] = {"type": _JSON_TYPES[kind]}
+        if kind == "enumeration" and name in items:
+            properties[name]["enum"] = [value for _, value in items[name]]
+            properties[name]["description"] = ", ".join(f"{v} {n}" for n, v in items[name])
     return {
         "title": f"twin.{port.msg_type}",
         "type": "object",
@@ -78,10 +93,42 @@ PHASE_SCHEMA: dict[str, Any] = {
 }
 
 
+def typed_values(port: PortSpec, values: list[Any]) -> list[Any]:
+    """A typed port's field values as their JSON types: ``int`` for integer and enumeration
+    fields, ``bool`` for boolean ones, ``str`` for strings, ``float`` else.
+
+    Raises
+    ------
+    PortError
+        An integer field holds a fraction or more than 2**53, a boolean one neither 0 nor 1.
+    """
+    out: list[Any] = []
+    for name, kind, x in zip(port.fields, port.field_kinds, values, strict=True):
+        if kind in ("integer", "enumeration"):
+            if not (isinstance(x, float | int) and float(x).is_integer()) or (
+                abs(x) > MAX_EXACT_INTEGER
+            ):
+                raise PortError(f"{port.name}.{name}: expected a whole number, got {x!r}")
+            out.append(int(x))
+        elif kind == "boolean":
+            if x not in (0, 1):
+                raise PortError(f"{port.name}.{name}: expected 0 or 1 (a boolean), got {x!r}")
+            out.append(bool(x))
+        elif kind == "string":
+            out.append(str(x))
+        else:
+            out.append(float(x))
+    return out
+
+
 def encode_value(port: PortSpec, stamp_ns: int, value: np.ndarray) -> bytes:
-    """One port value as JSON bytes; floats keep their exact value (shortest repr)."""
+    """One port value as JSON bytes; floats keep their exact value (shortest repr), typed fields
+    are written as their JSON types (:func:`typed_values`)."""
     message: dict[str, Any] = {"stamp_ns": int(stamp_ns)}
-    for name, x in zip(port.fields, value.tolist(), strict=True):
+    values = value.tolist()
+    if port.typed:
+        values = typed_values(port, values)
+    for name, x in zip(port.fields, values, strict=True):
         message[name] = x
     return _encoder.encode(message)
 
@@ -91,7 +138,8 @@ def value_encoder(port: PortSpec) -> Callable[[int, np.ndarray], bytes]:
     msgspec Struct of the port's fields (encoded in declaration order, as the dict is), so no
     dict is built per message. The master makes one per recorded signal."""
     names = ("stamp_ns", *port.fields)
-    if len(set(names)) != len(names):  # a field named stamp_ns: the dict's last value wins
+    if len(set(names)) != len(names) or port.typed:
+        # a field named stamp_ns (the dict's last value wins), or typed fields to convert
         return lambda stamp_ns, value: encode_value(port, stamp_ns, value)
     message = msgspec.defstruct(
         f"{port.msg_type}Message",
@@ -111,8 +159,13 @@ def value_encoder(port: PortSpec) -> Callable[[int, np.ndarray], bytes]:
 
 
 def decode_value(port: PortSpec, payload: bytes) -> tuple[int, np.ndarray]:
-    """Inverse of :func:`encode_value`."""
+    """Inverse of :func:`encode_value` (an object array for a port with string fields)."""
     message = _decoder.decode(payload)
+    if port.has_strings:
+        value = np.empty(port.size, dtype=object)
+        for i, (name, kind) in enumerate(zip(port.fields, port.field_kinds, strict=True)):
+            value[i] = str(message[name]) if kind == "string" else float(message[name])
+        return int(message["stamp_ns"]), value
     return int(message["stamp_ns"]), np.array([float(message[f]) for f in port.fields])
 
 

@@ -134,7 +134,8 @@ def _instantiate(decl: ComponentDecl, seed: int) -> tuple[Any, ComponentContext]
         from twin.fmu import FmuComponent
 
         params = {"fmu": decl.source, **decl.params}
-        return FmuComponent(decl.name, decl.period_ns, params, ctx), ctx
+        component = FmuComponent(decl.name, decl.period_ns, params, ctx, offset_ns=decl.offset_ns)
+        return component, ctx
     cls = load_class(decl.source)
     return cls(decl.name, decl.period_ns, decl.params, ctx), ctx
 
@@ -170,14 +171,16 @@ class Runner:
         self.live_server: Any = None
 
     def run(self) -> RunResult:
-        from twin.fmubuild import ensure_built, fmu_sha256
+        from twin.fmu import fmu_digest
+        from twin.fmubuild import ensure_built
 
         scenario = self.scenario
         fmu_hashes = {}
         for decl in scenario.components:
             if decl.kind == "fmu":
-                built = ensure_built(Path(decl.source))
-                fmu_hashes[decl.name] = fmu_sha256(built)
+                source = Path(decl.source)
+                built = source if source.is_dir() else ensure_built(source)
+                fmu_hashes[decl.name] = fmu_digest(built)
         components: dict[str, tuple[Any, ComponentContext]] = {}
         recorder = bus = view_sink = None
         hosts: list[Any] = []

@@ -218,9 +218,10 @@ def parse_yaml(text: str, source: str) -> tuple[Any, _Lines]:
 
 
 def _describe_fmu(path: Path) -> Interface:
-    from twin.fmu import FmuComponent
+    from twin.fmu import FmuComponent, check_runnable
 
     if path.exists():
+        check_runnable(path)  # a model description alone, or a folder without the binary
         return FmuComponent.describe({"fmu": str(path)})
     # fmus/build/<name>.fmu that is not built yet: its interface is in the sources.
     source = path.parent.parent / path.stem / "modelDescription.xml"
@@ -233,7 +234,11 @@ def _describe_fmu(path: Path) -> Interface:
 
 
 def ports_compatible(out: PortSpec, inp: PortSpec) -> str | None:
-    """None when an output may feed an input, else why not."""
+    """None when an output may feed an input, else why not.
+
+    Field kinds must be the same, except that any number (integer, boolean, enumeration) may
+    feed a real field; a real value feeds no integer, boolean or enumeration field (it would
+    need rounding) and only a string feeds a string."""
     if out.size != inp.size:
         return (
             f"expected {inp.size} values ({', '.join(inp.fields)}), "
@@ -241,6 +246,24 @@ def ports_compatible(out: PortSpec, inp: PortSpec) -> str | None:
         )
     if out.size > 1 and out.fields != inp.fields:
         return f"fields differ: output ({', '.join(out.fields)}) vs input ({', '.join(inp.fields)})"
+    for name, have, want in zip(inp.fields, out.field_kinds, inp.field_kinds, strict=True):
+        if have != want and not (want == "real" and have != "string"):
+            where = f" ({name})" if inp.size > 1 else ""
+            return f"kinds differ{where}: the output is {have}, the input takes {want}"
+    return None
+
+
+_BUS_KINDS = ("real", "integer", "enumeration")
+
+
+def _bus_problem(port: PortSpec) -> str | None:
+    """Why a port cannot travel on the bus to or from a service, or None."""
+    kinds = sorted({k for k in port.field_kinds if k not in _BUS_KINDS})
+    if kinds:
+        return (
+            f"a service's messages carry numbers only; port '{port.name}' has "
+            f"{' and '.join(kinds)} fields (connect it between components in the master)"
+        )
     return None
 
 
@@ -698,6 +721,10 @@ def _connections(
         if not line_ok or out_spec is None or in_spec is None:
             continue
         why = ports_compatible(out_spec, in_spec)
+        if why is None:
+            for comp, spec in ((src, out_spec), (dst, in_spec)):
+                if known[comp].host == "service" and why is None:
+                    why = _bus_problem(spec)
         if why:
             problem(f"ports do not fit: {why}", *at, where=text.strip())
             continue

@@ -703,7 +703,7 @@ def _build_fmus(scenario_path: Path) -> None:
     from twin.fmubuild import ensure_built
 
     for decl in load_scenario(scenario_path).components:
-        if decl.kind == "fmu":
+        if decl.kind == "fmu" and not Path(decl.source).is_dir():  # a folder runs as it is
             ensure_built(Path(decl.source))
 
 

@@ -3,6 +3,7 @@
 #include "fmi2_common.h"
 
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -159,62 +160,109 @@ fmi2Status fmi2Reset(fmi2Component c) {
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Boolean value[]) {
-    (void)vr;
-    (void)value;
+    if (FMU_MODEL.get_boolean) return FMU_MODEL.get_boolean((FmuBase *)c, vr, nvr, value);
     return fmu_no_variables((FmuBase *)c, nvr, "getBoolean: no Boolean variables");
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          fmi2String value[]) {
-    (void)vr;
-    (void)value;
+    if (FMU_MODEL.get_string) return FMU_MODEL.get_string((FmuBase *)c, vr, nvr, value);
     return fmu_no_variables((FmuBase *)c, nvr, "getString: no String variables");
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[]) {
-    (void)vr;
-    (void)value;
+    if (FMU_MODEL.set_boolean) return FMU_MODEL.set_boolean((FmuBase *)c, vr, nvr, value);
     return fmu_no_variables((FmuBase *)c, nvr, "setBoolean: no Boolean variables");
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          const fmi2String value[]) {
-    (void)vr;
-    (void)value;
+    if (FMU_MODEL.set_string) return FMU_MODEL.set_string((FmuBase *)c, vr, nvr, value);
     return fmu_no_variables((FmuBase *)c, nvr, "setString: no String variables");
 }
 
-/* Not supported (capability flags are false in every modelDescription.xml). */
+/* FMU state: the instance from FmuBase.mode on (see fmi2_common.h). */
+#define STATE_MAGIC "needle-twin-st1"     /* 15 characters and the terminating 0 */
+#define STATE_GUID_BYTES 64               /* the GUID, 0-padded */
+#define STATE_HEADER (16 + STATE_GUID_BYTES + 8)
+
+static size_t state_offset(void) { return offsetof(FmuBase, mode); }
+static size_t state_bytes(void) { return FMU_MODEL.instance_size - state_offset(); }
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    (void)s;
-    return fail_fixed((FmuBase *)c, "getFMUstate: not supported");
+    FmuBase *b = (FmuBase *)c;
+    if (s == NULL) return fail_fixed(b, "getFMUstate: expected a place for the state, got NULL");
+    if (*s == NULL) {
+        *s = malloc(state_bytes());
+        if (*s == NULL) return fail_fixed(b, "getFMUstate: out of memory");
+    }
+    memcpy(*s, (const char *)b + state_offset(), state_bytes());
+    return fmi2OK;
 }
+
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
-    (void)s;
-    return fail_fixed((FmuBase *)c, "setFMUstate: not supported");
+    FmuBase *b = (FmuBase *)c;
+    if (s == NULL) return fail_fixed(b, "setFMUstate: expected a state, got NULL");
+    memcpy((char *)b + state_offset(), s, state_bytes());
+    return fmi2OK;
 }
+
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    (void)s;
-    return fail_fixed((FmuBase *)c, "freeFMUstate: not supported");
+    (void)c;
+    if (s != NULL) {
+        free(*s);
+        *s = NULL;
+    }
+    return fmi2OK;
 }
+
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
+    (void)c;
     (void)s;
-    (void)size;
-    return fail_fixed((FmuBase *)c, "serializedFMUstateSize: not supported");
+    *size = STATE_HEADER + state_bytes();
+    return fmi2OK;
 }
+
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size) {
-    (void)s;
-    (void)b;
-    (void)size;
-    return fail_fixed((FmuBase *)c, "serializeFMUstate: not supported");
+    FmuBase *base = (FmuBase *)c;
+    uint64_t n = state_bytes();
+    if (s == NULL) return fail_fixed(base, "serializeFMUstate: expected a state, got NULL");
+    if (size < STATE_HEADER + n)
+        return fmu_fail(base, "serializeFMUstate: expected a buffer of %zu bytes, got %zu",
+                        (size_t)(STATE_HEADER + n), size);
+    memset(b, 0, STATE_HEADER);
+    memcpy(b, STATE_MAGIC, sizeof STATE_MAGIC);
+    strncpy((char *)b + 16, FMU_MODEL.guid, STATE_GUID_BYTES - 1);
+    memcpy(b + 16 + STATE_GUID_BYTES, &n, 8);
+    memcpy(b + STATE_HEADER, s, n);
+    return fmi2OK;
 }
+
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size,
                                    fmi2FMUstate *s) {
-    (void)b;
-    (void)size;
-    (void)s;
-    return fail_fixed((FmuBase *)c, "deSerializeFMUstate: not supported");
+    FmuBase *base = (FmuBase *)c;
+    uint64_t n = 0;
+    char guid[STATE_GUID_BYTES];
+    if (size < STATE_HEADER || memcmp(b, STATE_MAGIC, sizeof STATE_MAGIC) != 0)
+        return fmu_fail(base, "deSerializeFMUstate: expected a serialized %s state, got %zu "
+                        "bytes without its header", FMU_MODEL.name, size);
+    memcpy(guid, b + 16, STATE_GUID_BYTES);
+    guid[STATE_GUID_BYTES - 1] = 0;
+    memcpy(&n, b + 16 + STATE_GUID_BYTES, 8);
+    if (strcmp(guid, FMU_MODEL.guid) != 0)
+        return fmu_fail(base, "deSerializeFMUstate: expected a state of GUID %s, got one of %s",
+                        FMU_MODEL.guid, guid);
+    if (n != state_bytes() || size != STATE_HEADER + n)
+        return fmu_fail(base, "deSerializeFMUstate: expected %zu state bytes, got %zu "
+                        "(another build of %s?)", state_bytes(), size - STATE_HEADER,
+                        FMU_MODEL.name);
+    if (*s == NULL) {
+        *s = malloc(n);
+        if (*s == NULL) return fail_fixed(base, "deSerializeFMUstate: out of memory");
+    }
+    memcpy(*s, b + STATE_HEADER, n);
+    return fmi2OK;
 }
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vu[], size_t nu,
                                         const fmi2ValueReference vk[], size_t nk,

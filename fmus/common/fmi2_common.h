@@ -8,9 +8,16 @@
  * and defines one FmuModel descriptor, FMU_MODEL, that tells fmi2_common.c its name, GUID,
  * instance size and how to reset the model. fmi2_common.c then implements every fmi2* function
  * that is the same for all of them (instantiate/free, setup, enter initialization, terminate,
- * reset, the Boolean and String accessors, the status queries and the stubs of the unsupported
- * capabilities); the FMU's own file keeps fmi2ExitInitializationMode, fmi2GetReal/SetReal,
- * fmi2GetInteger/SetInteger and fmi2DoStep.
+ * reset, the Boolean and String accessors, the status queries, the FMU state and the stubs of
+ * the unsupported capabilities); the FMU's own file keeps fmi2ExitInitializationMode,
+ * fmi2GetReal/SetReal, fmi2GetInteger/SetInteger and fmi2DoStep, and may give FMU_MODEL its own
+ * Boolean and String accessors.
+ *
+ * FMU state (canGetAndSetFMUstate, canSerializeFMUstate): the state is a copy of the instance
+ * struct from FmuBase.mode to its end, so an instance struct must hold plain values only (no
+ * pointers; strings in fixed char arrays). fmi2SerializeFMUstate writes a header (magic, the
+ * GUID, the byte count) before those bytes; fmi2DeSerializeFMUstate refuses a state of another
+ * FMU, GUID or size with a logged reason.
  *
  * twin/fmubuild.py compiles this folder's *.c into every FMU (with -I on this folder) and ships
  * its sources in the FMU's sources/ folder, so a source FMU stays self-contained.
@@ -42,6 +49,15 @@ typedef struct {
     /* Start values into a zeroed (fmi2Instantiate) or used (fmi2Reset) instance; the mode is
      * FMU_INSTANTIATED before (fmi2Instantiate) or after (fmi2Reset) the call. */
     void (*reset)(FmuBase *base);
+    /* Optional (NULL: the FMU has no variables of the type, nvr must be 0): */
+    fmi2Status (*get_boolean)(FmuBase *base, const fmi2ValueReference vr[], size_t nvr,
+                              fmi2Boolean value[]);
+    fmi2Status (*set_boolean)(FmuBase *base, const fmi2ValueReference vr[], size_t nvr,
+                              const fmi2Boolean value[]);
+    fmi2Status (*get_string)(FmuBase *base, const fmi2ValueReference vr[], size_t nvr,
+                             fmi2String value[]);
+    fmi2Status (*set_string)(FmuBase *base, const fmi2ValueReference vr[], size_t nvr,
+                             const fmi2String value[]);
 } FmuModel;
 
 /* Defined by each FMU's own source file. */

@@ -119,7 +119,7 @@ def test_an_enumeration_parameter_is_a_choice_of_item_names_set_by_item_value(tm
     )
     # Enumeration values travel through fmi2SetInteger as the item's value, not its position.
     assert (param.fmi_type, param.value_reference, dict(param.enum_values)) == (
-        "Integer",
+        "Enumeration",
         4,
         {"low": 3, "high": 7},
     )
@@ -148,9 +148,43 @@ def test_the_enumeration_reaches_the_fmu(built_fmus):
     assert tips["bicycle"][1] == pytest.approx(tips["unicycle"][1] - 3.0 * 0.02 / 100, rel=1e-3)
 
 
-def test_non_real_inputs_are_refused_clearly(tmp_path):
-    path = write_description(tmp_path, [("enable", 0, "input", "discrete", "Boolean", "false")])
-    with pytest.raises(FmuError, match="input 'enable' is Boolean; only Real inputs and outputs"):
+def test_inputs_and_outputs_of_every_fmi_2_type_are_typed_ports(tmp_path):
+    path = write_description(
+        tmp_path,
+        [
+            ("enable", 0, "input", "discrete", "Boolean", "true"),
+            ("count", 1, "input", "discrete", "Integer", "4"),
+            ("label", 2, "output", "discrete", "String", "idle"),
+            ("level", 3, "output", "continuous", "Real", ""),
+        ],
+    )
+    interface = FmuComponent.describe({"fmu": str(path)})
+    assert [(p.name, p.kinds, p.initial) for p in interface.inputs] == [
+        ("enable", ("boolean",), (1.0,)),
+        ("count", ("integer",), (4.0,)),
+    ]
+    label, level = interface.outputs
+    assert (label.kinds, label.initial_value().tolist()) == (("string",), ["idle"])
+    assert (level.kinds, level.typed) == (None, False)
+
+
+def test_binary_and_clock_variables_are_refused_each_named(tmp_path):
+    path = tmp_path / "modelDescription.xml"
+    path.write_text(
+        '<?xml version="1.0"?><fmiModelDescription fmiVersion="3.0" modelName="m" '
+        'instantiationToken="{1}"><CoSimulation modelIdentifier="m"/><ModelVariables>'
+        '<Float64 name="time" valueReference="0" causality="independent" variability="continuous"/>'
+        '<Binary name="blob" valueReference="1" causality="input"/>'
+        '<Clock name="tick" valueReference="2" causality="input" intervalVariability="constant"/>'
+        '<Binary name="image" valueReference="3" causality="output"/>'
+        "</ModelVariables><ModelStructure>"
+        '<Output valueReference="3"/></ModelStructure></fmiModelDescription>'
+    )
+    with pytest.raises(
+        FmuError,
+        match=r"3 variable\(s\) of a type the twin cannot carry \(Binary and Clock\): input "
+        r"'blob' \(Binary\), input 'tick' \(Clock\), output 'image' \(Binary\)",
+    ):
         FmuComponent.describe({"fmu": str(path)})
 
 
@@ -246,19 +280,29 @@ def test_the_fmu_reports_an_error_naming_the_hinge_angle_instead_of_clamping(bui
     ), message
 
 
-def test_the_fmu_checks_the_flexure_and_kinked_parameters(built_fmus):
+def test_the_model_descriptions_min_and_max_bound_parameters_before_the_fmu_runs(built_fmus):
     for params, expected in [
-        ({"model": "flexure", "c_p": 1.2}, "c_p: expected a value in [0, 1], got 1.2"),
-        ({"model": "flexure", "b": 0.0}, "b: expected > 0, got 0"),
-        ({"model": "flexure", "theta_max_rad": 2.0}, "theta_max_rad: expected a value in"),
-        ({"model": "kinked", "kinked_radius_mm": -5.0}, "kinked_radius_mm: expected > 0, got -5"),
+        ({"model": "flexure", "c_p": 1.2}, "needle.c_p: expected a number <= 1, got 1.2"),
+        (
+            {"model": "flexure", "theta_max_rad": 2.0},
+            "needle.theta_max_rad: expected a number <= 1.5708 (rad), got 2.0",
+        ),
+        (
+            {"model": "kinked", "kinked_radius_mm": -5.0},
+            "needle.kinked_radius_mm: expected a number >= 0 (mm), got -5.0",
+        ),
     ]:
-        fmu = make(built_fmus["needle"].path, **params)
-        try:
-            with pytest.raises(FmuError, match=re.escape(expected)):
-                fmu.initialize(0)
-        finally:
-            fmu.terminate()
+        with pytest.raises(FmuError, match=re.escape(expected)):
+            make(built_fmus["needle"].path, **params)
+
+
+def test_the_fmu_checks_what_its_model_description_does_not_bound(built_fmus):
+    fmu = make(built_fmus["needle"].path, model="flexure", b=0.0)
+    try:
+        with pytest.raises(FmuError, match=re.escape("[Error] b: expected > 0, got 0")):
+            fmu.initialize(0)
+    finally:
+        fmu.terminate()
 
 
 def test_outputs_describe_the_end_of_the_step(built_fmus):
@@ -291,7 +335,7 @@ def test_unknown_parameter_and_input_raise_fmu_error(built_fmus):
 
 
 def test_a_failing_fmi_call_names_the_component_the_call_and_the_fmu_log(built_fmus):
-    fmu = make(built_fmus["needle"].path, name="plant", radius_mm=-1.0)
+    fmu = make(built_fmus["needle"].path, name="plant", radius_mm=0.0)
     try:
         with pytest.raises(FmuError) as err:
             fmu.initialize(0)
@@ -299,7 +343,7 @@ def test_a_failing_fmi_call_names_the_component_the_call_and_the_fmu_log(built_f
         fmu.terminate()
     message = str(err.value)
     assert message.startswith("plant: fmi2ExitInitializationMode returned Error")
-    assert "radius_mm: expected > 0, got -1" in message
+    assert "radius_mm: expected > 0, got 0" in message
 
 
 def test_missing_fmu_spec_and_missing_file_raise(tmp_path):

@@ -388,8 +388,9 @@ def test_a_small_step_matches_the_python_control_linear_model(fmu_path, sim_fact
     ("params", "message"),
     [
         (
-            {"start_offset_needle_roll": 7.0},
-            r"start_offset_needle_roll: expected 0 <= angle < 2 pi rad, got 7",
+            # 2 pi passes the model description's max (inclusive), not the FMU's own check
+            {"start_offset_needle_roll": 6.283185307179586},
+            r"start_offset_needle_roll: expected 0 <= angle < 2 pi rad, got 6.28319",
         ),
         (
             {"hard_min_sheath_insertion": 1.0},
