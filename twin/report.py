@@ -96,7 +96,11 @@ def load_run(path: str | Path) -> RunData:
         schema = decode_json(data) if data else {}
         required = tuple(f for f in schema.get("required", ()) if f != "stamp_ns")
         if topic in ("events", "runner/phase") or (
-            required and all(schema["properties"][f].get("type") == "number" for f in required)
+            required
+            and all(
+                schema["properties"][f].get("type") in ("number", "integer", "boolean")
+                for f in required
+            )
         ):
             fields_of[channel_id] = required
     rows: dict[int, list[list[float]]] = {i: [] for i in fields_of}

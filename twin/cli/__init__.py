@@ -25,6 +25,7 @@ VERBS = (
     "train",
     "evaluate",
     "emulate",
+    "export",
 )
 
 

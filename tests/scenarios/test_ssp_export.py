@@ -1,0 +1,185 @@
+"""The plant of gelatin-6dof-smc exported as SSP and run by libcosim (libcosimpy's
+``CosimExecution.from_ssp_file``), against the twin's own run of the same plant.
+
+The archive is loaded unchanged; its open inputs (the transmission's setpoints, which a Python
+setpoint generator feeds in the scenario) are driven in both masters with the same host sequence
+(toys:HostSetpoints in the twin, libcosim's override manipulator in libcosim). Every output of
+every FMU must agree to 1e-9 at every step.
+"""
+
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from toys import host_setpoints
+
+from twin.recording import open_recording
+from twin.runner import RunOptions, run_scenario
+from twin.scenario import load_scenario
+from twin.ssp import SSD_NAME, SspError, check_ssd, export_ssp, plant_scenario_text
+
+ROOT = Path(__file__).resolve().parents[2]
+SCENARIO = ROOT / "scenarios" / "gelatin-6dof-smc.yaml"
+PERIOD_NS = 4_000_000
+N_STEPS = 750  # 3 s: homing, then 2 s of steering
+HOST = {
+    "needle_insertion_setpoint_mm": "insertion_mm",
+    "needle_roll_setpoint_rad": "base_roll_rad",
+    "host_heartbeat": "heartbeat",
+}
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory, built_fmus):
+    out = tmp_path_factory.mktemp("ssp")
+    scenario = load_scenario(SCENARIO)
+    return scenario, export_ssp(scenario, out / "plant.ssp"), out
+
+
+def test_the_archive_holds_the_ssd_and_the_three_fmus_with_the_scenarios_parameters(exported):
+    _, export, _ = exported
+    with zipfile.ZipFile(export.path) as zf:
+        names = sorted(zf.namelist())
+        ssd = zf.read(SSD_NAME)
+    assert names == [
+        SSD_NAME,
+        "resources/needle.fmu",
+        "resources/torsion.fmu",
+        "resources/transmission.fmu",
+    ]
+    assert check_ssd(ssd) == []
+    assert export.components == ("transmission", "torsion", "needle")
+    assert export.connections == (
+        "transmission.needle_insertion_mm -> needle.insertion_mm",
+        "transmission.needle_roll_rad -> torsion.base_roll_rad",
+        "torsion.tip_roll_rad -> needle.roll_rad",
+    )
+    # the values that differ from the FMUs' start values (model: rigid / unicycle and
+    # radius_mm: 100 are the start values)
+    assert export.parameters == {"transmission": {"start_offset_needle_insertion": 0.0}}
+    assert [i.split(" <- ")[0] for i in export.open_inputs] == [
+        f"transmission.{name}" for name in HOST
+    ]
+
+
+def test_the_structure_check_finds_what_an_importer_would_trip_on(exported):
+    _, export, _ = exported
+    with zipfile.ZipFile(export.path) as zf:
+        ssd = zf.read(SSD_NAME).decode()
+    broken = ssd.replace('endConnector="roll_rad"', 'endConnector="rolls"').replace(
+        'kind="input"', 'kind="in"', 1
+    )
+    problems = check_ssd(broken.encode())
+    assert "connection end needle.rolls: expected an input connector" in problems
+    assert any("bad kind 'in'" in p for p in problems)
+    assert check_ssd(ssd.replace('version="1.0"', 'version="3.0"', 1).encode()) == [
+        "root: expected name and version='1.0'"
+    ]
+
+
+def twin_plant_run(scenario, out):
+    """The twin's run of the exported plant, its open inputs fed by toys:HostSetpoints."""
+    plant = yaml.safe_load(plant_scenario_text(scenario))
+    plant["duration"] = f"{N_STEPS * PERIOD_NS} ns"
+    plant["components"] = {
+        "host": {"class": "toys:HostSetpoints", "period": "4 ms"},
+        **plant["components"],
+    }
+    plant["connections"] += [f"host.{src} -> transmission.{dst}" for dst, src in HOST.items()]
+    path = out / "plant.yaml"
+    path.write_text(yaml.safe_dump(plant, sort_keys=False))
+    result = run_scenario(path, RunOptions(out_dir=out, foxglove=False))
+    assert result.status == "completed", result.reason
+    values: dict[str, dict[int, list[float]]] = {}
+    for topic, _, message in open_recording(result.mcap).decoded_messages():
+        if topic.partition("/")[0] in ("transmission", "torsion", "needle"):
+            stamp = message.pop("stamp_ns")
+            values.setdefault(topic, {})[stamp] = list(message.values())
+    return values
+
+
+def test_libcosim_runs_the_exported_plant_as_the_twin_does_to_1e_9(exported):
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimManipulator import CosimManipulator
+    from libcosimpy.CosimObserver import CosimObserver
+
+    scenario, export, out = exported
+    twin = twin_plant_run(scenario, out)
+    log_output_level(CosimLogLevel.ERROR)  # it warns that it ignores the Enumeration 'model'
+    execution = CosimExecution.from_ssp_file(str(export.path))
+    observer = CosimObserver.create_last_value()
+    manipulator = CosimManipulator.create_override()
+    execution.add_observer(observer)
+    execution.add_manipulator(manipulator)
+    index = {s.name.decode(): s.index for s in execution.slave_infos()}
+    refs = {
+        name: {v.name.decode(): v.reference for v in execution.slave_variables(i)}
+        for name, i in index.items()
+    }
+    # each recorded topic's variables, as libcosim names them
+    topics = {}
+    for topic in twin:
+        component, _, port = topic.partition("/")
+        spec = scenario.component(component).interface.output(port)
+        names = [port if f == "value" else f"{port}.{f}" for f in spec.fields]
+        topics[topic] = (component, [refs[component][n] for n in names])
+    worst = 0.0
+    compared = 0
+    for n in range(N_STEPS):
+        sent = host_setpoints(n)
+        assert manipulator.slave_real_values(
+            index["transmission"],
+            [refs["transmission"][dst] for dst in HOST],
+            [sent[src][0] for src in HOST.values()],
+        )
+        assert execution.step()
+        stamp = (n + 1) * PERIOD_NS
+        for topic, (component, vrs) in topics.items():
+            theirs = np.array(observer.last_real_values(index[component], vrs))
+            mine = np.array(twin[topic][stamp])
+            worst = max(worst, float(np.max(np.abs(theirs - mine))))
+            compared += 1
+    assert execution.status().current_time == N_STEPS * PERIOD_NS  # the exported base step
+    outputs = sum(len(scenario.component(c).interface.outputs) for c in export.components)
+    assert len(topics) == outputs and compared == N_STEPS * outputs
+    assert worst < 1e-9, worst
+    tip = twin["needle/tip2em"][N_STEPS * PERIOD_NS]
+    assert tip[2] > 5.0  # the plant steered: about 9 mm inserted after homing
+
+
+def test_what_ssp_cannot_carry_is_said(tmp_path, built_fmus):
+    text = SCENARIO.read_text().replace(
+        "  - torsion.tip_roll_rad -> needle.roll_rad",
+        "  - torsion.tip_roll_rad -> needle.roll_rad: {delay: 4 ms}",
+    )
+    text = text.replace("    parameters: {model: rigid}", "    parameters: {model: deadband}")
+    path = tmp_path / "scenario.yaml"
+    path.write_text(text.replace("../fmus/", str(ROOT / "fmus") + "/"))
+    export = export_ssp(load_scenario(path), tmp_path / "plant.ssp")
+    assert (
+        "'torsion.tip_roll_rad -> needle.roll_rad': SSP has no delay; exported without its "
+        "delay" in export.notes
+    )
+    assert any("torsion.model = 'deadband' is an Enumeration" in n for n in export.notes)
+    with zipfile.ZipFile(export.path) as zf:
+        ssd = zf.read(SSD_NAME).decode()
+    assert '<ssv:Enumeration value="deadband" />' in ssd
+    with pytest.raises(SspError, match=r"--ssp .*plant.zip: expected a file name ending in .ssp"):
+        export_ssp(load_scenario(path), tmp_path / "plant.zip")
+
+
+def test_twin_export_writes_the_archive_and_the_plants_scenario(tmp_path, built_fmus, capsys):
+    import json
+
+    from twin.cli import main
+
+    ssp, plant = tmp_path / "plant.ssp", tmp_path / "plant.yaml"
+    argv = ["export", str(SCENARIO), "--ssp", str(ssp), "--plant-yaml", str(plant), "--json"]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert out["ssp"] == str(ssp.resolve()) and zipfile.is_zipfile(ssp)
+    assert out["components"] == ["transmission", "torsion", "needle"]
+    assert [c.name for c in load_scenario(plant).components] == out["components"]
