@@ -224,6 +224,8 @@ class _Service:
     acks: dict[int, dict[str, Any]] = field(default_factory=dict)
     outputs: dict[str, dict[int, np.ndarray]] = field(default_factory=dict)
     final: dict[str, Any] | None = None
+    saved: dict[int, dict[str, Any]] = field(default_factory=dict)
+    """Acks of state saves (twin.checkpoint), by the save's index."""
     lost_at: float | None = None
     """When its liveliness token dropped (monotonic s), before any final ack."""
 
@@ -248,6 +250,8 @@ class BusMaster:
         self._alive: set[str] = set()
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._closed = False
+        self._saves = 0
+        self.state_dir: Any = None  # where services write their state when asked (a Path)
         self.guard = MessageGuard()  # service outputs and acks that do not fit: dropped, counted
         self._declared: list[Any] = [
             self.session.liveliness().declare_token(alive_key(run_id, MASTER)),
@@ -362,6 +366,34 @@ class BusMaster:
                 )
             self._pump(remaining)
 
+    def save_state(self, name: str, timeout_s: float) -> dict[str, Any]:
+        """Ask a service, between two ticks, for its host's state (:mod:`twin.checkpoint`): it
+        writes ``<state_dir>/<name>.<n>.json`` and acks; return what it wrote."""
+        service = self._service(name)
+        if self.state_dir is None:
+            raise BusError(f"service '{name}': no state folder to save into")
+        self._saves += 1
+        index = self._saves
+        self._publishers[tick_key(self.run_id, name)].put(encode_json({"save": index}))
+        deadline = time.monotonic() + timeout_s
+        while index not in service.saved:
+            if service.lost_at is not None:
+                raise BusError(f"service '{name}' lost (liveliness token dropped) while saving")
+            now = time.monotonic()
+            if now > deadline:
+                raise BusError(f"service '{name}' did not save its state within {timeout_s:g} s")
+            self._pump(deadline - now)
+        ack = service.saved.pop(index)
+        if ack.get("error"):
+            raise BusError(f"service '{name}' failed to save its state: {ack['error']}")
+        path = self.state_dir / f"{name}.{index}.json"
+        try:
+            state = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise BusError(f"service '{name}': cannot read its saved state {path}: {exc}") from None
+        path.unlink(missing_ok=True)
+        return state
+
     def stop(self, name: str, timeout_s: float) -> dict[str, float]:
         """Ask a service to terminate; return its metrics. BusError if it does not answer."""
         service = self._service(name)
@@ -434,8 +466,11 @@ class BusMaster:
             if ack is None:
                 return
             t_ns = ack.get("t_ns")
+            saved = ack.get("saved")
             if ack.get("stopped") is True:
                 service.final = ack
+            elif isinstance(saved, int) and not isinstance(saved, bool) and t_ns is None:
+                service.saved[saved] = ack
             elif isinstance(t_ns, int) and not isinstance(t_ns, bool) and _valid_ack(ack):
                 service.acks[t_ns] = ack
             else:

@@ -219,6 +219,9 @@ class Component:
     INPUTS: ClassVar[tuple[PortSpec, ...]] = ()
     OUTPUTS: ClassVar[tuple[PortSpec, ...]] = ()
     PARAMETERS: ClassVar[tuple[ParamSpec, ...]] = ()
+    STATIC: ClassVar[tuple[str, ...]] = ()
+    """Attributes built from the parameters and never changed (models, compiled functions,
+    tables): a checkpoint leaves them out (:mod:`twin.state`); every other attribute is state."""
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         resolved, problems = resolve_parameters(self.describe(), params, name)
@@ -259,6 +262,20 @@ class Component:
     def metrics(self) -> dict[str, float]:
         """Figures of merit at the end of a run (merged into the run's result)."""
         return {}
+
+    def save_state(self) -> dict[str, Any]:
+        """The component's state as JSON data, for a checkpoint (:mod:`twin.state`): by default
+        every attribute but the framework's and those in ``STATIC``."""
+        from twin.state import save_attributes
+
+        return save_attributes(self)
+
+    def restore_state(self, state: Mapping[str, Any]) -> None:
+        """Put back a state from :meth:`save_state` into an instance built with the same name
+        and period, after its ``initialize``; StateError when it does not fit."""
+        from twin.state import restore_attributes
+
+        restore_attributes(self, state)
 
     def terminate(self) -> None:
         """Release resources; called once, also after an error."""

@@ -65,12 +65,21 @@ class DirectBus:
         (name, seed) a service host would give it.
     """
 
-    def __init__(self, scenario: Scenario):
+    def __init__(
+        self, scenario: Scenario, restore: Mapping[str, tuple[Any, frozenset[str]]] | None = None
+    ):
         self._services: dict[str, _DirectService] = {}
         self._consumers: dict[tuple[str, str], list[tuple[_DirectService, str]]] = {}
         for decl in scenario.components:
             if decl.host == "service":
                 self._add(decl, scenario)
+        for name, (saved, keep) in (restore or {}).items():  # a run resumed (twin.checkpoint)
+            from twin.checkpoint import restore_service_host
+
+            service = self._service(name)
+            service.held, service.values, service.initialized = restore_service_host(
+                service.component, service.ctx, saved, name, keep
+            )
         for service in self._services.values():
             for port_name, source in service.sources.items():
                 self._consumers.setdefault(source, []).append((service, port_name))
@@ -168,6 +177,13 @@ class DirectBus:
             outputs = ", ".join(p.name for p in service.interface.outputs) or "none"
             raise PortError(f"{service.name} has no output '{name}' (outputs: {outputs})")
         return as_port_value(port, value, service.name)
+
+    def save_state(self, name: str, timeout_s: float) -> dict[str, Any]:
+        """Service ``name``'s host state for a checkpoint (:mod:`twin.checkpoint`)."""
+        from twin.checkpoint import save_service_host
+
+        s = self._service(name)
+        return save_service_host(s.component, s.ctx, s.held, s.values, s.initialized, name)
 
     def stop(self, name: str, timeout_s: float) -> dict[str, float]:
         """Terminate a service; return its metrics (as floats, as over the bus)."""

@@ -165,6 +165,37 @@ class FoxgloveView:
         if shapes:
             self._emit(SCENE_TOPIC, scene_update(shapes, t_ns), t_ns)
 
+    def save_state(self) -> dict[str, Any]:
+        """What the view has drawn so far (paths in progress, last points), for a checkpoint:
+        restored into a view with the same signals, it continues with the same messages."""
+        return {
+            "paths": {
+                topic: {
+                    "path": [list(p) for p in pose.path],
+                    "next": pose.next_path_ns,
+                    "pieces": pose.pieces,
+                }
+                for topic, pose in self._poses.items()
+            },
+            "points": {topic: list(point) for topic, point in self._last_point.items()},
+            "last_ns": self._last_ns,
+        }
+
+    def restore_state(self, state: Any) -> None:
+        """Put back a :meth:`save_state` (ValueError when it does not fit these signals)."""
+        if not isinstance(state, dict) or set(state) != {"paths", "points", "last_ns"}:
+            raise ValueError("expected a saved view with paths, points and last_ns")
+        paths, points = state["paths"], state["points"]
+        if set(paths) != set(self._poses) or not set(points) <= set(self._points):
+            raise ValueError("the saved view draws other signals than this run's")
+        for topic, saved in paths.items():
+            pose = self._poses[topic]
+            pose.path = [(float(a), float(b), float(c)) for a, b, c in saved["path"]]
+            pose.next_path_ns = int(saved["next"])
+            pose.pieces = int(saved["pieces"])
+        self._last_point = {topic: [float(v) for v in point] for topic, point in points.items()}
+        self._last_ns = int(state["last_ns"])
+
     def finish(self) -> None:
         """Write the paths' last pieces."""
         for pose in self._poses.values():
@@ -363,11 +394,19 @@ class ViewSink:
     def finish(self) -> None:
         self.view.finish()
 
-    def add_component_shapes(self, components: Mapping[str, Any]) -> None:
+    def add_component_shapes(self, components: Mapping[str, Any], draw: bool = True) -> None:
         """Draw the shapes of components that declare ``scene_shapes(default_frame)``; they
-        are drawn again after each event such a component raises."""
+        are drawn again after each event such a component raises. ``draw`` False: only watch
+        for those events (a run resumed from a checkpoint has drawn them already)."""
         self._components = dict(components)
-        self.view.add_shapes(component_shapes(components, self.view.scene_frame), 0)
+        if draw:
+            self.view.add_shapes(component_shapes(components, self.view.scene_frame), 0)
+
+    def save_state(self) -> dict[str, Any]:
+        return self.view.save_state()
+
+    def restore_state(self, state: Any) -> None:
+        self.view.restore_state(state)
 
 
 def start_views(

@@ -217,6 +217,8 @@ class Master:
         self.events: list[Event] = []
         self.phase_index = 0
         self.now_ns = 0  # the instant being stepped (where an interrupt stopped the run)
+        # called after each instant that does not end the run (twin.checkpoint.Checkpointer)
+        self.after_instant: Callable[[int], None] | None = None
         self.nodes: dict[str, Node] = {}
         order = {name: i for i, name in enumerate(scenario.order)}
         for decl in scenario.components:
@@ -478,9 +480,12 @@ class Master:
         start_ns: int = 0,
         progress: Callable[[int], None] | None = None,
         progress_every_ns: int = 100_000_000,
+        end_ns: int | None = None,
     ) -> Outcome:
-        """Step every node until the duration, the last phase's event, or an abort."""
-        end_ns = start_ns + self.scenario.duration_ns
+        """Step every node until ``end_ns`` (default: the duration after ``start_ns``), the last
+        phase's event, or an abort. A run resumed from a checkpoint starts at its first instant
+        after the checkpoint's (``twin.checkpoint``)."""
+        end_ns = start_ns + self.scenario.duration_ns if end_ns is None else end_ns
         heap: list[tuple[int, int, str]] = []
         counters: dict[str, int] = {}
         for node in self.nodes.values():
@@ -528,6 +533,8 @@ class Master:
                     next_progress = t_ns + progress_every_ns
                 if stop is not None:
                     return self._outcome("completed", stop, t_ns, steps)
+                if self.after_instant is not None:
+                    self.after_instant(t_ns)
         except RunAborted as exc:
             ended = time.perf_counter()
             self._record_abort(t_ns, exc.reason)

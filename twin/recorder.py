@@ -233,6 +233,26 @@ class Recorder:
         if self._clock() - self._last_flush >= self._flush_interval_s:
             self.flush()
 
+    @property
+    def message_count(self) -> int:
+        """Messages written so far (what the next message's sequence number counts)."""
+        return self._sequence
+
+    def add_attachment(self, name: str, media_type: str, data: bytes, log_time_ns: int) -> None:
+        """Write an attachment (a checkpoint, :mod:`twin.checkpoint`) after the chunk in
+        progress, so the file holds it beside the messages written before it."""
+        self._check_open()
+        self._writer.flush()
+        self._writer.add_attachment(
+            create_time=log_time_ns,
+            log_time=log_time_ns,
+            name=name,
+            media_type=media_type,
+            data=data,
+        )
+        self._file.flush()
+        self._last_flush = self._clock()
+
     def add_metadata(self, name: str, metadata: Mapping[str, str]) -> None:
         """Write a metadata record at once (``twin.run``, ``twin.result``...).
 

@@ -59,6 +59,11 @@ class RunOptions:
     live_port : int or None
         Serve the Foxglove view live on ``ws://127.0.0.1:<port>`` (0: a free port, see
         ``Runner.live_server``); None: no server.
+    checkpoints : twin.checkpoint.CheckpointPolicy or None
+        When to store checkpoints in the recording; None: the scenario's ``checkpoints:`` (by
+        default at the start of each phase).
+    resume : twin.checkpoint.Resume or None
+        Start from a checkpoint instead of the initial state (``twin fork``).
     """
 
     seed: int | None = None
@@ -68,6 +73,8 @@ class RunOptions:
     record: bool = True
     foxglove: bool = True
     live_port: int | None = None
+    checkpoints: Any = None
+    resume: Any = None
 
 
 @dataclass(frozen=True)
@@ -169,6 +176,11 @@ class Runner:
         self.outcome: Outcome | None = None
         self.hil = HilSession(scenario, self.run_id)  # hardware, emulators, replays, real time
         self.live_server: Any = None
+        self.checkpointer: Any = None  # twin.checkpoint.Checkpointer, when the run takes them
+        self._state_folder: Path | None = None
+        self.checkpoint_note = ""  # why the run takes no checkpoints ("" when it does)
+        if options.resume is not None:
+            options.resume.check(scenario)
 
     def run(self) -> RunResult:
         from twin.fmu import fmu_digest
@@ -186,6 +198,9 @@ class Runner:
         hosts: list[Any] = []
         outcome: Outcome | None = None
         metrics: dict[str, float] = {}
+        resume = self.options.resume
+        checkpointer = None
+        checkpoint_note = ""
         wall_start = time.perf_counter()
         self.hil.prepare()
         try:
@@ -209,6 +224,11 @@ class Runner:
                         },
                     ),
                 )
+                if resume is not None:
+                    from twin.checkpoint import FORK_METADATA
+
+                    recorder.add_metadata(FORK_METADATA, dict(resume.metadata))
+                    resume.copy_prefix(recorder)
             for decl in scenario.components:
                 if decl.host == "master" and HilSession.hosts(decl):
                     components[decl.name] = self.hil.instantiate(decl, scenario.seed)
@@ -233,9 +253,18 @@ class Runner:
             sink = view_sink or recorder
             pacer = self.hil.make_pacer(recorder)
             self.master = Master(scenario, components, bus=bus, sink=sink, pacer=pacer)
-            self.master.initialize(0)
+            start_ns = 0
+            if resume is not None:
+                start_ns = resume.apply(self.master, components, view_sink)
+            else:
+                self.master.initialize(0)
             if view_sink is not None:
-                view_sink.add_component_shapes({n: c for n, (c, _) in components.items()})
+                shapes = {n: c for n, (c, _) in components.items()}
+                view_sink.add_component_shapes(shapes, draw=resume is None)
+            checkpointer, checkpoint_note = self._checkpointer(
+                components, bus, view_sink, recorder, start_ns
+            )
+            self.checkpoint_note = checkpoint_note
             progress = None
             if self.on_progress is not None:
                 hook = self.on_progress
@@ -244,7 +273,7 @@ class Runner:
                     hook(t_ns, self)
 
             try:
-                outcome = self.master.run(0, progress=progress)
+                outcome = self.master.run(start_ns, progress=progress, end_ns=scenario.duration_ns)
             except KeyboardInterrupt:
                 outcome = self.master.interrupted("interrupted (Ctrl-C)")
             if outcome.status == "aborted":
@@ -266,6 +295,10 @@ class Runner:
                 bus.close()
             for host in hosts:
                 _reap(host)
+            if self._state_folder is not None:
+                import shutil
+
+                shutil.rmtree(self._state_folder, ignore_errors=True)
             self.hil.close()
             wall = time.perf_counter() - wall_start
             if view_sink is not None:
@@ -273,6 +306,12 @@ class Runner:
             if self.live_server is not None:
                 self.live_server.close()
             if recorder is not None:
+                from twin.checkpoint import CHECKPOINTS_METADATA
+
+                index = checkpointer.metadata() if checkpointer is not None else {"count": "0"}
+                if checkpoint_note:
+                    index["disabled"] = checkpoint_note
+                recorder.add_metadata(CHECKPOINTS_METADATA, index)
                 recorder.add_metadata(
                     "twin.result",
                     result_metadata(
@@ -301,6 +340,30 @@ class Runner:
             steps=outcome.steps,
         )
 
+    def _checkpointer(
+        self, components: Any, bus: Any, views: Any, recorder: Any, start_ns: int
+    ) -> tuple[Any, str]:
+        """The run's checkpointer, hooked to the master (None, and why, when it has none)."""
+        from twin.checkpoint import Checkpointer, why_not_checkpointed
+
+        policy = self.options.checkpoints or self.scenario.checkpoints
+        if policy is None:
+            from twin.checkpoint import CheckpointPolicy
+
+            policy = CheckpointPolicy()
+        if not policy.enabled:
+            return None, "checkpoints: false"
+        why = why_not_checkpointed(self.scenario, components)
+        if why:
+            return None, why
+        assert self.master is not None
+        checkpointer = Checkpointer(
+            self.scenario, policy, self.master, components, bus, views, recorder, start_ns
+        )
+        self.master.after_instant = checkpointer.after_instant
+        self.checkpointer = checkpointer
+        return checkpointer, ""
+
     def _start_services(self, services: list[ComponentDecl]) -> tuple[Any, list[Any]]:
         # in-process services are called directly, unless something else needs the zenoh bus:
         # a remote service, a device emulator, or a secured bus
@@ -312,12 +375,16 @@ class Runner:
         ):
             from twin.direct import DirectBus
 
-            return DirectBus(self.scenario), []
+            resume = self.options.resume
+            return DirectBus(self.scenario, resume.services_restore() if resume else None), []
         from twin.bus import BusMaster, source_key
         from twin.service import ServiceSpec, spawn_service_process, start_service_thread
 
         bus = BusMaster(self.run_id, security=self.scenario.bus_security)
         hosts: list[Any] = []
+        state_dir = self._state_dir()
+        bus.state_dir = state_dir
+        restore = self.options.resume.services_restore() if self.options.resume else {}
         try:
             for decl in services:
                 bus.register_service(decl.name, decl.interface)
@@ -336,6 +403,8 @@ class Runner:
                     seed=self.scenario.seed,
                     inputs=inputs,
                     security=bus.security.to_mapping() if bus.security is not None else {},
+                    state_dir=str(state_dir),
+                    restore_path=self._restore_file(state_dir, decl.name, restore),
                 )
                 if self.options.services == "process" or decl.origin.origin == "remote":
                     proc = spawn_service_process(spec)
@@ -351,6 +420,25 @@ class Runner:
                 _reap(host)
             raise
         return bus, hosts
+
+    def _state_dir(self) -> Path:
+        """A private folder for the service hosts' saved states (removed when the run ends)."""
+        import tempfile
+
+        folder = Path(tempfile.mkdtemp(prefix=f"twin-state-{self.run_id}-"))
+        self._state_folder = folder
+        return folder
+
+    @staticmethod
+    def _restore_file(folder: Path, name: str, restore: Mapping[str, Any]) -> str:
+        if name not in restore:
+            return ""
+        import json
+
+        saved, keep = restore[name]
+        path = folder / f"{name}.restore.json"
+        path.write_text(json.dumps({"host": saved, "keep": sorted(keep)}), encoding="utf-8")
+        return str(path)
 
     def _stop_service(self, bus: Any, name: str, outcome: Outcome) -> dict[str, float]:
         try:

@@ -37,6 +37,7 @@ TOP_LEVEL_KEYS = (
     "record",
     "bus",
     "realtime",
+    "checkpoints",
 )
 COMPONENT_KEYS = (
     "class",
@@ -141,6 +142,7 @@ class Scenario:
     order: tuple[str, ...] = field(default=())
     realtime: RealtimeSpec | None = None
     bus_security: BusSecurity | None = None
+    checkpoints: Any = None  # twin.checkpoint.CheckpointPolicy (None: the default)
 
     def component(self, name: str) -> ComponentDecl:
         return next(c for c in self.components if c.name == name)
@@ -519,6 +521,9 @@ def _validate(
                 problem(f"bus.deadline: {exc}", "bus", "deadline")
 
     realtime = check_realtime(data.get("realtime"), decls, problem)
+    from twin.checkpoint import check_policy
+
+    checkpoints = check_policy(data.get("checkpoints"), declared, problem)
 
     if problems:
         raise ScenarioError(source, problems)
@@ -538,6 +543,7 @@ def _validate(
         order=order,
         realtime=realtime,
         bus_security=bus_security,
+        checkpoints=checkpoints,
     )
 
 

@@ -85,6 +85,12 @@ class ServiceSpec:
     inputs: dict[str, str] = field(default_factory=dict)
     security: dict[str, Any] = field(default_factory=dict)
     """A :class:`twin.bus_security.BusSecurity` as a mapping (paths and user, no password)."""
+    state_dir: str = ""
+    """Where the host writes its state when the master asks (``{"save": n}`` on its tick key:
+    ``<state_dir>/<name>.<n>.json``); empty: it is never asked (:mod:`twin.checkpoint`)."""
+    restore_path: str = ""
+    """A JSON file ``{"host": <saved host>, "keep": [attributes]}`` to start from: a run
+    resumed from a checkpoint (:mod:`twin.checkpoint`)."""
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
@@ -164,9 +170,48 @@ class ServiceHost:
         self._held = {p.name: p.initial_value() for p in self.interface.outputs}
         self._pending: deque[dict[str, Any]] = deque()
         self._initialized = False
+        if spec.restore_path:
+            self._restore(Path(spec.restore_path))
         self._terminated = False
         self._master_seen = False
         self.guard = MessageGuard()  # malformed, out-of-schema, NaN inputs: dropped, counted
+
+    def _restore(self, path: Path) -> None:
+        from twin.checkpoint import restore_service_host
+
+        try:
+            saved = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise BusError(f"service '{self.spec.name}': cannot read {path}: {exc}") from None
+        if not isinstance(saved, dict) or set(saved) != {"host", "keep"}:
+            raise BusError(f"service '{self.spec.name}': {path}: expected host and keep")
+        self._held, self._values, self._initialized = restore_service_host(
+            self.component, self.ctx, saved["host"], self.spec.name, frozenset(saved["keep"])
+        )
+
+    def _save(self, index: int) -> None:
+        """Write the host's state where the master asked, then ack ``{"saved": index}``."""
+        from twin.checkpoint import save_service_host
+
+        error = None
+        try:
+            if not self.spec.state_dir:
+                raise BusError("this service has no state folder")
+            state = save_service_host(
+                self.component,
+                self.ctx,
+                self._held,
+                self._values,
+                self._initialized,
+                self.spec.name,
+            )
+            target = Path(self.spec.state_dir) / f"{self.spec.name}.{index}.json"
+            tmp = target.with_suffix(".tmp")
+            tmp.write_text(json.dumps(state, allow_nan=False), encoding="utf-8")
+            os.replace(tmp, target)
+        except Exception as exc:
+            error = _one_line(exc)
+        self._ack.put(encode_json({"t_ns": None, "saved": index, "error": error}))
 
     def run(self) -> None:
         """Serve ticks until a stop message; BusError if the master vanishes or never appears."""
@@ -229,7 +274,11 @@ class ServiceHost:
                     while True:
                         self._handle(inbox.get_nowait())
                 while self._pending and self._ready(self._pending[0]):
-                    self._step(self._pending.popleft())
+                    item = self._pending.popleft()
+                    if "save" in item:
+                        self._save(item["save"])
+                    else:
+                        self._step(item)
             except _Stop:
                 self._stop()
                 return
@@ -247,6 +296,10 @@ class ServiceHost:
             message = self.guard.decode(key, payload)
             if message is not None and message.get("stop") is True:
                 raise _Stop
+            save = message.get("save") if message is not None else None
+            if isinstance(save, int) and not isinstance(save, bool) and set(message) == {"save"}:
+                self._pending.append({"save": save})  # after the ticks before it
+                return
             if message is not None and _valid_tick(message):
                 self._pending.append(message)
             elif message is not None:

@@ -280,6 +280,9 @@ class ReplaySource(Component):
     ``replay:`` block).
     """
 
+    # the recorded tracks, read once: a checkpoint keeps only where the replay is
+    STATIC = ("interface", "offset_ns", "first_step_ns", "tracks", "firsts")
+
     def __init__(
         self,
         name: str,

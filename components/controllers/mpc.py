@@ -434,6 +434,8 @@ class MPCController(Component):
         ParamSpec("active_phases", [], "names", "", "phases in which it controls"),
     )
 
+    STATIC = ("mpc",)  # the solver, built from the parameters; its warm start is saved apart
+
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
         p = self.params
@@ -476,6 +478,22 @@ class MPCController(Component):
         self._solve_ms = []
         self._failures = 0
         return {}
+
+    def save_state(self) -> dict[str, Any]:
+        """The attributes and the solver's warm start (initial guess, multipliers, last rate)."""
+        from twin.state import encode
+
+        warm = (self.mpc._guess, self.mpc._lam_x, self.mpc.last_rotation_rad_per_s)
+        return {"attributes": super().save_state(), "warm_start": encode(warm, "mpc warm start")}
+
+    def restore_state(self, state: Mapping[str, Any]) -> None:
+        from twin.state import decode, parts
+
+        attributes, warm = parts(state, ("attributes", "warm_start"), self.name)
+        super().restore_state(attributes)
+        guess, lam_x, rate = decode(warm, f"{self.name}: mpc warm start")
+        self.mpc._guess, self.mpc._lam_x = np.asarray(guess, float), np.asarray(lam_x, float)
+        self.mpc.last_rotation_rad_per_s = float(rate)
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
         active = self.params["active_phases"]

@@ -249,6 +249,9 @@ class PiecewiseSlidingModeController(Component):
         ParamSpec("active_phases", [], "names", "", "phases in which it controls"),
     )
 
+    STATIC = ("deadband", "dt_s")
+    # built from the parameters: not saved in checkpoints (twin.state)
+
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
         p = self.params

@@ -295,6 +295,9 @@ class TipEKF(Component):
             problems.append("measurement_std_deg: expected a number > 0, got 0.0")
         return problems
 
+    STATIC = ("sensor", "h_s", "model", "deadband", "q_process", "q_free")
+    # built from the parameters: not saved in checkpoints (twin.state)
+
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
         p = self.params

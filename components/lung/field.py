@@ -333,6 +333,8 @@ class TissueMotion(Component):
         *FIELD_PARAMETERS,
     )
 
+    STATIC = ("field", "target_ct_mm")  # from the parameters: not in checkpoints
+
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
         self.field = field_params_from(self.params)

@@ -181,6 +181,9 @@ class BreathHoldGate(Component):
         ParamSpec("plan_min_s", 0.0, "float", "s", "shortest plan hold", minimum=0.0),
     )
 
+    STATIC = ("pause_ns", "max_hold_ns", "max_request_ns", "plan_min_ns")
+    # built from the parameters: not saved in checkpoints (twin.state)
+
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
         p = self.params

@@ -208,6 +208,9 @@ class TissueCoupling(Component):
         *FIELD_PARAMETERS,
     )
 
+    STATIC = ("field", "field_params", "tissue2ct", "ct2em", "entry_ct", "axis_ct", "_offsets")
+    # built from the parameters: not saved in checkpoints (twin.state)
+
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
         p = self.params

@@ -86,6 +86,9 @@ class SetpointGenerator(Component):
         ParamSpec("active_phases", [], "names", "", "phases in which commands move setpoints"),
     )
 
+    STATIC = ("dt_s",)
+    # built from the parameters: not saved in checkpoints (twin.state)
+
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
         self.dt_s = period_ns / 1e9

@@ -178,6 +178,9 @@ class PlanningStage(Component):
         ParamSpec("max_iterations", 1500, "int", "", "RRT iterations per scene", minimum=1),
     )
 
+    STATIC = ("limits",)
+    # built from the parameters: not saved in checkpoints (twin.state)
+
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
         p = self.params

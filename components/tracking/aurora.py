@@ -261,6 +261,23 @@ class AuroraTracker(Component):
         ParamSpec("dropout_probability", 0.0, "float", "", "random dropout probability"),
     )
 
+    STATIC = (
+        "sensor",
+        "dof",
+        "noise_std_mm",
+        "noise_std_rad",
+        "offset_mm",
+        "offset_quat",
+        "_mounted_at_origin",
+        "bounded",
+        "volume_center_mm",
+        "volume_side_mm",
+        "edge_margin_mm",
+        "edge_noise_gain",
+        "dropout_probability",
+    )
+    # built from the parameters: not saved in checkpoints (twin.state)
+
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         resolved, problems = resolve_parameters(self.describe(), params, name)
         problems += _check_parameters(name, resolved, params)

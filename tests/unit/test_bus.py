@@ -229,5 +229,6 @@ def test_serve_with_a_bad_spec_exits_1(capsys):
     assert twin_main(["serve", "--spec-json", '{"name": "c"}']) == 1
     assert capsys.readouterr().err.strip() == (
         "BusError: service spec: expected keys run_id, endpoint, name, class_path, params, "
-        "period_ns, seed, inputs, security; missing: run_id, endpoint, class_path; unknown: none"
+        "period_ns, seed, inputs, security, state_dir, restore_path; missing: run_id, endpoint, "
+        "class_path; unknown: none"
     )

@@ -26,6 +26,7 @@ VERBS = (
     "evaluate",
     "emulate",
     "export",
+    "fork",
 )
 
 

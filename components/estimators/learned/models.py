@@ -131,6 +131,14 @@ class LoadedModel:
         """Forget the LSTM state: the next :meth:`step` starts a sequence."""
         self.state = []
 
+    def stream_state(self) -> list[np.ndarray]:
+        """The LSTM state of streaming inference (hidden and cell, float32), for checkpoints."""
+        return [t.numpy().copy() for t in self.state]
+
+    def restore_stream_state(self, arrays: list[np.ndarray]) -> None:
+        """Put back a :meth:`stream_state` (an empty list: no sequence started)."""
+        self.state = [torch.from_numpy(np.asarray(a, dtype=np.float32).copy()) for a in arrays]
+
     def _input(self, features: np.ndarray) -> torch.Tensor:
         scaled = self.scaling.apply(features)
         return torch.as_tensor(scaled, dtype=torch.float32).reshape(1, -1, len(self.features))

@@ -126,10 +126,36 @@ class AxangNetEstimator(_AxisRollEstimator):
         *(p for p in AXIS_PARAMETERS if p.name != "roll_offset_deg"),
     )
 
+    STATIC = ("model", "_mc_rng")  # the network; its LSTM state and the MC generator apart
+
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
         self.model = _load(name, self.params["model"], "axangnet")
         self._mc_rng = None
+
+    def save_state(self) -> dict[str, Any]:
+        """The attributes, the LSTM state and the MC-dropout generator's state."""
+        from twin.state import encode
+
+        mc = self._mc_rng.get_state().numpy() if self._mc_rng is not None else None
+        return {
+            "attributes": super().save_state(),
+            "lstm": encode(self.model.stream_state(), f"{self.name} lstm"),
+            "mc_rng": encode(mc, f"{self.name} mc_rng"),
+        }
+
+    def restore_state(self, state: Mapping[str, Any]) -> None:
+        import torch
+
+        from twin.state import decode, parts
+
+        attributes, lstm, mc = parts(state, ("attributes", "lstm", "mc_rng"), self.name)
+        super().restore_state(attributes)
+        self.model.restore_stream_state(decode(lstm, f"{self.name} lstm"))
+        mc_state = decode(mc, f"{self.name} mc_rng")
+        if mc_state is not None:
+            self._mc_rng = torch.Generator()
+            self._mc_rng.set_state(torch.from_numpy(np.asarray(mc_state, dtype=np.uint8)))
 
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
         self._reset()
@@ -206,11 +232,27 @@ class QuatNet3DEstimator(Component):
     )
     PARAMETERS = (_model_parameter("quatnet3d"), ACTIVE)
 
+    STATIC = ("model",)  # the network; its LSTM state is saved apart
+
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
         self.model = _load(name, self.params["model"], "quatnet3d")
         self.position = np.zeros(3)
         self.quat = np.array(POSE_IDENTITY[3:])
+
+    def save_state(self) -> dict[str, Any]:
+        """The attributes and the LSTM state."""
+        from twin.state import encode
+
+        lstm = encode(self.model.stream_state(), f"{self.name} lstm")
+        return {"attributes": super().save_state(), "lstm": lstm}
+
+    def restore_state(self, state: Mapping[str, Any]) -> None:
+        from twin.state import decode, parts
+
+        attributes, lstm = parts(state, ("attributes", "lstm"), self.name)
+        super().restore_state(attributes)
+        self.model.restore_stream_state(decode(lstm, f"{self.name} lstm"))
 
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
         self.model.reset()

@@ -1,0 +1,349 @@
+"""State of components as data: the protocol, and a codec of plain values to JSON and back.
+
+A run's checkpoint (:mod:`twin.checkpoint`) holds the state of every component. The protocol:
+
+- :meth:`twin.component.Component.save_state` returns the component's state as plain values;
+  :meth:`~twin.component.Component.restore_state` puts it back into an instance built with the
+  same name, period and parameters (and initialized) by the host. The default saves every
+  instance attribute except the framework's (``name``, ``period_ns``, ``params``, ``ctx``) and
+  those a class lists in ``STATIC``: what it builds from its parameters and never changes
+  (models, compiled functions, lookup tables, networks). A component whose state needs more
+  (a device, a file position) overrides both methods.
+- The host saves what it owns beside it: the component's RNG stream (``ctx.rng``, by its bit
+  generator's state), its phase, and a service host's held outputs and received inputs.
+- :class:`twin.fmu.FmuComponent` saves the FMU's serialized state (``fmi2SerializeFMUstate``).
+
+Plain values are what :func:`encode` turns into JSON data and :func:`decode` back, exactly:
+``None``, ``bool``, ``int``, ``float`` (NaN and infinities included), ``str``, ``list``,
+``tuple``, ``set``, ``frozenset``, ``dict`` (any of these as keys), numpy arrays and scalars of
+numeric or boolean dtype (their bytes, base64), ``numpy.random.Generator`` (its bit generator
+and state), and instances of dataclasses and named tuples defined in the ``twin`` and
+``components`` packages (by their fields). Anything else is refused with the path of the value
+(``TipEKF.model: cannot save a NeedleModel``). A checkpoint is read back as data: a class is only
+looked up by name inside those two packages and only a dataclass or named tuple is rebuilt, from
+its fields, without running its code; every array is checked against its dtype and shape; every
+unknown tag, malformed value or excess nesting raises :class:`StateError` saying where.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import importlib
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from twin.errors import TwinError
+
+FRAMEWORK_ATTRIBUTES = frozenset({"name", "period_ns", "params", "ctx"})
+"""Attributes every component has that its host owns; never part of its saved state."""
+ALLOWED_PACKAGES = ("twin", "components")
+"""Packages whose dataclasses and named tuples a checkpoint may hold."""
+MAX_DEPTH = 64
+_DTYPES = {
+    name: np.dtype(name)
+    for name in (
+        "float64",
+        "float32",
+        "int64",
+        "int32",
+        "int16",
+        "int8",
+        "uint64",
+        "uint32",
+        "uint16",
+        "uint8",
+        "bool",
+        "complex128",
+    )
+}
+_BIT_GENERATORS = ("PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64")
+_TAG = "$"
+
+
+class StateError(TwinError):
+    """A state cannot be saved (a value the codec does not know) or read back (malformed)."""
+
+
+def encode(value: Any, where: str = "state") -> Any:
+    """Plain values (see the module doc) as JSON data; StateError naming ``where`` otherwise."""
+    return _encode(value, where, 0)
+
+
+def _encode(value: Any, where: str, depth: int) -> Any:
+    if depth > MAX_DEPTH:
+        raise StateError(f"{where}: nested deeper than {MAX_DEPTH} levels")
+    if value is None or isinstance(value, bool | str):
+        return value
+    if isinstance(value, int) and not isinstance(value, np.integer):
+        return value
+    if isinstance(value, float) and not isinstance(value, np.floating):
+        return value if math.isfinite(value) else {_TAG: "float", "v": repr(value)}
+    if isinstance(value, list):
+        return [_encode(v, f"{where}[{i}]", depth + 1) for i, v in enumerate(value)]
+    if isinstance(value, np.ndarray | np.generic):
+        return _encode_array(value, where)
+    if isinstance(value, tuple) and hasattr(value, "_fields"):
+        return _encode_record(value, where, depth, value._fields)
+    if isinstance(value, tuple):
+        items = [_encode(v, f"{where}[{i}]", depth + 1) for i, v in enumerate(value)]
+        return {_TAG: "tuple", "v": items}
+    if isinstance(value, set | frozenset):
+        items = [_encode(v, f"{where}{{}}", depth + 1) for v in value]
+        items.sort(key=repr)
+        return {_TAG: "frozenset" if isinstance(value, frozenset) else "set", "v": items}
+    if isinstance(value, dict):
+        if all(isinstance(k, str) for k in value):
+            return {
+                _TAG: "dict",
+                "v": {k: _encode(v, f"{where}.{k}", depth + 1) for k, v in value.items()},
+            }
+        pairs = [
+            [_encode(k, f"{where} key", depth + 1), _encode(v, f"{where}[{k!r}]", depth + 1)]
+            for k, v in value.items()
+        ]
+        return {_TAG: "pairs", "v": pairs}
+    if isinstance(value, np.random.Generator):
+        state = value.bit_generator.state
+        return {_TAG: "rng", "v": _encode(state, f"{where} (rng)", depth + 1)}
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        names = tuple(f.name for f in dataclasses.fields(value))
+        return _encode_record(value, where, depth, names)
+    raise StateError(
+        f"{where}: cannot save a {type(value).__name__} ({type(value).__module__}); a component "
+        "lists what it builds from its parameters in STATIC, or implements save_state"
+    )
+
+
+def _encode_array(value: np.ndarray | np.generic, where: str) -> dict[str, Any]:
+    array = np.asarray(value)
+    dtype = array.dtype.name
+    if dtype not in _DTYPES:
+        raise StateError(f"{where}: cannot save an array of dtype {dtype}")
+    data = np.ascontiguousarray(array, dtype=array.dtype.newbyteorder("<")).tobytes()
+    return {
+        _TAG: "scalar" if isinstance(value, np.generic) else "ndarray",
+        "dtype": dtype,
+        "shape": list(array.shape),
+        "b64": base64.b64encode(data).decode("ascii"),
+    }
+
+
+def _encode_record(value: Any, where: str, depth: int, names: tuple[str, ...]) -> dict[str, Any]:
+    cls = type(value)
+    module = cls.__module__
+    if module.partition(".")[0] not in ALLOWED_PACKAGES:
+        raise StateError(
+            f"{where}: cannot save a {cls.__name__} from {module} (only dataclasses and named "
+            f"tuples of {', '.join(ALLOWED_PACKAGES)})"
+        )
+    fields = {n: _encode(getattr(value, n), f"{where}.{n}", depth + 1) for n in names}
+    return {_TAG: "record", "class": f"{module}:{cls.__qualname__}", "v": fields}
+
+
+def decode(data: Any, where: str = "state") -> Any:
+    """Inverse of :func:`encode`; StateError naming where the data is malformed."""
+    return _decode(data, where, 0)
+
+
+def _decode(data: Any, where: str, depth: int) -> Any:
+    if depth > MAX_DEPTH:
+        raise StateError(f"{where}: nested deeper than {MAX_DEPTH} levels")
+    if data is None or isinstance(data, bool | str | int | float):
+        if isinstance(data, float) and not math.isfinite(data):
+            raise StateError(f"{where}: a non-finite number outside its tag")
+        return data
+    if isinstance(data, list):
+        return [_decode(v, f"{where}[{i}]", depth + 1) for i, v in enumerate(data)]
+    if not isinstance(data, dict) or not isinstance(data.get(_TAG), str):
+        raise StateError(f"{where}: expected a value or a tagged object, got {type(data).__name__}")
+    tag = data[_TAG]
+    try:
+        if tag == "dict":
+            items = _field(data, "v", dict, where)
+            return {str(k): _decode(v, f"{where}.{k}", depth + 1) for k, v in items.items()}
+        if tag == "pairs":
+            out = {}
+            for i, pair in enumerate(_field(data, "v", list, where)):
+                if not isinstance(pair, list) or len(pair) != 2:
+                    raise StateError(f"{where}[{i}]: expected a [key, value] pair")
+                key = _decode(pair[0], f"{where} key", depth + 1)
+                out[_hashable(key, where)] = _decode(pair[1], f"{where}[{key!r}]", depth + 1)
+            return out
+        if tag in ("tuple", "set", "frozenset"):
+            items = [
+                _decode(v, f"{where}[{i}]", depth + 1)
+                for i, v in enumerate(_field(data, "v", list, where))
+            ]
+            if tag == "tuple":
+                return tuple(items)
+            hashable = [_hashable(v, where) for v in items]
+            return set(hashable) if tag == "set" else frozenset(hashable)
+        if tag == "float":
+            text = _field(data, "v", str, where)
+            if text not in ("nan", "inf", "-inf"):
+                raise StateError(f"{where}: expected nan, inf or -inf, got {text!r}")
+            return float(text)
+        if tag in ("ndarray", "scalar"):
+            return _decode_array(data, tag, where)
+        if tag == "rng":
+            return _decode_rng(_decode(data.get("v"), f"{where} (rng)", depth + 1), where)
+        if tag == "record":
+            return _decode_record(data, where, depth)
+    except (TypeError, ValueError, KeyError) as exc:
+        raise StateError(f"{where}: malformed {tag} ({exc})") from None
+    raise StateError(f"{where}: unknown tag {tag!r}")
+
+
+def _field(data: Mapping[str, Any], key: str, kind: type, where: str) -> Any:
+    value = data.get(key)
+    if not isinstance(value, kind):
+        raise StateError(f"{where}: expected '{key}' to be {kind.__name__}")
+    return value
+
+
+def _hashable(value: Any, where: str) -> Any:
+    try:
+        hash(value)
+    except TypeError:
+        raise StateError(f"{where}: a key or set member that is not hashable") from None
+    return value
+
+
+def _decode_array(data: Mapping[str, Any], tag: str, where: str) -> Any:
+    dtype = _DTYPES.get(_field(data, "dtype", str, where))
+    if dtype is None:
+        raise StateError(
+            f"{where}: array dtype {data['dtype']!r} is not one of {', '.join(_DTYPES)}"
+        )
+    shape = _field(data, "shape", list, where)
+    if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape):
+        raise StateError(f"{where}: expected a shape of non-negative integers, got {shape!r}")
+    raw = base64.b64decode(_field(data, "b64", str, where), validate=True)
+    count = math.prod(shape)
+    if len(raw) != count * dtype.itemsize:
+        raise StateError(
+            f"{where}: expected {count * dtype.itemsize} bytes for a {dtype.name} array of shape "
+            f"{tuple(shape)}, got {len(raw)}"
+        )
+    array = np.frombuffer(raw, dtype=dtype.newbyteorder("<")).astype(dtype).reshape(shape)
+    if tag == "scalar":
+        if shape:
+            raise StateError(f"{where}: a scalar with shape {tuple(shape)}")
+        return array[()]
+    return array.copy()
+
+
+def _decode_rng(state: Any, where: str) -> np.random.Generator:
+    name = state.get("bit_generator") if isinstance(state, dict) else None
+    if name not in _BIT_GENERATORS:
+        raise StateError(f"{where}: expected a bit generator among {', '.join(_BIT_GENERATORS)}")
+    bit_generator = getattr(np.random, name)()
+    try:
+        bit_generator.state = state
+    except (TypeError, ValueError, KeyError) as exc:
+        raise StateError(f"{where}: malformed {name} state ({exc})") from None
+    return np.random.Generator(bit_generator)
+
+
+def _decode_record(data: Mapping[str, Any], where: str, depth: int) -> Any:
+    path = _field(data, "class", str, where)
+    module_name, _, qualname = path.partition(":")
+    if module_name.partition(".")[0] not in ALLOWED_PACKAGES or not qualname:
+        raise StateError(f"{where}: class {path!r} is outside {', '.join(ALLOWED_PACKAGES)}")
+    try:
+        cls: Any = importlib.import_module(module_name)
+        for part in qualname.split("."):
+            cls = getattr(cls, part)
+    except (ImportError, AttributeError):
+        raise StateError(f"{where}: unknown class {path!r}") from None
+    fields = _field(data, "v", dict, where)
+    values = {str(k): _decode(v, f"{where}.{k}", depth + 1) for k, v in fields.items()}
+    if isinstance(cls, type) and issubclass(cls, tuple) and hasattr(cls, "_fields"):
+        if set(values) != set(cls._fields):
+            raise StateError(f"{where}: {path} has fields {', '.join(cls._fields)}")
+        return tuple.__new__(cls, [values[n] for n in cls._fields])
+    if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
+        raise StateError(f"{where}: {path} is not a dataclass or named tuple")
+    names = {f.name for f in dataclasses.fields(cls)}
+    if set(values) != names:
+        raise StateError(f"{where}: {path} has fields {', '.join(sorted(names))}")
+    instance = object.__new__(cls)
+    for name, value in values.items():
+        object.__setattr__(instance, name, value)
+    return instance
+
+
+def rng_state(rng: np.random.Generator) -> dict[str, Any]:
+    """An RNG stream's position as JSON data."""
+    return encode(rng.bit_generator.state, "rng")
+
+
+def restore_rng(rng: np.random.Generator, data: Any, where: str) -> None:
+    """Put a stream back where :func:`rng_state` saw it (in place: whoever shares the
+    generator, say a component's ``self.rng = ctx.rng``, shares the restored one)."""
+    state = decode(data, where)
+    if (
+        not isinstance(state, dict)
+        or state.get("bit_generator") != type(rng.bit_generator).__name__
+    ):
+        raise StateError(
+            f"{where}: expected a {type(rng.bit_generator).__name__} state, got "
+            f"{state.get('bit_generator') if isinstance(state, dict) else type(state).__name__}"
+        )
+    try:
+        rng.bit_generator.state = state
+    except (TypeError, ValueError, KeyError) as exc:
+        raise StateError(f"{where}: malformed RNG state ({exc})") from None
+
+
+def state_attributes(component: Any) -> list[str]:
+    """The attributes the default protocol saves: all but the framework's and ``STATIC``."""
+    static = set(getattr(type(component), "STATIC", ()))
+    return [k for k in vars(component) if k not in FRAMEWORK_ATTRIBUTES and k not in static]
+
+
+def save_attributes(component: Any) -> dict[str, Any]:
+    """The default :meth:`Component.save_state`: every state attribute, as plain values."""
+    name = type(component).__name__
+    return {k: encode(getattr(component, k), f"{name}.{k}") for k in state_attributes(component)}
+
+
+def restore_attributes(component: Any, state: Any, keep: frozenset[str] = frozenset()) -> None:
+    """The default :meth:`Component.restore_state`: put each saved attribute back (a Generator
+    in place, so that shared streams stay shared), except those named in ``keep``.
+
+    Raises
+    ------
+    StateError
+        ``state`` is not a mapping of this class's state attributes, or a value is malformed.
+    """
+    name = type(component).__name__
+    if not isinstance(state, Mapping):
+        raise StateError(f"{name}: expected a mapping of attributes, got {type(state).__name__}")
+    static = sorted(
+        set(state) & (set(getattr(type(component), "STATIC", ())) | FRAMEWORK_ATTRIBUTES)
+    )
+    if static:
+        raise StateError(f"{name}: the saved state holds {', '.join(static)}, which it never saves")
+    for key, data in state.items():
+        if key in keep:
+            continue
+        value = decode(data, f"{name}.{key}")
+        current = getattr(component, key, None)
+        if isinstance(current, np.random.Generator) and isinstance(value, np.random.Generator):
+            current.bit_generator.state = value.bit_generator.state
+        else:
+            setattr(component, key, value)
+
+
+def parts(state: Any, keys: tuple[str, ...], owner: str) -> list[Any]:
+    """The values of a saved state made of named parts (a component that saves more than its
+    attributes); StateError unless ``state`` is a mapping of exactly those keys."""
+    if not isinstance(state, Mapping) or set(state) != set(keys):
+        got = ", ".join(sorted(map(str, state))) if isinstance(state, Mapping) else type(state)
+        raise StateError(f"{owner}: expected a saved state of {', '.join(keys)}, got {got}")
+    return [state[k] for k in keys]
