@@ -179,3 +179,6 @@ phases:
   - {name: steer, until: monitor.steer_finished}
 
 record: {path: "runs/{name}-{seed}.mcap"}
+# a checkpoint per breath hold (the plan hold, then each steer window) besides the phases':
+# `twin fork RUN.mcap --at gate.steer#2` (the third hold) starts from one without running on
+checkpoints: {events: [gate.plan, gate.steer]}

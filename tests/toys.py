@@ -143,3 +143,14 @@ class HostSetpoints(Component):
 
     def step(self, t_ns, inputs):
         return host_setpoints(round(t_ns / self.period_ns))
+
+
+class Unsaveable(Noise):
+    """:class:`Noise` holding something a checkpoint cannot save (an open handle)."""
+
+    def __init__(self, name, period_ns, params, ctx):
+        super().__init__(name, period_ns, params, ctx)
+        self.handle = open(__file__, "rb")  # noqa: SIM115 - held for the run
+
+    def terminate(self):
+        self.handle.close()

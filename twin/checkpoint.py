@@ -482,6 +482,7 @@ class Checkpointer:
         every = policy.every_ns
         self._next_due = None if every is None else (start_ns // every + 1) * every
         self.taken: list[Checkpoint] = []
+        self.failed = ""  # why the run stopped taking checkpoints (the run itself goes on)
 
     def _count(self, event: Event) -> list[str]:
         labels = []
@@ -510,8 +511,12 @@ class Checkpointer:
             assert every is not None
             label = label or f"time {t_ns / 1e9:g} s"
             self._next_due = (t_ns // every + 1) * every
-        if label is not None:
-            self.take(t_ns, label)
+        if label is not None and not self.failed:
+            try:
+                self.take(t_ns, label)
+            except (TwinError, StateError) as exc:
+                # a run never fails for a checkpoint: it goes on without (metadata says why)
+                self.failed = f"at {t_ns / 1e9:g} s ({label}): {exc}"
 
     def capture(self, t_ns: int, label: str) -> Checkpoint:
         """The checkpoint of the run as it is now (between two instants)."""
@@ -547,7 +552,10 @@ class Checkpointer:
 
     def metadata(self) -> dict[str, str]:
         labels = [f"{c.t_ns}:{c.label}" for c in self.taken]
-        return {"count": str(self.written), "taken": "; ".join(labels)}
+        out = {"count": str(self.written), "taken": "; ".join(labels)}
+        if self.failed:
+            out["failed"] = self.failed
+        return out
 
 
 def why_not_checkpointed(scenario: Any, components: Mapping[str, tuple[Any, Any]]) -> str:

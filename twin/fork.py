@@ -83,6 +83,7 @@ class ForkResult:
     identical: bool | None  # nothing changed: is every message the parent's? (None: changed)
     first_difference: str
     parent_result: Mapping[str, str]
+    notes: tuple[str, ...] = ()  # connections dropped for a swapped-in class without the port
 
     def to_json(self) -> dict[str, Any]:
         out = self.result.to_json()
@@ -100,6 +101,7 @@ class ForkResult:
             "swaps": list(self.swaps),
             "overrides": {k: dict(v) for k, v in self.overrides.items()},
             "identical_to_parent": self.identical,
+            "notes": list(self.notes),
         }
         return out
 
@@ -172,6 +174,45 @@ def resolve_at(recording: Recording, scenario: Scenario, at: str) -> ForkPoint:
         f"--at {at!r}: no such phase or event; phases: {', '.join(p for _, p in phases)}; "
         f"events (count): {listing}"
     )
+
+
+def fit_connections(text: str, swaps: tuple[Any, ...]) -> tuple[str, list[str]]:
+    """The swapped scenario text without the connections to or from a port that a swapped-in
+    class does not have (a gate's ``enable`` into a controller that takes none), each named in
+    the returned notes."""
+    import yaml
+
+    from twin.scenario import CONNECTION_RE, parse_yaml
+
+    classes = {s.component: s.class_path for s in swaps if not s.same_as_recorded}
+    if not classes:
+        return text, []
+    data, _ = parse_yaml(text, "swapped scenario")
+    kept, notes = [], []
+    for item in data.get("connections") or []:
+        line = next(iter(item)) if isinstance(item, dict) else item
+        match = CONNECTION_RE.match(str(line))
+        if match is None:
+            kept.append(item)
+            continue
+        src, src_port, dst, dst_port = match.groups()
+        drop = ""
+        for name, port, kind in ((src, src_port, "output"), (dst, dst_port, "input")):
+            if name in classes:
+                interface = load_class(classes[name]).describe({"class": classes[name]})
+                ports = interface.outputs if kind == "output" else interface.inputs
+                if all(p.name != port for p in ports):
+                    short = classes[name].rpartition(":")[2]
+                    drop = f"'{line}' dropped: {short} has no {kind} '{port}'"
+        if drop:
+            notes.append(drop)
+        else:
+            kept.append(item)
+    if not notes:
+        return text, []
+    data["connections"] = kept
+    header = "".join(f"# {note}\n" for note in notes)
+    return header + yaml.safe_dump(data, sort_keys=False), notes
 
 
 def _had_foxglove(recording: Recording) -> bool:
@@ -295,7 +336,7 @@ def fork(
             final.setdefault(name, {}).update(values)
     if all(s.same_as_recorded for s in resolved) and not overrides:
         final = recorded
-    text = swapped_scenario_text(recording, resolved)
+    text, notes = fit_connections(swapped_scenario_text(recording, resolved), resolved)
     new_scenario = recorded_scenario(recording, text=text, overrides=final)
     keep: dict[str, frozenset[str]] = {}
     for name in overrides:
@@ -326,6 +367,7 @@ def fork(
         "at_ns": str(point.t_ns),
         "swaps": "; ".join(s.text for s in resolved if not s.same_as_recorded),
         "overrides": repr(overrides),
+        "notes": "; ".join(notes),
     }
     options = dict(
         seed=new_scenario.seed,
@@ -359,6 +401,7 @@ def fork(
         identical=identical,
         first_difference=first,
         parent_result=recording.metadata.get(RESULT_METADATA, {}),
+        notes=tuple(notes),
     )
 
 
@@ -389,6 +432,7 @@ def format_fork(result: ForkResult) -> str:
         f"{'sim time (s)':<22}{number(parent.get('sim_time_s')):>18}{r.sim_time_s:>18.3f}",
         f"reason     parent: {parent.get('reason', '?')}; fork: {r.reason}",
     ]
+    lines += [f"note       {note}" for note in result.notes]
     if result.identical is not None:
         lines.append(
             "identical  every message of the parent, in order (nothing changed)"

@@ -15,7 +15,10 @@ component means:
   ``steer_enable``, ``gate_state``, ``volume_ml``, ``pressure_*``) form the gating timeline, the
   runner's phases are shaded;
 - the ``twin.result`` metadata gives the targeting errors (``*targeting_error*_mm``) and any
-  ``*deadline_miss*`` counts; events named ``*deadline*`` are counted too.
+  ``*deadline_miss*`` counts; events named ``*deadline*`` are counted too;
+- a run made by ``twin fork`` (``twin.fork`` metadata) is reported beside its parent (the
+  parent's file is added when it is not given and still exists), and the time plots mark the
+  fork instant.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from twin.checkpoint import FORK_METADATA
 from twin.errors import TwinError
 from twin.messages import decode_json
 from twin.recording import RESULT_METADATA, RUN_METADATA, open_recording
@@ -76,6 +80,8 @@ class RunData:
     events: list[tuple[float, str, str]]
     duration_s: float
     pairs: list[tuple[str, str]] = field(default_factory=list)  # (estimate topic, truth topic)
+    fork_at_s: float | None = None  # a fork: its fork instant (s from the recording's start)
+    parent: Path | None = None  # a fork: its parent's recording
 
 
 def load_run(path: str | Path) -> RunData:
@@ -132,6 +138,13 @@ def load_run(path: str | Path) -> RunData:
     run = recording.metadata.get(RUN_METADATA, {})
     name = run.get("scenario_name", recording.path.stem)
     label = f"{name} seed {run.get('seed', '?')} ({recording.path.stem})"
+    fork = recording.metadata.get(FORK_METADATA)
+    fork_at_s = parent = None
+    if fork:
+        fork_at_s = (int(fork.get("at_ns", "0")) - origin) / 1e9
+        parent = Path(fork.get("parent_recording", ""))
+        swaps = fork.get("swaps") or "nothing swapped"
+        label = f"fork of {parent.stem} at {fork.get('at', '?')} ({swaps})"
     data = RunData(
         recording.path,
         label,
@@ -141,6 +154,8 @@ def load_run(path: str | Path) -> RunData:
         phases,
         events,
         recording.duration_ns / 1e9,
+        fork_at_s=fork_at_s,
+        parent=parent,
     )
     data.pairs = _pairs(series)
     return data
@@ -403,6 +418,8 @@ def plot_uncertainty(runs: Sequence[RunData], path: Path) -> Path:
 
 
 def _shade_phases(ax: Any, run: RunData, labels: bool = False) -> None:
+    if run.fork_at_s is not None:
+        ax.axvline(run.fork_at_s, color="k", linestyle="--", linewidth=0.8)
     ends = [t for t, _ in run.phases[1:]] + [run.duration_s]
     for k, ((start, name), end) in enumerate(zip(run.phases, ends, strict=True)):
         ax.axvspan(start, end, color=f"C{k % 10}", alpha=0.08)
@@ -429,6 +446,12 @@ def write_report(paths: Sequence[str | Path], out_dir: str | Path) -> Report:
     if not paths:
         raise ReportError("expected at least one recording")
     runs = [load_run(p) for p in paths]
+    given = {r.path.resolve() for r in runs}
+    for index, run in reversed(list(enumerate(runs))):
+        # a fork beside its parent: the parent's file, when it is not given and still exists
+        if run.parent is not None and run.parent.is_file() and run.parent.resolve() not in given:
+            runs.insert(index, load_run(run.parent))
+            given.add(run.parent.resolve())
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     plots = (

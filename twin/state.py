@@ -15,14 +15,15 @@ A run's checkpoint (:mod:`twin.checkpoint`) holds the state of every component. 
 
 Plain values are what :func:`encode` turns into JSON data and :func:`decode` back, exactly:
 ``None``, ``bool``, ``int``, ``float`` (NaN and infinities included), ``str``, ``list``,
-``tuple``, ``set``, ``frozenset``, ``dict`` (any of these as keys), numpy arrays and scalars of
-numeric or boolean dtype (their bytes, base64), ``numpy.random.Generator`` (its bit generator
-and state), and instances of dataclasses and named tuples defined in the ``twin`` and
-``components`` packages (by their fields). Anything else is refused with the path of the value
-(``TipEKF.model: cannot save a NeedleModel``). A checkpoint is read back as data: a class is only
-looked up by name inside those two packages and only a dataclass or named tuple is rebuilt, from
-its fields, without running its code; every array is checked against its dtype and shape; every
-unknown tag, malformed value or excess nesting raises :class:`StateError` saying where.
+``tuple``, ``set``, ``frozenset``, ``collections.deque`` (with its ``maxlen``), ``dict`` (any
+of these as keys), numpy arrays and scalars of numeric or boolean dtype (their bytes, base64),
+``numpy.random.Generator`` (its bit generator and state), and instances of dataclasses and
+named tuples defined in the ``twin`` and ``components`` packages (by their fields). Anything
+else is refused with the path of the value (``TipEKF.model: cannot save a NeedleModel``). A
+checkpoint is read back as data: a class is only looked up by name inside those two packages
+and only a dataclass or named tuple is rebuilt, from its fields, without running its code; every
+array is checked against its dtype and shape; every unknown tag, malformed value or excess
+nesting raises :class:`StateError` saying where.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import base64
 import dataclasses
 import importlib
 import math
+from collections import deque
 from collections.abc import Mapping
 from typing import Any
 
@@ -91,6 +93,9 @@ def _encode(value: Any, where: str, depth: int) -> Any:
     if isinstance(value, tuple):
         items = [_encode(v, f"{where}[{i}]", depth + 1) for i, v in enumerate(value)]
         return {_TAG: "tuple", "v": items}
+    if isinstance(value, deque):
+        items = [_encode(v, f"{where}[{i}]", depth + 1) for i, v in enumerate(value)]
+        return {_TAG: "deque", "v": items, "maxlen": value.maxlen}
     if isinstance(value, set | frozenset):
         items = [_encode(v, f"{where}{{}}", depth + 1) for v in value]
         items.sort(key=repr)
@@ -182,6 +187,14 @@ def _decode(data: Any, where: str, depth: int) -> Any:
                 return tuple(items)
             hashable = [_hashable(v, where) for v in items]
             return set(hashable) if tag == "set" else frozenset(hashable)
+        if tag == "deque":
+            maxlen = data.get("maxlen")
+            if maxlen is not None and not (isinstance(maxlen, int) and maxlen >= 0):
+                raise StateError(f"{where}: expected maxlen to be null or a count")
+            items = _field(data, "v", list, where)
+            return deque(
+                (_decode(v, f"{where}[{i}]", depth + 1) for i, v in enumerate(items)), maxlen
+            )
         if tag == "float":
             text = _field(data, "v", str, where)
             if text not in ("nan", "inf", "-inf"):
