@@ -62,12 +62,16 @@ class CheckpointPolicy:
         Every so much sim time, ns.
     at_ns : int or None
         After this one instant (``twin fork`` runs on to its fork instant with it).
+    stop_after : str or None
+        A label (``"event gate.steer#1"``): the run ends, completed, right after the checkpoint
+        of that label is taken (a campaign's shared prefix, ``twin.sweep_fork``).
     """
 
     phases: bool = True
     events: tuple[str, ...] = ()
     every_ns: int | None = None
     at_ns: int | None = None
+    stop_after: str | None = None
 
     @property
     def enabled(self) -> bool:
@@ -492,7 +496,9 @@ class Checkpointer:
                 labels.append(f"event {key}#{self._event_counts[key]}")
         return labels
 
-    def after_instant(self, t_ns: int) -> None:
+    def after_instant(self, t_ns: int) -> str | None:
+        """Take the checkpoint this instant calls for, if any; a stop reason after the policy's
+        ``stop_after`` checkpoint."""
         label = None
         if self.master.phase_index != self._phase_index:
             self._phase_index = self.master.phase_index
@@ -502,6 +508,8 @@ class Checkpointer:
         if len(events) != self._events_seen:
             for event in events[self._events_seen :]:
                 labels = self._count(event)
+                if self.policy.stop_after in labels:
+                    label = self.policy.stop_after
                 label = label or (labels[0] if labels else None)
             self._events_seen = len(events)
         if self.policy.at_ns == t_ns:
@@ -517,6 +525,10 @@ class Checkpointer:
             except (TwinError, StateError) as exc:
                 # a run never fails for a checkpoint: it goes on without (metadata says why)
                 self.failed = f"at {t_ns / 1e9:g} s ({label}): {exc}"
+                return None
+            if label == self.policy.stop_after:
+                return f"checkpoint {label} taken"
+        return None
 
     def capture(self, t_ns: int, label: str) -> Checkpoint:
         """The checkpoint of the run as it is now (between two instants)."""
@@ -571,6 +583,22 @@ def why_not_checkpointed(scenario: Any, components: Mapping[str, tuple[Any, Any]
         if not callable(getattr(component, "save_state", None)):
             return f"{name} ({type(component).__name__}) cannot save its state"
     return ""
+
+
+def _last_instant(decl: Any, t_ns: int) -> int | None:
+    if decl.offset_ns > t_ns:
+        return None
+    return decl.offset_ns + (t_ns - decl.offset_ns) // decl.period_ns * decl.period_ns
+
+
+def _hold(signal: Any, stamp: int, value: np.ndarray) -> None:
+    """Make ``value`` the signal's value at ``stamp`` (its newest, as the step that published
+    it was the last before the fork)."""
+    if signal.stamps and signal.stamps[-1] == stamp:
+        signal.values[-1] = value
+    elif not signal.stamps or signal.stamps[-1] < stamp:
+        signal.stamps.append(stamp)
+        signal.values.append(value)
 
 
 def check_policy(raw: Any, components: set[str], problem: Any) -> CheckpointPolicy:
@@ -650,6 +678,14 @@ class Resume:
     def start_ns(self) -> int:
         return self.checkpoint.t_ns + 1
 
+    def steps_before(self, scenario: Any) -> int:
+        """The steps the original run took up to the checkpoint (every component at every one
+        of its instants up to ``t_ns``), for the resumed run's step count."""
+        t = self.checkpoint.t_ns
+        return sum(
+            (t - d.offset_ns) // d.period_ns + 1 for d in scenario.components if d.offset_ns <= t
+        )
+
     def check(self, scenario: Any) -> None:
         """CheckpointError unless the checkpoint holds every component this run restores."""
         names = {d.name for d in scenario.components}
@@ -703,10 +739,13 @@ class Resume:
                 f"{copied}"
             )
 
-    def apply(self, master: Any, components: Mapping[str, tuple[Any, Any]], views: Any) -> int:
+    def apply(
+        self, master: Any, components: Mapping[str, tuple[Any, Any]], views: Any, bus: Any = None
+    ) -> int:
         """Restore the master, the in-master components and the views; return the instant to
         run from. Restored components are initialized first (an FMU is instantiated and
-        initialized, then set to its saved state); their events from that are dropped."""
+        initialized, then set to its saved state); their events from that are dropped. A fresh
+        (swapped-in) component takes over: see :meth:`take_over`."""
         saved_components = self.checkpoint.components
         for name in master.scenario.order:
             if name not in components:
@@ -723,16 +762,8 @@ class Resume:
             )
         restore_master(master, self.checkpoint.data["master"], self.fresh)
         for name in master.scenario.order:
-            if name in components and name in self.fresh:
-                component, ctx = components[name]
-                node = master.nodes[name]
-                inputs = {p.name: p.initial_value() for p in node.decl.interface.inputs}
-                for binding in node.bindings:
-                    inputs[binding.port] = binding.signal.at(self.checkpoint.t_ns)[1]
-                component.set_initial_inputs(inputs)
-                component.initialize(self.start_ns)
-                ctx.phase = master.phase
-                ctx.drain_events()
+            if name in self.fresh:
+                self.take_over(master, name, components.get(name), bus)
         saved_views = self.checkpoint.data.get("views")
         if views is not None and saved_views is not None:
             try:
@@ -740,3 +771,47 @@ class Resume:
             except (StateError, ValueError, KeyError, TypeError) as exc:
                 raise CheckpointError(f"views: cannot restore them: {exc}") from None
         return self.start_ns
+
+    def take_over(self, master: Any, name: str, local: Any, bus: Any) -> None:
+        """A swapped-in component takes its place as if it had been there: initialized and
+        stepped once at its last instant at or before the fork, on the inputs it would have read
+        then, its outputs replacing the recorded component's held ones (not recorded: up to the
+        fork the recording is the parent's). So a component that was stateless or idle until
+        the fork (a controller its gate had not enabled) continues as a run that had it from the
+        start; its events of that step are dropped."""
+        from twin.component import as_port_value
+
+        node = master.nodes[name]
+        t_last = _last_instant(node.decl, self.checkpoint.t_ns)
+        if t_last is None:
+            if local is not None:
+                component, ctx = local
+                component.initialize(self.start_ns)
+                ctx.drain_events()
+            return
+        if local is not None:
+            component, ctx = local
+            inputs = {p.name: p.initial_value() for p in node.decl.interface.inputs}
+            for binding in node.bindings:
+                inputs[binding.port] = binding.signal.at(t_last - binding.delay_ns)[1]
+            component.set_initial_inputs(inputs)
+            started = component.initialize(t_last) or {}
+            ctx.phase = master.phase
+            outputs = {**started, **(component.step(t_last, inputs) or {})}
+            ctx.drain_events()
+        else:
+            # a fresh service host has none of the values published before the fork: hand it
+            # what the master keeps of each input (what its next ticks may still ask for)
+            expect = {}
+            for binding in node.bindings:
+                signal = binding.signal
+                for kept_stamp, kept in zip(signal.stamps, signal.values, strict=True):
+                    bus.publish(signal.component, signal.port, kept_stamp, kept)
+                expect[binding.port] = signal.at(t_last - binding.delay_ns)[0]
+            bus.tick(name, t_last, master.phase, expect)
+            outputs, _ = bus.wait(name, t_last, 60.0)
+        stamp = t_last + node.stamp_offset_ns
+        for port_name, value in outputs.items():
+            signal = node.outputs.get(port_name)
+            if signal is not None:
+                _hold(signal, stamp, as_port_value(signal.port, value, name))

@@ -298,6 +298,8 @@ def fork(
     out_path: str | Path | None = None,
     services: str | None = None,
     on_progress: Callable[[int, Any], None] | None = None,
+    compare: bool = True,
+    record: bool = True,
 ) -> ForkResult:
     """Fork a recording at ``at`` (see the module docstring).
 
@@ -315,6 +317,10 @@ def fork(
         The new recording; default ``<parent stem>.fork-<instant>.mcap`` beside the parent.
     services : str, optional
         ``inprocess``, ``thread`` or ``process``; default as recorded.
+    compare : bool
+        With nothing changed, compare every message with the parent's (``identical``).
+    record : bool
+        False: no recording of the fork (a campaign with ``record: false``).
     """
     from twin.runner import Runner, RunOptions
 
@@ -374,6 +380,7 @@ def fork(
         overrides=final,
         services=services or run.get("services", "inprocess"),
         foxglove=_had_foxglove(recording),
+        record=record,
     )
     checkpoint, checkpoint_label, caught_up = checkpoint_at(
         recording, scenario, point, on_progress=on_progress
@@ -383,11 +390,11 @@ def fork(
         checkpoint, parent=recording.path, fresh=frozenset(swapped), keep=keep, metadata=metadata
     )
     runner = Runner(new_scenario, RunOptions(resume=resume, **options), on_progress)
-    runner.mcap_path = out.resolve()
+    runner.mcap_path = out.resolve() if record else None
     result = runner.run()
     identical: bool | None = None
     first = ""
-    if not swapped and not overrides:
+    if compare and record and not swapped and not overrides:
         identical, first, _, _ = compare_messages(recording, open_recording(out))
     return ForkResult(
         result=result,

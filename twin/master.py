@@ -217,8 +217,9 @@ class Master:
         self.events: list[Event] = []
         self.phase_index = 0
         self.now_ns = 0  # the instant being stepped (where an interrupt stopped the run)
-        # called after each instant that does not end the run (twin.checkpoint.Checkpointer)
-        self.after_instant: Callable[[int], None] | None = None
+        # called after each instant that does not end the run (twin.checkpoint.Checkpointer); a
+        # reason it returns ends the run there as completed
+        self.after_instant: Callable[[int], str | None] | None = None
         self.nodes: dict[str, Node] = {}
         order = {name: i for i, name in enumerate(scenario.order)}
         for decl in scenario.components:
@@ -534,7 +535,9 @@ class Master:
                 if stop is not None:
                     return self._outcome("completed", stop, t_ns, steps)
                 if self.after_instant is not None:
-                    self.after_instant(t_ns)
+                    stop = self.after_instant(t_ns)
+                    if stop is not None:
+                        return self._outcome("completed", stop, t_ns, steps)
         except RunAborted as exc:
             ended = time.perf_counter()
             self._record_abort(t_ns, exc.reason)

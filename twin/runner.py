@@ -255,7 +255,7 @@ class Runner:
             self.master = Master(scenario, components, bus=bus, sink=sink, pacer=pacer)
             start_ns = 0
             if resume is not None:
-                start_ns = resume.apply(self.master, components, view_sink)
+                start_ns = resume.apply(self.master, components, view_sink, bus)
             else:
                 self.master.initialize(0)
             if view_sink is not None:
@@ -337,7 +337,7 @@ class Runner:
             mcap=str(self.mcap_path) if self.mcap_path else None,
             run_id=self.run_id,
             metrics=metrics,
-            steps=outcome.steps,
+            steps=outcome.steps + (resume.steps_before(scenario) if resume is not None else 0),
         )
 
     def _checkpointer(

@@ -32,7 +32,7 @@ from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +54,8 @@ CAMPAIGN_KEYS = (
     "fixed",
     "grid",
     "random",
+    "swap",
+    "fork",
 )
 RANDOM_KEYS = ("draws", "parameters")
 DISTRIBUTIONS = ("uniform", "normal", "choice")
@@ -116,11 +118,15 @@ class Campaign:
     grid: tuple[tuple[str, tuple[Any, ...]], ...]
     draws: int
     random: tuple[tuple[str, Distribution], ...]
+    swaps: tuple[tuple[str, tuple[Any, ...]], ...] = ()  # twin.sweep_fork.SwapChoice per target
+    fork: str | None = None  # fork.at: every run forks from its seed's shared prefix
 
     @property
     def parameters(self) -> tuple[str, ...]:
-        """The varied ``component.parameter`` names, grid first: the table's parameter columns."""
-        return tuple(k for k, _ in self.grid) + tuple(k for k, _ in self.random)
+        """The varied names, swaps first (``swap.<component>``), then the grid's and the random
+        ``component.parameter``: the table's parameter columns."""
+        swaps = tuple(f"swap.{target}" for target, _ in self.swaps)
+        return swaps + tuple(k for k, _ in self.grid) + tuple(k for k, _ in self.random)
 
 
 @dataclass(frozen=True)
@@ -136,6 +142,8 @@ class RunSpec:
     seed: int
     point: tuple[tuple[str, Any], ...]
     overrides: Mapping[str, Mapping[str, Any]]
+    swaps: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    """``{component: {"label", "class", "parameters"}}`` of a ``swap:`` campaign."""
 
     @property
     def parameters(self) -> dict[str, Any]:
@@ -264,6 +272,12 @@ def load_campaign(path: str | Path) -> Campaign:
     grid = _grid(data.get("grid"), checker, problem)
     draws, randoms = _random(data.get("random"), checker, problem)
     fixed = _fixed(data.get("fixed"), checker, problem)
+    from twin.sweep_fork import check_fork, check_forked_parameters, check_swaps
+
+    swaps = check_swaps(data.get("swap"), scenario, problem)
+    fork_at = check_fork(data.get("fork"), scenario, problem)
+    if fork_at is not None:
+        check_forked_parameters([k for k, _ in grid] + [k for k, _ in randoms], swaps, problem)
 
     varied: dict[str, str] = {}
     for section, keys in (("grid", [k for k, _ in grid]), ("random", [k for k, _ in randoms])):
@@ -309,6 +323,8 @@ def load_campaign(path: str | Path) -> Campaign:
         grid=tuple(grid),
         draws=draws,
         random=tuple(randoms),
+        swaps=swaps,
+        fork=fork_at,
     )
 
 
@@ -580,9 +596,17 @@ def _canonical(value: Any) -> str:
     return json.dumps(value, sort_keys=True, separators=(",", ":"))
 
 
-def run_key(index: int, overrides: Mapping[str, Mapping[str, Any]], seed: int) -> str:
-    """``<index, 4 digits>-<first 12 hex of sha256 over (overrides, seed)>``."""
-    digest = hashlib.sha256(_canonical({"overrides": overrides, "seed": seed}).encode())
+def run_key(
+    index: int,
+    overrides: Mapping[str, Mapping[str, Any]],
+    seed: int,
+    swaps: Mapping[str, Mapping[str, Any]] | None = None,
+) -> str:
+    """``<index, 4 digits>-<first 12 hex of sha256 over (overrides, seed[, swaps])>``."""
+    content: dict[str, Any] = {"overrides": overrides, "seed": seed}
+    if swaps:
+        content["swaps"] = swaps
+    digest = hashlib.sha256(_canonical(content).encode())
     return f"{index:04d}-{digest.hexdigest()[:12]}"
 
 
@@ -596,16 +620,23 @@ def expand(campaign: Campaign) -> list[RunSpec]:
     grid_keys = [k for k, _ in campaign.grid]
     drawn = [_draw(campaign.seed, k, d, campaign.draws) for k, d in campaign.random]
     specs: list[RunSpec] = []
-    for grid_values in itertools.product(*(values for _, values in campaign.grid)):
-        for d in range(campaign.draws):
-            point = list(zip(grid_keys, grid_values, strict=True))
-            point += [(k, values[d]) for (k, _), values in zip(campaign.random, drawn, strict=True)]
-            overrides = _overrides(campaign.fixed, dict(point))
-            for seed in campaign.seeds:
-                index = len(specs)
-                specs.append(
-                    RunSpec(index, run_key(index, overrides, seed), seed, tuple(point), overrides)
-                )
+    swap_targets = [target for target, _ in campaign.swaps]
+    for choices in itertools.product(*(options for _, options in campaign.swaps)):
+        swaps = {t: c.to_mapping() for t, c in zip(swap_targets, choices, strict=True)}
+        swap_point = [(f"swap.{t}", c.label) for t, c in zip(swap_targets, choices, strict=True)]
+        for grid_values in itertools.product(*(values for _, values in campaign.grid)):
+            for d in range(campaign.draws):
+                point = list(zip(grid_keys, grid_values, strict=True))
+                point += [
+                    (k, values[d]) for (k, _), values in zip(campaign.random, drawn, strict=True)
+                ]
+                overrides = _overrides(campaign.fixed, dict(point))
+                for seed in campaign.seeds:
+                    index = len(specs)
+                    key = run_key(index, overrides, seed, swaps)
+                    specs.append(
+                        RunSpec(index, key, seed, tuple(swap_point + point), overrides, swaps)
+                    )
     return specs
 
 
@@ -613,12 +644,14 @@ def campaign_hash(campaign: Campaign, specs: Sequence[RunSpec] | None = None) ->
     """SHA-256 over what decides a campaign's results: the scenario text, the services and
     record modes, and every run's key, seed and overrides (not the file's comments or layout)."""
     specs = expand(campaign) if specs is None else specs
-    content = {
+    content: dict[str, Any] = {
         "scenario_text": campaign.scenario_text,
         "services": campaign.services,
         "record": campaign.record,
         "runs": [[s.key, s.seed, s.overrides] for s in specs],
     }
+    if campaign.fork is not None:
+        content["fork"] = campaign.fork
     return hashlib.sha256(_canonical(content).encode()).hexdigest()
 
 
@@ -875,8 +908,14 @@ def run_campaign(
                 if progress is not None:
                     progress(n_done, len(specs), _row(entry, parameters))
 
-            if scheduler is None:
+            if campaign.fork is not None and scheduler is None:
+                from twin.sweep_fork import dispatch_forked
+
+                dispatch_forked(campaign, todo, out_dir, jobs, finished)
+            elif scheduler is None:
                 _dispatch(campaign, todo, out_dir, jobs, finished)
+            elif campaign.swaps or campaign.fork is not None:
+                raise CampaignError("swap: and fork: campaigns run on the local executor only")
             else:
                 from twin.sweep_dask import dispatch_dask
 
@@ -929,15 +968,29 @@ def _dispatch(
                 spec = queue.popleft()
                 run_dir = out_dir / "runs" / spec.key
                 run_dir.mkdir(parents=True, exist_ok=True)
-                future = pool.executor.submit(
-                    _execute,
-                    str(campaign.scenario_path),
-                    spec.seed,
-                    spec.overrides,
-                    str(run_dir),
-                    campaign.services,
-                    campaign.record,
-                )
+                if spec.swaps:
+                    from twin.sweep_fork import execute_swapped
+
+                    future = pool.executor.submit(
+                        execute_swapped,
+                        str(campaign.scenario_path),
+                        spec.seed,
+                        spec.overrides,
+                        spec.swaps,
+                        str(run_dir),
+                        campaign.services,
+                        campaign.record,
+                    )
+                else:
+                    future = pool.executor.submit(
+                        _execute,
+                        str(campaign.scenario_path),
+                        spec.seed,
+                        spec.overrides,
+                        str(run_dir),
+                        campaign.services,
+                        campaign.record,
+                    )
                 in_flight[future] = spec
             ready, _ = wait(in_flight, return_when=FIRST_COMPLETED)
             broken = False

@@ -353,6 +353,9 @@ class MPCController(Component):
         Measured (or estimated) tip pose in the tracker frame.
     target : Point (x_mm, y_mm, z_mm)
         Target in the tracker frame, mm.
+    enable : Scalar (enable,)
+        Below 0.5 the command is zero and nothing is solved (a breath-hold gate's
+        ``steer_enable``); unconnected: 1.
 
     Outputs
     -------
@@ -405,6 +408,7 @@ class MPCController(Component):
     INPUTS = (
         PortSpec("tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "measured tip pose, EM frame"),
         PortSpec("target", POINT_FIELDS, "Point", None, "target point, EM frame"),
+        PortSpec("enable", ("enable",), "Scalar", (1.0,), "< 0.5: zero command (gated)"),
     )
     OUTPUTS = (
         PortSpec(
@@ -498,6 +502,10 @@ class MPCController(Component):
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
         active = self.params["active_phases"]
         if active and self.ctx.phase not in active:
+            return {"command": np.zeros(2)}
+        enable = inputs.get("enable")
+        if enable is not None and enable[0] < 0.5:
+            # gated (the lung is not held): zero command, the warm start kept as it is
             return {"command": np.zeros(2)}
         tip2em = np.asarray(inputs["tip2em"], dtype=float)
         target = np.asarray(inputs["target"], dtype=float)

@@ -81,6 +81,8 @@ class SlidingModeController(Component):
         Measured (or estimated) tip pose in the tracker frame.
     target : Point (x_mm, y_mm, z_mm)
         Target in the tracker frame, mm.
+    enable : Scalar (enable,)
+        Below 0.5 the command is zero (a breath-hold gate's ``steer_enable``); unconnected: 1.
 
     Outputs
     -------
@@ -102,6 +104,7 @@ class SlidingModeController(Component):
     INPUTS = (
         PortSpec("tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "measured tip pose, EM frame"),
         PortSpec("target", POINT_FIELDS, "Point", None, "target point, EM frame"),
+        PortSpec("enable", ("enable",), "Scalar", (1.0,), "< 0.5: zero command (gated)"),
     )
     OUTPUTS = (
         PortSpec(
@@ -128,6 +131,9 @@ class SlidingModeController(Component):
     )
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
+        enable = inputs.get("enable")
+        if enable is not None and enable[0] < 0.5:
+            return {"command": np.zeros(2)}
         command = sliding_mode_command(
             np.asarray(inputs["tip2em"], dtype=float),
             np.asarray(inputs["target"], dtype=float),

@@ -229,7 +229,7 @@ random:
     assert rendered == sorted(
         [
             "line 3: unknown key 'colour' (expected one of: name, description, scenario, seed, "
-            "seeds, services, record, fixed, grid, random)",
+            "seeds, services, record, fixed, grid, random, swap, fork)",
             "line 2: seeds: seed 1 is listed twice",
             "line 5: tracker.noise: tracker has no parameter 'noise' (parameters: sensor, "
             "preset, noise_std_mm, noise_std_deg, offset_mm, offset_roll_deg, volume, "
