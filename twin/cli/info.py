@@ -65,7 +65,12 @@ def describe(recording: Recording) -> dict[str, Any]:
         if run
         else None,
         "result": recording.metadata.get(RESULT_METADATA),
-        "other_metadata": sorted(set(recording.metadata) - {RUN_METADATA, RESULT_METADATA}),
+        "checkpoints": recording.metadata.get("twin.checkpoints"),
+        "fork": recording.metadata.get("twin.fork"),
+        "other_metadata": sorted(
+            set(recording.metadata)
+            - {RUN_METADATA, RESULT_METADATA, "twin.checkpoints", "twin.fork"}
+        ),
         "channels": [
             {
                 "topic": c.topic,
@@ -116,6 +121,21 @@ def renderable(description: dict[str, Any]) -> Group:
         for key, value in result.items():
             if key not in ("status", "reason"):
                 grid.add_row(f"  {key}", value)
+    fork = d.get("fork")
+    if fork:
+        grid.add_row(
+            "fork of",
+            f"{fork.get('parent_recording', '?')} (run {fork.get('parent_run_id', '?')}) at "
+            f"{fork.get('at', '?')}; {fork.get('swaps') or 'no swap'}",
+        )
+    checkpoints = d.get("checkpoints")
+    if checkpoints:
+        taken = checkpoints.get("taken") or ""
+        line = f"{checkpoints.get('count', '0')}" + (f": {taken}" if taken else "")
+        for key in ("disabled", "failed"):
+            if checkpoints.get(key):
+                line += f" ({key}: {checkpoints[key]})"
+        grid.add_row("checkpoints", line)
     if d["other_metadata"]:
         grid.add_row("metadata", ", ".join(d["other_metadata"]))
 

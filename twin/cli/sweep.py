@@ -43,6 +43,11 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--retry-failed", action="store_true", help="run again the runs that raised last time"
     )
+    p.add_argument(
+        "--no-fork",
+        action="store_true",
+        help="run a campaign with fork: from the start, each run whole (to compare the tables)",
+    )
     p.set_defaults(func=main)
 
 
@@ -138,6 +143,10 @@ def main(args: argparse.Namespace) -> int:
         print(f"--jobs: expected a positive integer, got {args.jobs}", file=sys.stderr)
         return 1
     campaign = load_campaign(args.campaign)
+    if args.no_fork:
+        from dataclasses import replace
+
+        campaign = replace(campaign, fork=None)
     bar = _Bar(campaign.name)
     try:
         result = run_campaign(
