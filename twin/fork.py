@@ -215,6 +215,27 @@ def fit_connections(text: str, swaps: tuple[Any, ...]) -> tuple[str, list[str]]:
     return header + yaml.safe_dump(data, sort_keys=False), notes
 
 
+def _check_fmus(recording: Recording, scenario: Scenario) -> None:
+    """ForkError when an FMU differs from the one the recording ran: its saved state is the
+    struct of that build and may not fit another."""
+    from twin.fmu import fmu_digest
+    from twin.fmubuild import ensure_built
+    from twin.recording import FMU_SHA256_PREFIX
+
+    run = recording.metadata.get(RUN_METADATA, {})
+    for decl in scenario.components:
+        recorded = run.get(FMU_SHA256_PREFIX + decl.name)
+        if decl.kind != "fmu" or recorded is None:
+            continue
+        path = Path(decl.source)
+        now = fmu_digest(path if path.is_dir() else ensure_built(path))
+        if now != recorded:
+            raise ForkError(
+                f"{decl.name}: the FMU differs from the one the recording ran (sha256 "
+                f"{recorded[:12]}, now {now[:12]}): its saved state may not fit this build"
+            )
+
+
 def _had_foxglove(recording: Recording) -> bool:
     return any(t.startswith("foxglove/") for t in recording.topics)
 
@@ -329,6 +350,7 @@ def fork(
     if not run:
         raise ForkError(f"{recording.path}: expected a recording written by `twin run`")
     scenario = recorded_scenario(recording)
+    _check_fmus(recording, scenario)
     point = resolve_at(recording, scenario, at)
     swaps = dict(swaps or {})
     overrides = {k: dict(v) for k, v in (overrides or {}).items()}

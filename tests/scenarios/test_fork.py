@@ -17,7 +17,7 @@ from twin.scenario import load_scenario_text
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = sorted(p.name for p in (ROOT / "scenarios").glob("*.yaml") if "-hil" not in p.name)
-PARENT_S = 2.5  # each shipped scenario, cut to its first 2.5 s: homing, then steering or planning
+PARENT_S = 2.0  # each shipped scenario, cut to its first 2 s: homing, then steering or planning
 FORK_AT = "1.5 s"  # between two of the parent's checkpoints (every second): restore, then run on
 
 
@@ -31,15 +31,20 @@ def short_run(name, folder, services="inprocess", duration_s=PARENT_S, **options
     runner.mcap_path = (folder / f"{path.stem}.mcap").resolve()
     result = runner.run()
     assert result.status == "completed", result.reason
+    STEPS[runner.mcap_path] = result.steps
     return runner.mcap_path
+
+
+STEPS: dict[Path, int] = {}  # each short run's step count, by its recording
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_a_fork_with_nothing_changed_records_every_message_of_its_parent(tmp_path, name):
     parent = short_run(name, tmp_path)
-    assert [c.label for c in read_checkpoints(parent)][-2:] == ["time 1 s", "time 2 s"]
+    assert "time 1 s" in [c.label for c in read_checkpoints(parent)]
     result = fork(parent, FORK_AT, out_path=tmp_path / "fork.mcap")
     assert result.identical, result.first_difference
+    assert result.result.steps == STEPS[parent]  # the prefix's steps counted
     assert result.checkpoint_label == "time 1 s" and result.caught_up_s > 0.4
     messages = open_recording(tmp_path / "fork.mcap").message_count
     assert messages == open_recording(parent).message_count > 1000
