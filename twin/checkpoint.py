@@ -570,6 +570,52 @@ class Checkpointer:
         return out
 
 
+def start_checkpoints(
+    scenario: Any,
+    policy: CheckpointPolicy | None,
+    master: Any,
+    components: Mapping[str, tuple[Any, Any]],
+    bus: Any,
+    views: Any,
+    recorder: Any,
+    start_ns: int,
+) -> tuple[Checkpointer | None, str]:
+    """The runner's checkpointer, hooked to the master's ``after_instant``; None and why when
+    the run takes none (``checkpoints: false``, hardware, an FMU without state)."""
+    policy = policy if policy is not None else CheckpointPolicy()
+    if not policy.enabled:
+        return None, "checkpoints: false"
+    why = why_not_checkpointed(scenario, components)
+    if why:
+        return None, why
+    checkpointer = Checkpointer(
+        scenario, policy, master, components, bus, views, recorder, start_ns
+    )
+    master.after_instant = checkpointer.after_instant
+    return checkpointer, ""
+
+
+def index_metadata(checkpointer: Checkpointer | None, note: str) -> dict[str, str]:
+    """The ``twin.checkpoints`` record: how many, their instants and labels, or why none."""
+    index = checkpointer.metadata() if checkpointer is not None else {"count": "0"}
+    if note:
+        index["disabled"] = note
+    return index
+
+
+def write_restore_file(
+    folder: Path, name: str, restore: Mapping[str, tuple[Any, frozenset[str]]]
+) -> str:
+    """The file a service host of a resumed run starts from (``ServiceSpec.restore_path``);
+    "" for a service not restored."""
+    if name not in restore:
+        return ""
+    saved, keep = restore[name]
+    path = folder / f"{name}.restore.json"
+    path.write_text(json.dumps({"host": saved, "keep": sorted(keep)}), encoding="utf-8")
+    return str(path)
+
+
 def why_not_checkpointed(scenario: Any, components: Mapping[str, tuple[Any, Any]]) -> str:
     """Why a run cannot store checkpoints ("" when it can)."""
     if scenario.realtime is not None:

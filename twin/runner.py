@@ -306,11 +306,9 @@ class Runner:
             if self.live_server is not None:
                 self.live_server.close()
             if recorder is not None:
-                from twin.checkpoint import CHECKPOINTS_METADATA
+                from twin.checkpoint import CHECKPOINTS_METADATA, index_metadata
 
-                index = checkpointer.metadata() if checkpointer is not None else {"count": "0"}
-                if checkpoint_note:
-                    index["disabled"] = checkpoint_note
+                index = index_metadata(checkpointer, checkpoint_note)
                 recorder.add_metadata(CHECKPOINTS_METADATA, index)
                 recorder.add_metadata(
                     "twin.result",
@@ -344,25 +342,13 @@ class Runner:
         self, components: Any, bus: Any, views: Any, recorder: Any, start_ns: int
     ) -> tuple[Any, str]:
         """The run's checkpointer, hooked to the master (None, and why, when it has none)."""
-        from twin.checkpoint import Checkpointer, why_not_checkpointed
+        from twin.checkpoint import start_checkpoints
 
         policy = self.options.checkpoints or self.scenario.checkpoints
-        if policy is None:
-            from twin.checkpoint import CheckpointPolicy
-
-            policy = CheckpointPolicy()
-        if not policy.enabled:
-            return None, "checkpoints: false"
-        why = why_not_checkpointed(self.scenario, components)
-        if why:
-            return None, why
-        assert self.master is not None
-        checkpointer = Checkpointer(
+        self.checkpointer, note = start_checkpoints(
             self.scenario, policy, self.master, components, bus, views, recorder, start_ns
         )
-        self.master.after_instant = checkpointer.after_instant
-        self.checkpointer = checkpointer
-        return checkpointer, ""
+        return self.checkpointer, note
 
     def _start_services(self, services: list[ComponentDecl]) -> tuple[Any, list[Any]]:
         # in-process services are called directly, unless something else needs the zenoh bus:
@@ -431,14 +417,9 @@ class Runner:
 
     @staticmethod
     def _restore_file(folder: Path, name: str, restore: Mapping[str, Any]) -> str:
-        if name not in restore:
-            return ""
-        import json
+        from twin.checkpoint import write_restore_file
 
-        saved, keep = restore[name]
-        path = folder / f"{name}.restore.json"
-        path.write_text(json.dumps({"host": saved, "keep": sorted(keep)}), encoding="utf-8")
-        return str(path)
+        return write_restore_file(folder, name, restore)
 
     def _stop_service(self, bus: Any, name: str, outcome: Outcome) -> dict[str, float]:
         try:
