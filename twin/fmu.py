@@ -855,9 +855,6 @@ class FmuComponent:
         return self._read_outputs(t0_ns)
 
     def _initialize_fmi3(self, t0_ns: int) -> dict[str, np.ndarray]:
-        from fmpy.fmi3 import fmi3LogMessageCallback  # type: ignore[import-untyped]
-
-        self._log_callback = fmi3LogMessageCallback(self._on_log3)
         try:
             self._slave.instantiate(loggingOn=True, logMessage=self._on_log3)
         except Exception:

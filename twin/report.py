@@ -143,7 +143,7 @@ def load_run(path: str | Path) -> RunData:
     if fork:
         fork_at_s = (int(fork.get("at_ns", "0")) - origin) / 1e9
         parent = Path(fork.get("parent_recording", ""))
-        swaps = fork.get("swaps") or "nothing swapped"
+        swaps = re.sub(r"\S+:(\w+)", r"\1", fork.get("swaps") or "") or "nothing swapped"
         label = f"fork of {parent.stem} at {fork.get('at', '?')} ({swaps})"
     data = RunData(
         recording.path,
@@ -439,6 +439,7 @@ class Report:
     html_path: Path
     plots: tuple[Path, ...]
     metrics: tuple[dict[str, str], ...]
+    recordings: tuple[Path, ...] = ()  # the runs reported, in column order (a fork's parent too)
 
 
 def write_report(paths: Sequence[str | Path], out_dir: str | Path) -> Report:
@@ -464,7 +465,7 @@ def write_report(paths: Sequence[str | Path], out_dir: str | Path) -> Report:
     table = [metrics(r) for r in runs]
     page = out / "report.html"
     page.write_text(_html(runs, table, plots), encoding="utf-8")
-    return Report(page, plots, tuple(table))
+    return Report(page, plots, tuple(table), tuple(r.path for r in runs))
 
 
 def _html(runs: Sequence[RunData], table: Sequence[dict[str, str]], plots: Sequence[Path]) -> str:

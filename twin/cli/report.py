@@ -20,7 +20,7 @@ def main(args: argparse.Namespace) -> int:
     from twin.report import write_report
 
     report = write_report(args.recordings, args.out)
-    for table, path in zip(report.metrics, args.recordings, strict=True):
+    for table, path in zip(report.metrics, report.recordings, strict=True):
         print(path)
         for key, value in table.items():
             print(f"  {key:<72} {value}")
