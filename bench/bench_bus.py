@@ -1,12 +1,12 @@
 """The lock-step bus: tick round trips and lock-step ticks/s, each beside its floor in one run.
 
 - round trip: the master publishes an input stamped t, ticks a :class:`Relay` service and waits
-  for its output and ack (``twin.bus.BusMaster`` + ``twin.service.ServiceHost``, real zenoh), with
-  the service on a thread of this process and in its own process; baselines: a
+  for its output and ack (``twin.bus.lockstep.BusMaster`` + ``twin.bus.service_host.ServiceHost``,
+  real zenoh), with the service on a thread of this process and in its own process; baselines: a
   ``queue.SimpleQueue`` ping-pong between two threads and a ``multiprocessing`` pipe ping-pong
   between two processes (the Python/OS floor for the same hop);
 - lock-step: a scenario with a local 1 kHz counter feeding 4 :class:`Relay` services, run by
-  ``twin.runner`` with the services as processes, as threads (the bus) and called directly;
+  ``twin.runner.run`` with the services as processes, as threads (the bus) and called directly;
   ticks/s is instants per wall second of the master's loop (startup excluded).
 
     python bench/bench_bus.py --round-trips 2000 --ticks 3000
@@ -31,11 +31,11 @@ BENCH = Path(__file__).resolve().parent
 if str(BENCH) not in sys.path:
     sys.path.insert(0, str(BENCH))  # service processes import bench_bus:Relay
 
-from twin.bus import BusMaster, new_run_id, source_key  # noqa: E402
-from twin.component import Component, PortSpec  # noqa: E402
-from twin.runner import Runner, RunOptions  # noqa: E402
-from twin.scenario import load_scenario  # noqa: E402
-from twin.service import ServiceSpec, spawn_service_process, start_service_thread  # noqa: E402
+from twin.bus.lockstep import BusMaster, new_run_id, source_key  # noqa: E402
+from twin.bus.service_host import ServiceSpec, spawn_service_process, start_service_thread  # noqa: E402
+from twin.core.component import Component, PortSpec  # noqa: E402
+from twin.runner.run import Runner, RunOptions  # noqa: E402
+from twin.scenario.load import load_scenario  # noqa: E402
 
 VALUE = ("value",)
 

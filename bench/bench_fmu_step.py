@@ -19,9 +19,9 @@ import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from twin.component import ComponentContext
-from twin.fmu import FmuComponent
-from twin.fmubuild import build_all
+from twin.core.component import ComponentContext
+from twin.fmu.build import build_all
+from twin.fmu.wrapper import FmuComponent
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIOD_NS = 4_000_000

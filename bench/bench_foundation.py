@@ -23,9 +23,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_fmu_step import bench_component, bench_plain  # noqa: E402
 
-from twin.fmubuild import build_all  # noqa: E402
-from twin.runner import Runner, RunOptions, run_scenario  # noqa: E402
-from twin.scenario import load_scenario  # noqa: E402
+from twin.fmu.build import build_all  # noqa: E402
+from twin.runner.run import Runner, RunOptions, run_scenario  # noqa: E402
+from twin.scenario.load import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "gelatin-6dof-smc.yaml"

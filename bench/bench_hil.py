@@ -22,8 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from twin.runner import Runner, RunOptions, run_scenario
-from twin.scenario import load_scenario
+from twin.runner.run import Runner, RunOptions, run_scenario
+from twin.scenario.load import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SIM = ROOT / "scenarios" / "gelatin-6dof-smc.yaml"

@@ -2,8 +2,9 @@
 
 - ``direct``: FmuComponent.step on the three FMUs in the master's order, values passed in Python
   with the twin's one-step delay per FMU-to-FMU connection (the master's per-step floor);
-- ``master``: twin.master.Master on a minimal scenario: a :class:`HostReplay` component sends the
-  setpoints, the three FMUs are connected as in gelatin-6dof-smc.yaml, nothing is recorded;
+- ``master``: twin.master.scheduler.Master on a minimal scenario: a :class:`HostReplay`
+  component sends the setpoints, the three FMUs are connected as in gelatin-6dof-smc.yaml,
+  nothing is recorded;
 - ``libcosim``: libcosimpy's C++ fixed-step master with the same FMUs and connections inside
   libcosim; the host's values go in through its override manipulator from a Python loop
   (``libcosim-py``, one ``execution.step()`` per step) or through a libcosim scenario file with
@@ -36,11 +37,11 @@ BENCH = Path(__file__).resolve().parent
 if str(BENCH) not in sys.path:
     sys.path.insert(0, str(BENCH))  # the scenario names bench_plant_loop:HostReplay
 
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec  # noqa: E402
-from twin.fmu import FmuComponent  # noqa: E402
-from twin.fmubuild import build_all  # noqa: E402
-from twin.master import Master  # noqa: E402
-from twin.scenario import load_scenario  # noqa: E402
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec  # noqa: E402
+from twin.fmu.build import build_all  # noqa: E402
+from twin.fmu.wrapper import FmuComponent  # noqa: E402
+from twin.master.scheduler import Master  # noqa: E402
+from twin.scenario.load import load_scenario  # noqa: E402
 
 ROOT = BENCH.parent
 PERIOD_NS = 4_000_000
@@ -191,7 +192,7 @@ def write_scenario(paths: Mapping[str, Path], n_steps: int, folder: Path) -> Pat
 
 
 def run_master(paths: Mapping[str, Path], n_steps: int, scenario_path: Path) -> tuple[float, Any]:
-    """twin.master.Master over the minimal scenario (no sink, no services)."""
+    """twin.master.scheduler.Master over the minimal scenario (no sink, no services)."""
     scenario = load_scenario(scenario_path)
     components: dict[str, tuple[Any, ComponentContext]] = {}
     for decl in scenario.components:

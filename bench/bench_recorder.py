@@ -1,4 +1,5 @@
-"""Write (and read back) throughput of twin.recorder for small JSON messages; prints msgs/s."""
+"""Write (and read back) throughput of twin.recording.recorder for small JSON messages; prints
+msgs/s."""
 
 from __future__ import annotations
 
@@ -9,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.component import PortSpec
-from twin.messages import encode_value, port_schema
-from twin.recorder import Recorder
-from twin.recording import open_recording
+from twin.core.component import PortSpec
+from twin.core.messages import encode_value, port_schema
+from twin.recording.reader import open_recording
+from twin.recording.recorder import Recorder
 
 
 def main() -> None:

@@ -18,8 +18,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from twin.recording import open_recording
-from twin.replay import BusPublisher, ReplayOptions, replay
+from twin.recording.reader import open_recording
+from twin.replay.bus_replay import BusPublisher, ReplayOptions, replay
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,7 +50,7 @@ with zenoh.open(config) as session:
 
 
 def _record(out: Path) -> Path:
-    from twin.runner import RunOptions, run_scenario
+    from twin.runner.run import RunOptions, run_scenario
 
     result = run_scenario(ROOT / "scenarios" / "gelatin-5dof-ekf.yaml", RunOptions(out_dir=out))
     assert result.mcap is not None

@@ -6,15 +6,16 @@ Sections (``--only rtf,plant,...``; all by default):
   scenario in the default mode (services called directly, MCAP recorded); gelatin-6dof-smc best
   of ``--repeat`` beside its baseline, the same run with the controller behind the zenoh bus on a
   thread (the previous default), and its master loop alone (startup excluded);
-- ``plant``: the plant loop (transmission -> torsion -> needle, 4 ms) under twin.master.Master and
-  under plain FmuComponent calls, against libcosimpy's C++ master (bench_plant_loop.py);
+- ``plant``: the plant loop (transmission -> torsion -> needle, 4 ms) under
+  twin.master.scheduler.Master and under plain FmuComponent calls, against libcosimpy's C++
+  master (bench_plant_loop.py);
 - ``bus``: tick round trip p50/p99 to a service on a thread and in another process, beside a
   thread-queue and a process-pipe ping-pong (bench_bus.py);
 - ``lockstep``: ticks/s with 4 services as processes, beside threads and direct calls;
 - ``recorder``: write throughput (ours, beside mcap's ``Writer.add_message``) and loss of a
   stream published from another process at 10,000 msgs/s over zenoh into the recorder;
-- ``replay``: reading a gelatin recording back (decoded, ``twin.recording``) beside mcap's raw
-  reader on the same file;
+- ``replay``: reading a gelatin recording back (decoded, ``twin.recording.reader``) beside mcap's
+  raw reader on the same file;
 - ``sweep``: a campaign with 1 and 2 workers, local processes and a local Dask cluster;
 - ``memory``: peak RSS of a ``twin run`` process and of a campaign's worker processes, beside a
   process that only imports the twin.
@@ -49,8 +50,8 @@ if str(BENCH) not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from twin.runner import Runner, RunOptions, run_scenario  # noqa: E402
-from twin.scenario import load_scenario  # noqa: E402
+from twin.runner.run import Runner, RunOptions, run_scenario  # noqa: E402
+from twin.scenario.load import load_scenario  # noqa: E402
 
 GELATIN = ROOT / "scenarios" / "gelatin-6dof-smc.yaml"
 SECTIONS = ("rtf", "plant", "bus", "lockstep", "recorder", "replay", "sweep", "memory")
@@ -174,7 +175,7 @@ def bench_rtf(repeat: int, out: Path) -> list[Row]:
 def bench_plant(repeat: int, sim_s: float) -> list[Row]:
     import bench_plant_loop as plant
 
-    from twin.fmubuild import build_all
+    from twin.fmu.build import build_all
 
     n_steps = round(sim_s / plant.H_S)
     paths = {r.name: r.path for r in build_all(ROOT / "fmus")}
@@ -197,8 +198,8 @@ def bench_plant(repeat: int, sim_s: float) -> list[Row]:
     rows = [
         Row(
             "plant",
-            f"plant loop, twin.master.Master / libcosimpy wall time ({us['master']:.1f} vs "
-            f"{us['libcosim']:.1f} us per FMU step)",
+            "plant loop, twin.master.scheduler.Master / libcosimpy wall time "
+            f"({us['master']:.1f} vs {us['libcosim']:.1f} us per FMU step)",
             best["master"] / best["libcosim"],
             "ratio",
             "libcosimpy (C++ master, Python-driven steps)",
@@ -286,9 +287,9 @@ def bench_lockstep(ticks: int) -> list[Row]:
 
 
 def _write_throughput(n: int, fast: bool) -> float:
-    from twin.component import PortSpec
-    from twin.messages import encode_value, port_schema
-    from twin.recorder import Recorder
+    from twin.core.component import PortSpec
+    from twin.core.messages import encode_value, port_schema
+    from twin.recording.recorder import Recorder
 
     port = PortSpec("tip2em", ("x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw"), "Pose")
     rng = np.random.default_rng(0)
@@ -309,10 +310,15 @@ def _paced_publisher(endpoint: str, run_id: str, rate: float, seconds: float) ->
     samples at ``rate``, then say how many until the recorder acknowledges."""
     import queue as queues
 
-    from twin.bus import declare_json_publisher, declare_value_publisher, enqueue, open_session
-    from twin.bus import source_key as key
-    from twin.component import PortSpec
-    from twin.messages import encode_json, encode_value
+    from twin.bus.lockstep import (
+        declare_json_publisher,
+        declare_value_publisher,
+        enqueue,
+        open_session,
+    )
+    from twin.bus.lockstep import source_key as key
+    from twin.core.component import PortSpec
+    from twin.core.messages import encode_json, encode_value
 
     port = PortSpec("sample", ("value",), "Scalar")
     session, _ = open_session(listen=False, connect=[endpoint])
@@ -349,10 +355,16 @@ def recorder_loss(rate: float, seconds: float) -> tuple[int, int, float]:
     import multiprocessing
     import queue as queues
 
-    from twin.bus import declare_json_publisher, enqueue, new_run_id, open_session, source_key
-    from twin.messages import decode_json, encode_json
-    from twin.recorder import Recorder
-    from twin.recording import open_recording
+    from twin.bus.lockstep import (
+        declare_json_publisher,
+        enqueue,
+        new_run_id,
+        open_session,
+        source_key,
+    )
+    from twin.core.messages import decode_json, encode_json
+    from twin.recording.reader import open_recording
+    from twin.recording.recorder import Recorder
 
     run_id = new_run_id()
     session, endpoint = open_session(listen=True)
@@ -428,7 +440,7 @@ def bench_recorder(n: int, rate: float, seconds: float) -> list[Row]:
 def bench_replay(out: Path) -> list[Row]:
     from mcap.reader import make_reader
 
-    from twin.recording import open_recording
+    from twin.recording.reader import open_recording
 
     result = run_scenario(GELATIN, RunOptions(out_dir=out))
     path = Path(str(result.mcap))
@@ -482,7 +494,8 @@ record: false
 def bench_sweep(runs: int, repeat: int, out: Path) -> list[Row]:
     import distributed
 
-    from twin.sweep import load_campaign, run_campaign
+    from twin.campaigns.campaign import load_campaign
+    from twin.campaigns.sweep import run_campaign
 
     path = out / "bench-scaling.yaml"
     path.write_text(SWEEP_CAMPAIGN.format(scenario=GELATIN, runs=runs), encoding="utf-8")
@@ -555,7 +568,8 @@ def _peak_rss_mb(command: list[str]) -> float:
 def _campaign_worker_peak_mb(runs: int, out: Path) -> float:
     import psutil
 
-    from twin.sweep import load_campaign, run_campaign
+    from twin.campaigns.campaign import load_campaign
+    from twin.campaigns.sweep import run_campaign
 
     path = out / "bench-memory.yaml"
     path.write_text(SWEEP_CAMPAIGN.format(scenario=GELATIN, runs=runs), encoding="utf-8")
@@ -583,7 +597,7 @@ def _campaign_worker_peak_mb(runs: int, out: Path) -> float:
 
 def bench_memory(out: Path) -> list[Row]:
     python = sys.executable
-    floor = _peak_rss_mb([python, "-c", "import twin.runner"])
+    floor = _peak_rss_mb([python, "-c", "import twin.runner.run"])
     run = _peak_rss_mb([python, "-m", "twin", "run", str(GELATIN), "--out", str(out), "--json"])
     worker = _campaign_worker_peak_mb(4, out)
     return [
@@ -592,7 +606,7 @@ def bench_memory(out: Path) -> list[Row]:
             "peak RSS of `twin run gelatin-6dof-smc`",
             run,
             "MiB",
-            "python -c 'import twin.runner'",
+            "python -c 'import twin.runner.run'",
             floor,
         ),
         Row(
@@ -600,7 +614,7 @@ def bench_memory(out: Path) -> list[Row]:
             "peak RSS of a campaign worker process (local, 2 workers)",
             worker,
             "MiB",
-            "python -c 'import twin.runner'",
+            "python -c 'import twin.runner.run'",
             floor,
         ),
     ]

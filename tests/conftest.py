@@ -15,6 +15,6 @@ ROOT = TESTS.parent
 @pytest.fixture(scope="session")
 def built_fmus() -> dict:
     """Our FMUs, built (when stale) once per session into fmus/build: ``{name: BuildResult}``."""
-    from twin.fmubuild import build_all
+    from twin.fmu.build import build_all
 
     return {r.name: r for r in build_all(ROOT / "fmus")}

@@ -1,7 +1,7 @@
 """Toy components for the bus tests (test code only; imported as ``helpers_bus``).
 
-The tests put this folder on ``sys.path``; ``twin.service.spawn_service_process`` hands the same
-path to a child process, so ``helpers_bus:Doubler`` imports there too.
+The tests put this folder on ``sys.path``; ``twin.bus.service_host.spawn_service_process`` hands
+the same path to a child process, so ``helpers_bus:Doubler`` imports there too.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from twin.component import Component, ParamSpec, PortSpec
+from twin.core.component import Component, ParamSpec, PortSpec
 
 
 class Doubler(Component):

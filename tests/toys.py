@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from twin.component import Component, ParamSpec, PortSpec
+from twin.core.component import Component, ParamSpec, PortSpec
 
 SCALAR = ("value",)
 

@@ -6,7 +6,8 @@ Used to check that a campaign run on Dask gives the local executor's table::
     twin sweep campaigns/fig-3-6.yaml --out runs/fig-3-6-dask --scheduler local-dask --jobs 2
     python tools/compare_campaign_tables.py runs/fig-3-6/results.csv runs/fig-3-6-dask/results.csv
 
-Columns in ``twin.sweep.VOLATILE_COLUMNS`` (wall time, real-time factor, run id) are ignored; a
+Columns in ``twin.campaigns.table.VOLATILE_COLUMNS`` (wall time, real-time factor, run id) are
+ignored; a
 recording path is compared relative to its table's folder. Exit status 0 when every other cell is
 equal (as text, so floats must match to the last digit), 1 otherwise, with the first differences.
 """
@@ -19,7 +20,7 @@ import json
 import sys
 from pathlib import Path
 
-from twin.sweep import VOLATILE_COLUMNS
+from twin.campaigns.table import VOLATILE_COLUMNS
 
 
 def read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:

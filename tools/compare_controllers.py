@@ -22,9 +22,9 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from twin.recording import open_recording
-from twin.runner import RunOptions, run_scenario
-from twin.scenario import parse_overrides
+from twin.recording.reader import open_recording
+from twin.runner.run import RunOptions, run_scenario
+from twin.scenario.load import parse_overrides
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = {

@@ -46,7 +46,7 @@ def seed_range(text: str) -> list[int]:
 
 
 def _run(method: str, seed: int) -> dict[str, Any]:
-    from twin.runner import RunOptions, run_scenario
+    from twin.runner.run import RunOptions, run_scenario
 
     scenario, overrides = METHODS[method]
     result = run_scenario(

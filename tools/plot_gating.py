@@ -24,7 +24,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from twin.recording import open_recording  # noqa: E402
+from twin.recording.reader import open_recording  # noqa: E402
 
 GATE_COLORS = {
     "hold_request": "tab:purple",

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.component import ComponentContext
-from twin.fmu import FmuComponent
+from twin.core.component import ComponentContext
+from twin.fmu.wrapper import FmuComponent
 
 ROOT = Path(__file__).resolve().parent.parent
 TORSION_FMU = ROOT / "fmus" / "build" / "torsion.fmu"
@@ -185,7 +185,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--rate-deg-per-s", type=float, default=90.0)
     args = parser.parse_args(argv)
-    from twin.fmubuild import build_all
+    from twin.fmu.build import build_all
 
     build_all(ROOT / "fmus")
     args.out.mkdir(parents=True, exist_ok=True)

@@ -21,7 +21,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from twin.recording import open_recording  # noqa: E402
+from twin.recording.reader import open_recording  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

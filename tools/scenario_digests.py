@@ -33,9 +33,9 @@ from typing import Any
 
 from mcap.reader import make_reader
 
-from twin.protobuf import Schema as ProtobufSchema
-from twin.runner import Runner, RunOptions
-from twin.scenario import load_scenario
+from twin.recording.protobuf import Schema as ProtobufSchema
+from twin.runner.run import Runner, RunOptions
+from twin.scenario.load import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 DIGESTS = ROOT / "tests" / "data" / "scenario_digests.json"

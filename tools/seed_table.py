@@ -20,8 +20,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from twin.runner import SERVICE_MODES, RunOptions, run_scenario
-from twin.scenario import parse_overrides
+from twin.runner.run import SERVICE_MODES, RunOptions, run_scenario
+from twin.scenario.load import parse_overrides
 
 
 def seed_range(text: str) -> list[int]:

@@ -42,7 +42,7 @@ from components.calibration.steers import (
     model_inputs,
 )
 from components.needle.model import FLEXURE_DEFAULTS, FLEXURE_PARAMS, step_functions
-from twin.errors import TwinError
+from twin.core.errors import TwinError
 
 CALIBRATED = ("c_p", "c_n", "c_b", "c_t", "k_x", "k_y")
 """pi of eq 4.26, in the seed's order."""

@@ -1,7 +1,7 @@
 """Steers in MCAP recordings: written as the twin records tracker outputs, read back to calibrate.
 
 A steer is two ``Pose`` channels (``{"stamp_ns", "x_mm".."qw"}``, the JSON Schema of
-:func:`twin.messages.port_schema`), by default the topics the twin's trackers publish on:
+:func:`twin.core.messages.port_schema`), by default the topics the twin's trackers publish on:
 :data:`BASE_TOPIC` (the 6DOF sensor behind the hinge) and :data:`TIP_TOPIC` (the 5DOF sensor on
 the tip). Samples are paired by ``stamp_ns``; a stamp only one sensor has is dropped.
 """
@@ -15,11 +15,11 @@ import numpy as np
 
 from components.calibration.steers import SteerRecord
 from components.rotations import POSE_FIELDS
-from twin.component import PortSpec
-from twin.errors import TwinError
-from twin.messages import encode_value, port_schema
-from twin.recorder import Recorder, run_metadata
-from twin.recording import open_recording
+from twin.core.component import PortSpec
+from twin.core.errors import TwinError
+from twin.core.messages import encode_value, port_schema
+from twin.recording.reader import open_recording
+from twin.recording.recorder import Recorder, run_metadata
 
 BASE_TOPIC = "base_tracker/measured_tip2em"
 TIP_TOPIC = "tip_tracker/measured_tip2em"
@@ -69,7 +69,7 @@ def read_steer(
     ------
     SteerRecordingError
         The two topics share fewer than two stamps.
-    twin.recording.RecordingError
+    twin.recording.reader.RecordingError
         The file is not a recording or lacks a topic.
     """
     recording = open_recording(path)

@@ -68,7 +68,7 @@ from components.rotations import (
     quat_from_rotvec,
     quat_multiply,
 )
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 FLEXURE_ARC_RADIUS_MM = 120.0
 """Default terminal-arc radius for the flexure model: with the Table 4.1 parameters its base

@@ -62,7 +62,7 @@ import numpy as np
 
 from components.controllers.smc import COMMAND_FIELDS
 from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY, point_in_frame
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 DEADBAND_MODELS = ("none", "static", "asymmetric")
 STATES = ("idle", "plan", "rotate", "settle", "insert", "done")

@@ -7,7 +7,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY, point_in_frame
-from twin.component import Component, ParamSpec, PortSpec
+from twin.core.component import Component, ParamSpec, PortSpec
 
 COMMAND_FIELDS: tuple[str, ...] = ("insertion_speed_mm_per_s", "rotation_speed_rad_per_s")
 """Fields of a ``NeedleCommand`` port: insertion speed (mm/s) and base rotation rate (rad/s)."""

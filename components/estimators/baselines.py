@@ -31,7 +31,7 @@ from components.rotations import (
     split_pose,
 )
 from components.tracking.aurora import AXIS_FIELDS, STATUS_FIELDS
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 AXIS_SOURCES: tuple[str, ...] = ("measured", "finite_difference")
 

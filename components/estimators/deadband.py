@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.component import ParamSpec
+from twin.core.component import ParamSpec
 
 DEADBAND_KINDS: tuple[str, ...] = ("none", "static", "asymmetric")
 """Values of the estimators' ``deadband`` parameter."""
@@ -185,7 +185,7 @@ def calibrate_deadband(
 ) -> DeadbandCalibration:
     """Measure deadband widths from a torsion FMU's hysteresis loop.
 
-    Drives the FMU (through :class:`twin.fmu.FmuComponent`, inputs ``base_roll_rad`` and
+    Drives the FMU (through :class:`twin.fmu.wrapper.FmuComponent`, inputs ``base_roll_rad`` and
     ``insertion_mm``, output ``tip_roll_rad``) with a triangle sweep of the base at
     ``rate_deg_per_s``, amplitude ``amplitude_deg``, at 4 ms steps. The insertion starts at
     ``insertion_mm`` and advances at ``insertion_speed_mm_per_s`` (0: held, the quasi-static
@@ -206,8 +206,8 @@ def calibrate_deadband(
     -------
     DeadbandCalibration
     """
-    from twin.component import ComponentContext
-    from twin.fmu import FmuComponent
+    from twin.core.component import ComponentContext
+    from twin.fmu.wrapper import FmuComponent
 
     step_deg = rate_deg_per_s * period_ns / 1e9
     base_deg = sweep_base_deg(amplitude_deg, step_deg, legs)

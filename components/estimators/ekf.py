@@ -61,7 +61,7 @@ from components.rotations import (
     split_pose,
 )
 from components.tracking.aurora import SENSOR_DOF, STATUS_FIELDS
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 UNCERTAINTY_FIELDS: tuple[str, ...] = (
     "position_std_mm",

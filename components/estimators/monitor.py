@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from components.rotations import POSE_FIELDS, POSE_IDENTITY, pose_error
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 
 def angular_error_deg(estimate_quat: np.ndarray, truth_quat: np.ndarray) -> float:

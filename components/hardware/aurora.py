@@ -27,9 +27,9 @@ import numpy as np
 from components.hardware.ndi import AuroraProtocol, Measurement
 from components.rotations import POSE_IDENTITY, quat_canonical, quat_z_axis, split_pose
 from components.tracking.aurora import SENSOR_DOF, AuroraTracker
-from twin.component import ComponentContext, Interface
-from twin.errors import RunAborted, TwinError
-from twin.sources import HardwareAdapter
+from twin.core.component import ComponentContext, Interface
+from twin.core.errors import RunAborted, TwinError
+from twin.hardware.sources import HardwareAdapter
 
 DEFAULT_WATCHDOG_S = 0.1
 """No new frame for this long (4 Aurora frames) and the tracker is lost."""

@@ -27,11 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from twin.component import ComponentContext, Interface, PortSpec
-from twin.devicelink import KeyLink, drain
-from twin.errors import RunAborted, TwinError
-from twin.safety import AxisLimit, CommandLimits, MessageGuard
-from twin.sources import HardwareAdapter
+from twin.bus.device_link import KeyLink, drain
+from twin.bus.safety import AxisLimit, CommandLimits, MessageGuard
+from twin.core.component import ComponentContext, Interface, PortSpec
+from twin.core.errors import RunAborted, TwinError
+from twin.hardware.sources import HardwareAdapter
 
 SETPOINT_SCHEMA = {
     "seq": int,
@@ -92,10 +92,10 @@ class TransmissionGateway(HardwareAdapter):
 
     Safety
     ------
-    Before a setpoint leaves, :class:`twin.safety.CommandLimits` keeps the insertion in its
+    Before a setpoint leaves, :class:`twin.bus.safety.CommandLimits` keeps the insertion in its
     travel range and both axes under their speed limits (``settings.limits``: ``insertion_mm``
     [low, high], ``insertion_speed_mm_per_s``, ``rotation_speed_rad_per_s``). State messages are
-    checked by a :class:`twin.safety.MessageGuard`. A step aborts the run when the gateway's
+    checked by a :class:`twin.bus.safety.MessageGuard`. A step aborts the run when the gateway's
     liveliness token drops or no state arrived for ``watchdog_s`` (default 0.1 s); :meth:`hold`
     sends the hold message.
     """
@@ -230,8 +230,8 @@ def run_emulator(spec: Any, truth: Any, ready: Callable[[Mapping[str, Any]], Non
     0.5 s), then exits. Settings: ``jitter_ms`` (default 0.5), ``log_path`` (JSON lines: every
     applied setpoint, the hold and every state sent after it, with ``time.perf_counter()``).
     """
-    from twin.bus import MASTER, alive_key
-    from twin.fmu import FmuComponent
+    from twin.bus.lockstep import MASTER, alive_key
+    from twin.fmu.wrapper import FmuComponent
 
     settings = dict(spec.settings)
     prefix = protocol_prefix({"run_id": spec.run_id, **settings}, spec.component)

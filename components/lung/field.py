@@ -65,8 +65,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from components.rotations import POINT_FIELDS
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
-from twin.errors import TwinError
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.errors import TwinError
 
 
 class LungFieldError(TwinError, ValueError):

@@ -63,7 +63,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 STATES = ("idle", "breathe", "hold_request", "steer", "pause", "release", "done", "free", "plan")
 STATE_CODES = {state: code for code, state in enumerate(STATES)}

@@ -59,7 +59,7 @@ from components.rotations import (
     rotate_vector,
     split_pose,
 )
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 DisplacementField = Callable[[np.ndarray, float, Any], np.ndarray]
 """``field(points (N, 3) mm, volume_ml, params) -> (N, 3) mm``, as ``field.displacement_mm``."""

@@ -98,7 +98,7 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-from twin.errors import TwinError
+from twin.core.errors import TwinError
 
 KINDS = ("unicycle", "bicycle", "kinked", "flexure")
 """Model kinds; the FMU's ``model`` parameter is the index in this tuple."""

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY, rotate_vector, split_pose
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 REASON_PLANE = "target reached plane"
 REASON_MAX_INSERTION = "maximum insertion"

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from components.controllers.smc import COMMAND_FIELDS
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 
 class SetpointGenerator(Component):

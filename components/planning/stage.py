@@ -97,7 +97,7 @@ from components.planning.planner import (
     PlanResult,
 )
 from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 OBSTACLE_MODES = ("vessels", "none")
 SCENES_PER_COUNT = 4
@@ -294,11 +294,12 @@ class PlanningStage(Component):
         return positions[index] + shift
 
     def scene_shapes(self, frame: str) -> list[Any]:
-        """The plan and its vessels for 3D views (:mod:`twin.foxglove`), EM frame, mm, once
+        """The plan and its vessels for 3D views (:mod:`twin.recording.foxglove`), EM frame, mm,
+        once
         planned (nothing before); ``frame`` is the view's scene frame (the tracker's, ``em``)."""
         if self.result is None or self.result.trajectory is None:
             return []
-        from twin.foxglove import Lines
+        from twin.recording.foxglove import Lines
 
         shapes: list[Any] = [
             Lines("plan", frame, self.result.trajectory.positions_mm.tolist(), (0.1, 0.8, 0.3, 1.0))

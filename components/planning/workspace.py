@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from components.rotations import POINT_FIELDS
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 
 def lateral_reach_mm(depth_mm: ArrayLike, bounding_radius_mm: float) -> np.ndarray:
@@ -172,10 +172,10 @@ class TargetSource(Component):
         return {"target": self.target_mm.copy()}
 
     def scene_shapes(self, frame: str) -> list[Any]:
-        """The reachable workspace's boundary for 3D views (:mod:`twin.foxglove`): rings at
-        depths through the insertion range and eight meridians, in ``frame`` (the needle's
+        """The reachable workspace's boundary for 3D views (:mod:`twin.recording.foxglove`): rings
+        at depths through the insertion range and eight meridians, in ``frame`` (the needle's
         start frame), mm."""
-        from twin.foxglove import Lines
+        from twin.recording.foxglove import Lines
 
         radius = float(self.params["bounding_radius_mm"])
         z_min, z_max = _checked_range(self.params["insertion_mm"], radius)

@@ -30,7 +30,7 @@ from components.registration.transforms import (
     transform_points,
 )
 from components.rotations import POINT_FIELDS, quat_from_rotvec, quat_to_matrix
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 NOISE_PRESETS = {"live": LIVE_FIDUCIAL_NOISE, "independent": INDEPENDENT_NOISE}
 

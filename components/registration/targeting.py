@@ -8,7 +8,7 @@ import numpy as np
 
 from components.needle.monitor import SteerMonitor
 from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY
-from twin.component import PortSpec
+from twin.core.component import PortSpec
 
 
 class TwoFrameTargetingMonitor(SteerMonitor):

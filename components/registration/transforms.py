@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from components.rotations import join_pose, quat_canonical, quat_to_matrix, split_pose
-from twin.errors import TwinError
+from twin.core.errors import TwinError
 
 
 class RegistrationError(TwinError, ValueError):

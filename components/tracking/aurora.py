@@ -23,8 +23,8 @@ from components.rotations import (
     rotate_vector,
     split_pose,
 )
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec, resolve_parameters
-from twin.errors import Problem, ScenarioError
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec, resolve_parameters
+from twin.core.errors import Problem, ScenarioError
 
 SENSOR_DOF: dict[str, int] = {"6dof": 6, "5dof": 5, "3dof": 3}
 """Degrees of freedom each sensor kind reports (the ``dof`` field of ``status``)."""

@@ -12,7 +12,7 @@
  * capabilities); the FMU's own file keeps fmi2ExitInitializationMode, fmi2GetReal/SetReal,
  * fmi2GetInteger/SetInteger and fmi2DoStep.
  *
- * twin/fmubuild.py compiles this folder's *.c into every FMU (with -I on this folder) and ships
+ * twin/fmu/build.py compiles this folder's *.c into every FMU (with -I on this folder) and ships
  * its sources in the FMU's sources/ folder, so a source FMU stays self-contained.
  */
 #ifndef FMI2_COMMON_H

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from twin.recording import open_recording
-from twin.runner import RunOptions, run_scenario
+from twin.recording.reader import open_recording
+from twin.runner.run import RunOptions, run_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from twin.runner import RunOptions, run_scenario
+from twin.runner.run import RunOptions, run_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 FIVE_DOF = ROOT / "scenarios" / "gelatin-5dof-ekf.yaml"

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twin.runner import RunOptions, run_scenario
+from twin.runner.run import RunOptions, run_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "scenarios" / "exvivo-lung-5dof-piecewise.yaml"

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from twin.recording import open_recording
-from twin.runner import RunOptions, run_scenario
+from twin.recording.reader import open_recording
+from twin.runner.run import RunOptions, run_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "scenarios" / "gelatin-6dof-smc.yaml"

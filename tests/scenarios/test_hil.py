@@ -13,11 +13,11 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from twin.bus import open_session
-from twin.recording import open_recording
-from twin.runner import Runner, RunOptions, run_scenario
-from twin.scenario import load_scenario
-from twin.sources import SOURCES_METADATA
+from twin.bus.lockstep import open_session
+from twin.hardware.sources import SOURCES_METADATA
+from twin.recording.reader import open_recording
+from twin.runner.run import Runner, RunOptions, run_scenario
+from twin.scenario.load import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM = ROOT / "scenarios" / "gelatin-6dof-smc.yaml"

@@ -6,8 +6,8 @@ import bisect
 import importlib.util
 from pathlib import Path
 
-from twin.recording import open_recording
-from twin.runner import RunOptions, run_scenario
+from twin.recording.reader import open_recording
+from twin.runner.run import RunOptions, run_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "scenarios"
@@ -79,7 +79,7 @@ def test_breath_hold_steer_inserts_only_during_holds(tmp_path):
     # the schemas in the file)
     from mcap.reader import make_reader
 
-    from twin.protobuf import Schema
+    from twin.recording.protobuf import Schema
 
     drawn = []
     with Path(result.mcap).open("rb") as stream:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from twin.recording import open_recording
-from twin.runner import RunOptions, run_scenario
-from twin.scenario import load_scenario
+from twin.recording.reader import open_recording
+from twin.runner.run import RunOptions, run_scenario
+from twin.scenario.load import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "scenarios"

@@ -13,14 +13,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from twin.counterfactual import (
-    CounterfactualError,
-    compare_messages,
-    reestimate,
-    resimulate,
-)
-from twin.recording import open_recording
-from twin.replay import (
+from twin.recording.reader import open_recording
+from twin.replay.bus_replay import (
     BusPublisher,
     PauseControl,
     ReplayOptions,
@@ -28,8 +22,11 @@ from twin.replay import (
     iter_messages,
     replay,
 )
-from twin.runner import Runner, RunOptions
-from twin.scenario import load_scenario
+from twin.replay.reestimate import reestimate
+from twin.replay.resimulate import compare_messages, resimulate
+from twin.replay.swaps import CounterfactualError
+from twin.runner.run import Runner, RunOptions
+from twin.scenario.load import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 FIVE_DOF = ROOT / "scenarios" / "gelatin-5dof-ekf.yaml"
@@ -153,7 +150,7 @@ def test_swap_in_the_learned_axangnet_reports_the_difference(recorded):
 
 
 def test_swap_targets_resolve_and_errors_name_what_was_expected(recorded):
-    from twin.counterfactual import recorded_scenario, resolve_target
+    from twin.replay.swaps import recorded_scenario, resolve_target
 
     path, _ = recorded
     scenario = recorded_scenario(open_recording(path))
@@ -290,7 +287,7 @@ def test_replay_publishes_on_the_bus(recorded):
 def test_foxglove_channels_decode_with_the_plain_mcap_reader(recorded):
     from mcap.reader import make_reader
 
-    from twin.protobuf import Schema
+    from twin.recording.protobuf import Schema
 
     path, _ = recorded
     poses = {
@@ -327,7 +324,7 @@ def test_foxglove_channels_decode_with_the_plain_mcap_reader(recorded):
 
 
 def test_live_server_serves_the_view_on_loopback(recorded):
-    from twin.protobuf import Schema
+    from twin.recording.protobuf import Schema
 
     _, client = recorded
     topics = {c["topic"]: c for c in client.advertised.values()}
@@ -344,7 +341,7 @@ def test_live_server_serves_the_view_on_loopback(recorded):
 def test_report_writes_pngs_and_a_self_contained_html(recorded, tmp_path):
     from html.parser import HTMLParser
 
-    from twin.report import PLOTS, write_report
+    from twin.replay.report import PLOTS, write_report
 
     path, _ = recorded
     recording = open_recording(path)
@@ -378,7 +375,7 @@ def test_report_writes_pngs_and_a_self_contained_html(recorded, tmp_path):
 
 
 def test_replay_options_and_filters_name_what_was_expected(recorded):
-    from twin.recording import RecordingError
+    from twin.recording.reader import RecordingError
 
     path, _ = recorded
     with pytest.raises(RecordingError, match="--rate: expected >= 0"):
@@ -449,7 +446,7 @@ def test_keyboard_pauses_and_stops_only_on_a_terminal(monkeypatch):
 
 
 def test_decoded_messages_are_the_json_channels_and_name_a_protobuf_one(recorded):
-    from twin.recording import RecordingError
+    from twin.recording.reader import RecordingError
 
     path, _ = recorded
     rec = open_recording(path)

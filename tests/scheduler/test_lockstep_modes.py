@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import pytest
 
-from twin.recording import open_recording
-from twin.runner import RunOptions, run_scenario
+from twin.recording.reader import open_recording
+from twin.runner.run import RunOptions, run_scenario
 
 SCENARIO = """\
 name: lockstep-modes

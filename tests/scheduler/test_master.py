@@ -8,10 +8,10 @@ import textwrap
 import numpy as np
 import pytest
 
-from twin.component import ComponentContext
-from twin.master import Master
-from twin.runner import _instantiate
-from twin.scenario import load_scenario
+from twin.core.component import ComponentContext
+from twin.master.scheduler import Master
+from twin.runner.run import _instantiate
+from twin.scenario.load import load_scenario
 
 
 class ListSink:
@@ -182,7 +182,7 @@ def test_signal_condition_moves_to_the_next_phase(tmp_path):
 
 
 def test_signal_condition_names_unknown_port(tmp_path):
-    from twin.errors import ScenarioError
+    from twin.core.errors import ScenarioError
 
     body = """
         name: signal-phase
@@ -294,7 +294,7 @@ def test_fmu_outputs_nobody_reads_keep_only_their_newest_value(tmp_path, built_f
 
 
 def test_fmu_stamp_before_the_previous_aborts(tmp_path, built_fmus):
-    from twin.errors import RunAborted
+    from twin.core.errors import RunAborted
 
     master, comps = _fmu_master(tmp_path, built_fmus["torsion"].path, None)
     try:

@@ -15,9 +15,9 @@ import pytest
 
 from components.hardware.aurora import AuroraAdapter
 from components.hardware.ndi import AuroraProtocol, Measurement, crc16, encode_transform
-from twin.component import ComponentContext
-from twin.emulation import EmulatorSpec
-from twin.errors import RunAborted
+from twin.core.component import ComponentContext
+from twin.core.errors import RunAborted
+from twin.hardware.emulation import EmulatorSpec
 
 
 def test_crc_and_wire_format_match_the_ndi_protocol():

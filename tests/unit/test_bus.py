@@ -13,15 +13,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import helpers_bus  # noqa: E402
 
-from twin.bus import BusMaster, new_run_id, source_key  # noqa: E402
+from twin.bus.lockstep import BusMaster, new_run_id, source_key  # noqa: E402
+from twin.bus.service_host import ServiceSpec, spawn_service_process, start_service_thread
 from twin.cli import main as twin_main  # noqa: E402
-from twin.component import PortSpec  # noqa: E402
-from twin.errors import BusError  # noqa: E402
-from twin.service import (  # noqa: E402
-    ServiceSpec,
-    spawn_service_process,
-    start_service_thread,
-)
+from twin.core.component import PortSpec  # noqa: E402
+from twin.core.errors import BusError  # noqa: E402
 
 X = PortSpec("x", ("x",))
 DOUBLER = "helpers_bus:Doubler"

@@ -11,11 +11,11 @@ import textwrap
 
 import pytest
 
-from twin.bus import BusMaster, new_run_id, open_session
-from twin.bus_security import BusSecurity
-from twin.devicelink import KeyLink
-from twin.errors import BusError, ScenarioError
-from twin.scenario import load_scenario
+from twin.bus.device_link import KeyLink
+from twin.bus.lockstep import BusMaster, new_run_id, open_session
+from twin.bus.security import BusSecurity
+from twin.core.errors import BusError, ScenarioError
+from twin.scenario.load import load_scenario
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")
 PASSWORDS = {"master": "m4ster", "controller": "c0ntrol", "gateway": "g4te", "viewer": "v1ew"}

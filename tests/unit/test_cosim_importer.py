@@ -18,8 +18,8 @@ from libcosimpy.CosimObserver import CosimObserver
 from libcosimpy.CosimSlave import CosimLocalSlave
 from scipy.spatial.transform import Rotation
 
-from twin.component import ComponentContext
-from twin.fmu import FmuComponent
+from twin.core.component import ComponentContext
+from twin.fmu.wrapper import FmuComponent
 
 PERIOD_NS = 4_000_000
 H_S = PERIOD_NS / 1e9

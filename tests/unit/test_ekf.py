@@ -23,7 +23,7 @@ from components.rotations import (
     quat_to_rotvec,
     quat_z_axis,
 )
-from twin.component import ComponentContext
+from twin.core.component import ComponentContext
 
 PERIOD_NS = 25_000_000
 H_S = PERIOD_NS / 1e9

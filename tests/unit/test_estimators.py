@@ -21,7 +21,7 @@ from components.estimators import (
 from components.estimators.baselines import pose_from_axis_and_roll
 from components.estimators.deadband import DeadbandModel
 from components.rotations import join_pose, quat_about_z, quat_from_rotvec, quat_multiply
-from twin.component import ComponentContext
+from twin.core.component import ComponentContext
 
 PERIOD_NS = 25_000_000
 TORSION_FMU = Path(__file__).resolve().parents[2] / "fmus" / "build" / "torsion.fmu"

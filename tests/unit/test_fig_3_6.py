@@ -7,7 +7,7 @@ import importlib.util
 import json
 from pathlib import Path
 
-from twin.sweep import expand, load_campaign
+from twin.campaigns.campaign import expand, load_campaign
 
 ROOT = Path(__file__).resolve().parents[2]
 LAGS = [0.0, 30.0, 60.0, 90.0, 120.0, 150.0]

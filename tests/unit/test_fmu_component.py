@@ -10,9 +10,9 @@ from scipy.spatial.transform import Rotation
 
 from components.needle import NeedleModel
 from components.needle.model import FLEXURE_DEFAULTS, FLEXURE_PARAMS
-from twin.component import ComponentContext
-from twin.errors import FmuError
-from twin.fmu import FmuComponent, _describe_file
+from twin.core.component import ComponentContext
+from twin.core.errors import FmuError
+from twin.fmu.wrapper import FmuComponent, _describe_file
 
 ROOT = Path(__file__).resolve().parents[2]
 PERIOD_NS = 4_000_000  # 250 Hz host link

@@ -7,15 +7,8 @@ from pathlib import Path
 import pytest
 from fmpy.validation import validate_fmu
 
-from twin.errors import FmuError
-from twin.fmubuild import (
-    build_all,
-    build_one,
-    check_fmu,
-    ensure_built,
-    fmu_sha256,
-    source_dir_for,
-)
+from twin.core.errors import FmuError
+from twin.fmu.build import build_all, build_one, check_fmu, ensure_built, fmu_sha256, source_dir_for
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -145,7 +138,7 @@ def test_missing_binary_is_reported(built_fmus, tmp_path):
 def test_every_fmu_ships_the_common_sources_and_compiles_from_its_zip_alone(built_fmus, tmp_path):
     import subprocess
 
-    from twin.fmubuild import CC, CFLAGS, LDLIBS, fmi_include_dir
+    from twin.fmu.build import CC, CFLAGS, LDLIBS, fmi_include_dir
 
     common = sorted((ROOT / "fmus" / "common").glob("*.[ch]"))
     assert {p.name for p in common} >= {"fmi2_common.c", "fmi2_common.h"}

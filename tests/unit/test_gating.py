@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from components.lung.gating import STATE_CODES, BreathHoldGate
-from twin.component import ABORT_EVENT, ComponentContext
-from twin.errors import ScenarioError
+from twin.core.component import ABORT_EVENT, ComponentContext
+from twin.core.errors import ScenarioError
 
 PERIOD_NS = 4_000_000
 DT_S = PERIOD_NS / 1e9

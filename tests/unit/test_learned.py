@@ -34,7 +34,7 @@ from components.estimators.learned.models import (
 from components.estimators.learned.services import AxangNetEstimator, QuatNet3DEstimator
 from components.estimators.learned.train import TrainOptions, axangnet_arrays, train_model
 from components.rotations import join_pose, quat_about_z, quat_from_z_axis, quat_multiply
-from twin.component import ComponentContext
+from twin.core.component import ComponentContext
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "scenarios" / "gelatin-dataset.yaml"

@@ -13,9 +13,9 @@ from components.lung import (
     displacement_mm,
     inspiration_field_mm,
 )
-from twin.component import ComponentContext
-from twin.errors import ScenarioError
-from twin.fmu import FmuComponent
+from twin.core.component import ComponentContext
+from twin.core.errors import ScenarioError
+from twin.fmu.wrapper import FmuComponent
 
 
 def lung_points(n=500, seed=0, params=DEFAULT_PARAMS):

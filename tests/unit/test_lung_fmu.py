@@ -9,10 +9,10 @@ R 5 cmH2O.s/L (R C = 0.225 s), leak after 10 s with a 30 s time constant, 10 mL 
 import numpy as np
 import pytest
 
-from twin.component import ComponentContext
-from twin.errors import FmuError
-from twin.fmu import FmuComponent
-from twin.fmubuild import check_fmu
+from twin.core.component import ComponentContext
+from twin.core.errors import FmuError
+from twin.fmu.build import check_fmu
+from twin.fmu.wrapper import FmuComponent
 
 PERIOD_NS = 4_000_000
 T_I = 4.0 / 3.0

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from twin.component import PortSpec
-from twin.messages import decode_value, encode_value, value_encoder
+from twin.core.component import PortSpec
+from twin.core.messages import decode_value, encode_value, value_encoder
 
 POSE = PortSpec("tip2em", ("x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw"), "Pose")
 ODD = [0.1, 2.0 / 3.0, 1e16, -0.0, 1e-7, 5.0, 123456789.125]

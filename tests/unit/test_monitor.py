@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from components.needle.monitor import SteerMonitor
-from twin.component import ComponentContext
+from twin.core.component import ComponentContext
 
 PERIOD_NS = 4_000_000
 

@@ -17,8 +17,8 @@ from components.controllers.mpc import arc_miss_squared
 from components.needle.model import NeedleModel
 from components.needle.setpoint import SetpointGenerator
 from components.planning import TargetSource
-from twin.component import ComponentContext
-from twin.errors import ScenarioError
+from twin.core.component import ComponentContext
+from twin.core.errors import ScenarioError
 
 CONTROL_PERIOD_NS = 25_000_000
 LINK_PERIOD_NS = 4_000_000

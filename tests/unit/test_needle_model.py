@@ -18,7 +18,7 @@ from components.needle.model import (
     HingeLimitError,
     simulate,
 )
-from twin.errors import TwinError
+from twin.core.errors import TwinError
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -17,7 +17,7 @@ from components.controllers import Deadband, PiecewiseSlidingModeController
 from components.controllers.piecewise import bevel_roll_error
 from components.needle.setpoint import SetpointGenerator
 from components.planning import TargetSource
-from twin.component import ComponentContext
+from twin.core.component import ComponentContext
 
 CONTROL_PERIOD_NS = 25_000_000
 LINK_PERIOD_NS = 4_000_000

@@ -8,8 +8,8 @@ import pytest
 from components.planning.planner import check_trajectory
 from components.planning.stage import PlanningStage, crossing_vessels
 from components.rotations import POSE_IDENTITY
-from twin.component import ABORT_EVENT, ComponentContext
-from twin.errors import ScenarioError
+from twin.core.component import ABORT_EVENT, ComponentContext
+from twin.core.errors import ScenarioError
 
 PERIOD_NS = 25_000_000
 LAUNCH = np.asarray(POSE_IDENTITY, dtype=float)

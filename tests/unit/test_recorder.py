@@ -18,10 +18,10 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
 from twin.cli import info
-from twin.component import PortSpec
-from twin.messages import EVENT_SCHEMA, PHASE_SCHEMA, encode_json, port_schema
-from twin.recorder import Recorder, package_versions, result_metadata, run_metadata
-from twin.recording import RESULT_METADATA, RUN_METADATA, RecordingError, open_recording
+from twin.core.component import PortSpec
+from twin.core.messages import EVENT_SCHEMA, PHASE_SCHEMA, encode_json, port_schema
+from twin.recording.reader import RESULT_METADATA, RUN_METADATA, RecordingError, open_recording
+from twin.recording.recorder import Recorder, package_versions, result_metadata, run_metadata
 
 TIP = PortSpec("tip2em", ("x_mm", "y_mm", "z_mm"), "Position")
 SHA = "ab" * 32
@@ -253,8 +253,8 @@ def test_empty_recording(tmp_path):
 _CHILD = textwrap.dedent(
     """
     import sys
-    from twin.messages import EVENT_SCHEMA, encode_json
-    from twin.recorder import Recorder, run_metadata
+    from twin.core.messages import EVENT_SCHEMA, encode_json
+    from twin.recording.recorder import Recorder, run_metadata
 
     class Clock:
         now = 0.0

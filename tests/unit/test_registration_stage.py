@@ -8,8 +8,8 @@ import pytest
 from components.planning.workspace import in_reachable_workspace
 from components.registration import RegistrationStage
 from components.registration.targeting import TwoFrameTargetingMonitor
-from twin.component import ComponentContext
-from twin.errors import ScenarioError
+from twin.core.component import ComponentContext
+from twin.core.errors import ScenarioError
 
 PERIOD_NS = 25_000_000
 

@@ -6,9 +6,9 @@ import json
 
 import pytest
 
-from twin.recording import open_recording
-from twin.replay import ReplayOptions, replay
-from twin.rosimport import BagImportError, import_bag, parse_mapping, twin_topic
+from twin.recording.reader import open_recording
+from twin.recording.ros_import import BagImportError, import_bag, parse_mapping, twin_topic
+from twin.replay.bus_replay import ReplayOptions, replay
 
 N = 40
 PERIOD_NS = 25_000_000

@@ -10,8 +10,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from twin.cli import main as twin_main
-from twin.errors import ScenarioError
-from twin.scenario import load_scenario, parse_overrides
+from twin.core.errors import ScenarioError
+from twin.scenario.load import load_scenario, parse_overrides
 
 GOOD = """\
 name: toy

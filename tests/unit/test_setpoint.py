@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from components.needle.setpoint import SetpointGenerator
-from twin.component import ComponentContext
-from twin.errors import ScenarioError
+from twin.core.component import ComponentContext
+from twin.core.errors import ScenarioError
 
 PERIOD_NS = 4_000_000
 

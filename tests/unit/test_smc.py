@@ -15,7 +15,7 @@ from components.needle.monitor import SteerMonitor
 from components.needle.setpoint import SetpointGenerator
 from components.planning import TargetSource, in_reachable_workspace
 from components.tracking import AuroraTracker
-from twin.component import ComponentContext
+from twin.core.component import ComponentContext
 
 CONTROL_PERIOD_NS = 25_000_000
 LINK_PERIOD_NS = 4_000_000

@@ -6,13 +6,13 @@ import textwrap
 
 import pytest
 
-from twin.errors import ScenarioError
-from twin.master import Master
-from twin.realtime import Pacer, RealtimeSpec
-from twin.recording import open_recording
-from twin.runner import Runner, RunOptions, _instantiate
-from twin.scenario import load_scenario
-from twin.sources import SOURCES_METADATA
+from twin.core.errors import ScenarioError
+from twin.hardware.realtime import Pacer, RealtimeSpec
+from twin.hardware.sources import SOURCES_METADATA
+from twin.master.scheduler import Master
+from twin.recording.reader import open_recording
+from twin.runner.run import Runner, RunOptions, _instantiate
+from twin.scenario.load import load_scenario
 
 TOY = """\
 name: toy

@@ -11,16 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from twin.errors import ScenarioError
-from twin.sweep import (
-    VOLATILE_COLUMNS,
-    CampaignError,
-    campaign_hash,
-    expand,
-    load_campaign,
-    run_campaign,
-    summarize,
-)
+from twin.campaigns.campaign import CampaignError, campaign_hash, expand, load_campaign
+from twin.campaigns.sweep import run_campaign
+from twin.campaigns.table import VOLATILE_COLUMNS, summarize
+from twin.core.errors import ScenarioError
 
 ROOT = Path(__file__).resolve().parents[2]
 GELATIN = ROOT / "scenarios" / "gelatin-6dof-smc.yaml"
@@ -317,7 +311,7 @@ def test_a_run_that_raises_is_recorded_as_failed_and_the_campaign_goes_on(tmp_pa
 CRASHER = '''\
 import os
 
-from twin.component import Component, ParamSpec
+from twin.core.component import Component, ParamSpec
 
 
 class Crasher(Component):

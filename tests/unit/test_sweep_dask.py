@@ -10,9 +10,10 @@ from pathlib import Path
 import pytest
 from test_sweep import TINY, comparable, read_table, write_campaign
 
-from twin.recording import open_recording
-from twin.sweep import expand, load_campaign, run_campaign
-from twin.sweep_dask import DaskError, make_bundle, materialize
+from twin.campaigns.campaign import expand, load_campaign
+from twin.campaigns.dask_executor import DaskError, make_bundle, materialize
+from twin.campaigns.sweep import run_campaign
+from twin.recording.reader import open_recording
 
 distributed = pytest.importorskip("distributed")
 
@@ -75,7 +76,7 @@ def test_dask_resume_after_interrupt_runs_only_the_missing_runs(local_and_dask, 
 
 
 def test_bundle_runs_where_the_original_files_are_gone(tmp_path):
-    from twin.runner import RunOptions, run_scenario
+    from twin.runner.run import RunOptions, run_scenario
 
     gelatin = Path(__file__).resolve().parents[2] / "scenarios" / "gelatin-6dof-smc.yaml"
     bundle = make_bundle(gelatin)

@@ -7,8 +7,8 @@ from scipy.spatial.transform import Rotation
 from components.lung.field import LungFieldParams, displacement_mm
 from components.lung.tissue import TissueCoupling, polar_rotation
 from components.rotations import join_pose, quat_angle_between
-from twin.component import ComponentContext
-from twin.errors import ScenarioError
+from twin.core.component import ComponentContext
+from twin.core.errors import ScenarioError
 
 PERIOD_NS = 4_000_000
 TIP_AT_30MM = join_pose([1.0, -2.0, 30.0], Rotation.from_rotvec([0.1, 0.2, 0.3]).as_quat())

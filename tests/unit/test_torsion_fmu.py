@@ -8,9 +8,9 @@ Angles are roll about the needle's distal axis; "left" is the base turning negat
 import numpy as np
 import pytest
 
-from twin.component import ComponentContext
-from twin.errors import FmuError
-from twin.fmu import FmuComponent
+from twin.core.component import ComponentContext
+from twin.core.errors import FmuError
+from twin.fmu.wrapper import FmuComponent
 
 PERIOD_NS = 4_000_000
 MODELS = ("rigid", "deadband", "asymmetric", "growing", "stick_slip")

@@ -21,8 +21,8 @@ from components.rotations import (
 )
 from components.tracking import AuroraTracker
 from components.tracking.aurora import NOISE_PRESETS, edge_noise_factor
-from twin.component import ComponentContext
-from twin.errors import ScenarioError
+from twin.core.component import ComponentContext
+from twin.core.errors import ScenarioError
 
 RNG_SEED = 20240613
 PERIOD_NS = 25_000_000

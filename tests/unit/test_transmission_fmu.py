@@ -13,10 +13,10 @@ import control
 import numpy as np
 import pytest
 
-from twin.component import ComponentContext
-from twin.errors import FmuError
-from twin.fmu import FmuComponent
-from twin.fmubuild import check_fmu
+from twin.core.component import ComponentContext
+from twin.core.errors import FmuError
+from twin.fmu.build import check_fmu
+from twin.fmu.wrapper import FmuComponent
 
 HOST_PERIOD_NS = 4_000_000
 PID_PERIOD_NS = 1_000_000

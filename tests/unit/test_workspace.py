@@ -10,8 +10,8 @@ from components.planning import (
     lateral_reach_mm,
     sample_reachable_target,
 )
-from twin.component import ComponentContext
-from twin.errors import ScenarioError
+from twin.core.component import ComponentContext
+from twin.core.errors import ScenarioError
 
 N = 20_000
 

@@ -1,14 +1,26 @@
 """The ``twin`` command: one module per verb; a verb turns arguments into options and calls the
 library. Library code never prints or exits; this package does both.
+
+The framework's own verbs are the modules named in :data:`VERBS`. A system built on the
+framework adds its verbs through entry points of the group :data:`VERB_GROUP`, each naming a
+``register(subparsers)`` function, e.g. in its ``pyproject.toml``::
+
+    [project.entry-points."twin.verbs"]
+    calibrate = "components.cli.calibrate:register"
+
+A plug-in that cannot be loaded or registered costs one line on stderr naming its entry point;
+the other verbs work, and the broken verb itself exits 1 with that line.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import sys
+from typing import Any
 
-from twin.errors import TwinError
+from twin.core.errors import TwinError
 
 VERBS = (
     "run",
@@ -16,28 +28,82 @@ VERBS = (
     "info",
     "fmus",
     "serve",
-    "calibrate",
     "sweep",
     "replay",
     "report",
     "import",
-    "dataset",
-    "train",
-    "evaluate",
     "emulate",
 )
+VERB_GROUP = "twin.verbs"
 
 
-def build_parser() -> argparse.ArgumentParser:
+def plugin_verbs() -> list[importlib.metadata.EntryPoint]:
+    """The entry points of :data:`VERB_GROUP` of every installed distribution, by name."""
+    return sorted(importlib.metadata.entry_points(group=VERB_GROUP), key=lambda ep: ep.name)
+
+
+def _describe(ep: importlib.metadata.EntryPoint) -> str:
+    dist = getattr(ep, "dist", None)
+    origin = f" of {dist.name}" if dist is not None and getattr(dist, "name", None) else ""
+    return f"entry point {ep.name} = {ep.value} (group {VERB_GROUP}{origin})"
+
+
+def _broken_verb(sub: Any, name: str, message: str) -> None:
+    # no option prefix: whatever follows the verb is taken, so the verb can say what is wrong
+    p = sub.add_parser(name, help="(not available, see above)", add_help=False, prefix_chars="\0")
+    p.add_argument("rest", nargs="*")
+
+    def fail(args: argparse.Namespace) -> int:
+        print(f"twin: {message}", file=sys.stderr)
+        return 1
+
+    p.set_defaults(func=fail)
+
+
+def _register_plugin(sub: Any, ep: importlib.metadata.EntryPoint) -> str | None:
+    """Register one plug-in verb; the one-line reason when it cannot be."""
+    if ep.name in VERBS:
+        return f"{_describe(ep)}: '{ep.name}' is a verb of the framework; the plug-in is ignored"
+    if ep.name in sub.choices:
+        return f"{_describe(ep)}: another plug-in already registered '{ep.name}'; ignored"
+    try:
+        register = ep.load()
+        register(sub)
+    except Exception as exc:
+        reason = " ".join(f"{type(exc).__name__}: {exc}".split())
+        message = f"verb '{ep.name}' failed to load, {_describe(ep)}: {reason}"
+        if ep.name not in sub.choices:
+            _broken_verb(sub, ep.name, message)
+        return message
+    if ep.name not in sub.choices:
+        message = f"{_describe(ep)}: its register() added no verb '{ep.name}'"
+        _broken_verb(sub, ep.name, message)
+        return message
+    return None
+
+
+def build_parser(warn: Any = None) -> argparse.ArgumentParser:
+    """The parser of every framework verb and every plug-in verb that loads.
+
+    ``warn(line)`` gets one line per plug-in that cannot be used (default: print on stderr).
+    """
     parser = argparse.ArgumentParser(
         prog="twin",
-        description="needle-twin: a co-simulation digital twin of a robotic steerable-needle "
-        "system. Run, check, record, sweep and calibrate scenarios.",
+        description="A co-simulation digital twin: run, check, record, replay and sweep "
+        "scenarios of components, FMUs and services.",
     )
     sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
     for verb in VERBS:
         importlib.import_module(f"twin.cli.{verb}").register(sub)
+    for ep in plugin_verbs():
+        problem = _register_plugin(sub, ep)
+        if problem is not None:
+            (warn or _warn)(problem)
     return parser
+
+
+def _warn(line: str) -> None:
+    print(f"twin: {line}", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from twin.emulation import EmulatorSpec, serve_emulator
+from twin.hardware.emulation import EmulatorSpec, serve_emulator
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

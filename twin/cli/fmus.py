@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from twin.errors import TwinError
+from twin.core.errors import TwinError
 
 
 def register(sub: Any) -> None:
@@ -19,7 +19,7 @@ def register(sub: Any) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from twin.fmubuild import build_all
+    from twin.fmu.build import build_all
 
     fmus_dir = args.dir or Path("fmus")
     if not fmus_dir.is_dir():

@@ -32,7 +32,7 @@ def register(sub: Any) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from twin.rosimport import import_bag, parse_mapping
+    from twin.recording.ros_import import import_bag, parse_mapping
 
     result = import_bag(
         args.bag,

@@ -11,7 +11,7 @@ from typing import Any
 from rich.console import Console, Group
 from rich.table import Table
 
-from twin.recording import (
+from twin.recording.reader import (
     FMU_SHA256_PREFIX,
     RESULT_METADATA,
     RUN_METADATA,

@@ -19,9 +19,9 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from twin.errors import TwinError
-from twin.scenario import parse_overrides
-from twin.timebase import parse_duration
+from twin.core.errors import TwinError
+from twin.core.timebase import parse_duration
+from twin.scenario.load import parse_overrides
 
 
 def register(sub: Any) -> None:
@@ -90,7 +90,8 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _reestimate(args: argparse.Namespace) -> int:
-    from twin.counterfactual import format_reestimate, parse_swaps, reestimate
+    from twin.replay.reestimate import format_reestimate, reestimate
+    from twin.replay.swaps import parse_swaps
 
     swaps = parse_swaps(args.swap)
     if len(swaps) != 1:
@@ -116,7 +117,8 @@ def _reestimate(args: argparse.Namespace) -> int:
 
 
 def _resimulate(args: argparse.Namespace) -> int:
-    from twin.counterfactual import format_resimulate, parse_swaps, resimulate
+    from twin.replay.resimulate import format_resimulate, resimulate
+    from twin.replay.swaps import parse_swaps
 
     result = resimulate(
         args.recording,
@@ -137,8 +139,14 @@ def _progress_printer(what: str) -> Any:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from twin.recording import RUN_METADATA, open_recording
-    from twin.replay import BusPublisher, PauseControl, ReplayOptions, TopicFilter, replay
+    from twin.recording.reader import RUN_METADATA, open_recording
+    from twin.replay.bus_replay import (
+        BusPublisher,
+        PauseControl,
+        ReplayOptions,
+        TopicFilter,
+        replay,
+    )
 
     recording = open_recording(args.recording)
     options = ReplayOptions(

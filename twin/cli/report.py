@@ -17,7 +17,7 @@ def register(sub: Any) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from twin.report import write_report
+    from twin.replay.report import write_report
 
     report = write_report(args.recordings, args.out)
     for table, path in zip(report.metrics, args.recordings, strict=True):

@@ -8,9 +8,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from twin.errors import TwinError
-from twin.runner import SERVICE_MODES, Runner, RunOptions, RunResult
-from twin.scenario import load_scenario, parse_overrides
+from twin.core.errors import TwinError
+from twin.runner.run import SERVICE_MODES, Runner, RunOptions, RunResult
+from twin.scenario.load import load_scenario, parse_overrides
 
 PROGRESS_AFTER_S = 2.0
 
@@ -129,7 +129,7 @@ def main(args: argparse.Namespace) -> int:
     )
     scenario = load_scenario(args.scenario, seed=options.seed, overrides=options.overrides)
     if args.bus_config is not None:
-        from twin.bus_security import with_bus_config
+        from twin.bus.security import with_bus_config
 
         scenario = with_bus_config(scenario, args.bus_config)
     progress = _Progress(scenario.duration_ns, enabled=not args.json)

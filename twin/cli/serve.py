@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from twin.errors import BusError
-from twin.service import ServiceHost, ServiceSpec
+from twin.bus.service_host import ServiceHost, ServiceSpec
+from twin.core.errors import BusError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

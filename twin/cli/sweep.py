@@ -13,7 +13,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from twin.sweep import FAILED, CampaignResult, load_campaign, run_campaign, summarize
+from twin.campaigns.campaign import load_campaign
+from twin.campaigns.sweep import CampaignResult, run_campaign
+from twin.campaigns.table import FAILED, summarize
 
 
 def register(sub: Any) -> None:
@@ -46,7 +48,7 @@ def register(sub: Any) -> None:
     p.set_defaults(func=main)
 
 
-class _Bar:
+class CampaignProgressBar:
     """Runs done out of all, on stderr, only when stderr is a terminal (stdout stays clean)."""
 
     def __init__(self, name: str):
@@ -138,7 +140,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"--jobs: expected a positive integer, got {args.jobs}", file=sys.stderr)
         return 1
     campaign = load_campaign(args.campaign)
-    bar = _Bar(campaign.name)
+    bar = CampaignProgressBar(campaign.name)
     try:
         result = run_campaign(
             campaign,

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from twin.scenario import load_scenario
+from twin.scenario.load import load_scenario
 
 
 def register(sub: Any) -> None:

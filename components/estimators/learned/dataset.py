@@ -2,7 +2,7 @@
 
 :func:`make_dataset` runs a scenario with a :class:`~components.estimators.learned.DatasetProbe`
 (``scenarios/gelatin-dataset.yaml``) once per steer through the campaign machinery of
-:mod:`twin.sweep` (local workers, ``progress.jsonl`` resume), reads each recording's
+:mod:`twin.campaigns` (local workers, ``progress.jsonl`` resume), reads each recording's
 ``probe/sample`` channel and writes, under the output directory::
 
     dataset.json     manifest: format, scenario text and path, seed, overrides, the steers of each
@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from components.estimators.learned.probe import PROBE_FIELDS
-from twin.errors import TwinError
+from twin.core.errors import TwinError
 
 FORMAT = "needle-twin.learned-dataset/1"
 SPLITS: tuple[str, ...] = ("train", "val", "test")
@@ -94,7 +94,7 @@ def split_indices(seed: int, sizes: Sequence[int]) -> dict[str, np.ndarray]:
 
 def read_probe(mcap_path: str | Path) -> np.ndarray:
     """The active rows (``phase > 0``) of a recording's ``probe/sample`` channel, shape (T, F)."""
-    from twin.recording import open_recording
+    from twin.recording.reader import open_recording
 
     recording = open_recording(mcap_path)
     rows = []
@@ -161,15 +161,16 @@ def make_dataset(
     jobs : int, optional
         Worker processes of the campaign.
     progress : callable, optional
-        :data:`twin.sweep.Progress`.
+        :data:`twin.campaigns.sweep.Progress`.
 
     Raises
     ------
     DatasetError
         A steer failed or did not finish, or the scenario has no probe.
     """
-    from twin.scenario import load_scenario
-    from twin.sweep import load_campaign, run_campaign
+    from twin.campaigns.campaign import load_campaign
+    from twin.campaigns.sweep import run_campaign
+    from twin.scenario.load import load_scenario
 
     scenario = Path(scenario)
     sizes = tuple(int(s) for s in sizes)

@@ -31,7 +31,8 @@ from components.estimators.learned.models import LoadedModel, load_model
 from components.estimators.learned.replay import replay, steer_mask, true_poses
 from components.estimators.learned.train import axangnet_arrays, quatnet3d_arrays
 from components.rotations import quat_angle_between
-from twin.scenario import load_class, load_scenario
+from twin.core.component import load_class
+from twin.scenario.load import load_scenario
 
 SCENARIOS_DIR = Path(__file__).resolve().parents[3] / "scenarios"
 BASELINES: tuple[tuple[str, str, str, str], ...] = (

@@ -24,7 +24,7 @@ from components.estimators.learned.features import (
     QUATNET3D_FEATURES,
     Scaling,
 )
-from twin.errors import TwinError
+from twin.core.errors import TwinError
 
 MODEL_FORMAT = "needle-twin.learned-model/1"
 KINDS: tuple[str, ...] = ("axangnet", "quatnet3d")

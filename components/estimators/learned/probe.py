@@ -9,7 +9,7 @@ import numpy as np
 
 from components.rotations import POSE_FIELDS, POSE_IDENTITY
 from components.tracking.aurora import STATUS_FIELDS
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 PROBE_FIELDS: tuple[str, ...] = (
     "phase",

@@ -15,7 +15,7 @@ import numpy as np
 from components.estimators.learned.dataset import column, columns
 from components.rotations import POSE_FIELDS
 from components.tracking.aurora import STATUS_FIELDS
-from twin.component import Component, ComponentContext
+from twin.core.component import Component, ComponentContext
 
 SENSORS = {"5dof": ("m5_", "s5_"), "3dof": ("m3_", "s3_")}
 PHASE_NAMES = {1.0: "warmup", 2.0: "steer"}

@@ -4,8 +4,8 @@ eq 3.4's axis) and QuatNet3D (3DOF). Same input ports and the same ``estimated_t
 
 Inference is streaming: one LSTM step per 40 Hz tick, the state carried from tick to tick, fed
 only in ``active_phases`` (the warm-up at rest and the steer, as the dataset's rows). A service's
-``step`` runs in :class:`twin.service.ServiceHost`'s own loop, never in a zenoh callback (the
-callbacks only queue), so torch never runs on a zenoh thread.
+``step`` runs in :class:`twin.bus.service_host.ServiceHost`'s own loop, never in a zenoh callback
+(the callbacks only queue), so torch never runs on a zenoh thread.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from components.estimators.learned.features import axangnet_features, quatnet3d_
 from components.estimators.learned.models import LoadedModel, load_model
 from components.rotations import POSE_FIELDS, POSE_IDENTITY, join_pose, split_pose
 from components.tracking.aurora import AXIS_FIELDS
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 ACTIVE = ParamSpec(
     "active_phases", ["warmup", "steer"], "names", "", "phases in which the network is fed"

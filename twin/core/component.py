@@ -1,0 +1,322 @@
+"""Components: blocks that declare ports, parameters and a period, and step at exact instants.
+
+A component is stepped by a host (the master in-process, or ``twin serve`` behind the bus). Its
+state lives in the instance; everything random comes from ``ctx.rng``, which the host derives from
+the scenario seed and the component's name, so runs repeat exactly.
+
+Values on ports are float64 vectors whose elements are named by the port's ``fields`` (names carry
+units: ``x_mm``, ``roll_rad``). A connection joins an output to an input with the same fields.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from twin.core.errors import PortError, Problem, ScenarioError, TwinError
+
+
+@dataclass(frozen=True)
+class PortSpec:
+    """One input or output port.
+
+    Parameters
+    ----------
+    name : str
+        Port name, unique among the component's inputs (or outputs).
+    fields : tuple of str
+        Names of the vector's elements, with units (``("x_mm", "y_mm", "z_mm")``).
+    msg_type : str
+        Message type name, used for the JSON schema and the encoding tag ``twin.<msg_type>``.
+    initial : tuple of float or None
+        Value held before the first step publishes one; zeros when None.
+    description : str
+        One line for docs and ``twin info``.
+    """
+
+    name: str
+    fields: tuple[str, ...]
+    msg_type: str = "Vector"
+    initial: tuple[float, ...] | None = None
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if self.initial is not None and len(self.initial) != len(self.fields):
+            raise PortError(
+                f"port {self.name}: expected {len(self.fields)} initial values, "
+                f"got {len(self.initial)}"
+            )
+
+    @property
+    def size(self) -> int:
+        return len(self.fields)
+
+    def initial_value(self) -> np.ndarray:
+        if self.initial is None:
+            return np.zeros(self.size)
+        return np.asarray(self.initial, dtype=float)
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter, with its default, unit and a line of description.
+
+    ``kind`` is one of ``float``, ``int``, ``str``, ``bool``, ``list`` (a list of numbers),
+    ``names`` (a list of strings) or ``dict``; values from YAML are checked and converted
+    against it, and against ``minimum`` (numbers, and every element of a list) and ``size``
+    (the length of a list).
+    """
+
+    name: str
+    default: Any
+    kind: str = "float"
+    unit: str = ""
+    description: str = ""
+    choices: tuple[Any, ...] | None = None
+    minimum: float | None = None
+    size: int | None = None
+
+
+@dataclass(frozen=True)
+class Interface:
+    """What a component exposes: its ports and parameters.
+
+    ``output_delay_periods`` is 1 for components whose outputs describe the end of their step
+    (FMUs: ``doStep(t, h)`` yields the state at ``t + h``), 0 for those whose outputs are computed
+    at the step instant.
+    """
+
+    inputs: tuple[PortSpec, ...] = ()
+    outputs: tuple[PortSpec, ...] = ()
+    parameters: tuple[ParamSpec, ...] = ()
+    output_delay_periods: int = 0
+
+    def input(self, name: str) -> PortSpec | None:
+        return next((p for p in self.inputs if p.name == name), None)
+
+    def output(self, name: str) -> PortSpec | None:
+        return next((p for p in self.outputs if p.name == name), None)
+
+    def parameter(self, name: str) -> ParamSpec | None:
+        return next((p for p in self.parameters if p.name == name), None)
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something a component or the runner announces: a steer finished, an abort, a phase.
+
+    ``data`` holds JSON-friendly scalars or lists only.
+    """
+
+    stamp_ns: int
+    source: str
+    name: str
+    data: Mapping[str, Any] = field(default_factory=dict)
+
+
+ABORT_EVENT = "abort"
+"""An event with this name ends the run with status 'aborted' and its ``reason`` data."""
+
+
+def stream_seed(seed: int, name: str) -> np.random.SeedSequence:
+    """The seed sequence of one component: scenario seed plus a stable digest of its name.
+
+    The digest is SHA-256, not Python's ``hash()``, which differs between processes.
+    """
+    digest = int.from_bytes(hashlib.sha256(name.encode("utf-8")).digest()[:8], "little")
+    return np.random.SeedSequence([int(seed), digest])
+
+
+@dataclass
+class ComponentContext:
+    """What a host hands a component: its name, its RNG and a way to raise events."""
+
+    name: str
+    seed: int
+    phase: str = ""
+    rng: np.random.Generator = field(init=False)
+    _events: list[tuple[str, dict[str, Any]]] = field(default_factory=list, init=False)
+
+    def __post_init__(self) -> None:
+        self.rng = np.random.default_rng(stream_seed(self.seed, self.name))
+
+    def raise_event(self, name: str, **data: Any) -> None:
+        """Announce an event; the host stamps it with the current step's instant."""
+        self._events.append((name, dict(data)))
+
+    def abort(self, reason: str) -> None:
+        """Ask the host to end the run as aborted, with a one-line reason."""
+        self.raise_event(ABORT_EVENT, reason=reason)
+
+    def drain_events(self) -> list[tuple[str, dict[str, Any]]]:
+        events, self._events = self._events, []
+        return events
+
+
+class Component:
+    """Base class of Python components.
+
+    Subclasses set ``INPUTS``, ``OUTPUTS`` and ``PARAMETERS`` and implement :meth:`step`. The
+    docstring of each subclass states its Inputs, Outputs, Rate and parameters with units.
+    """
+
+    INPUTS: ClassVar[tuple[PortSpec, ...]] = ()
+    OUTPUTS: ClassVar[tuple[PortSpec, ...]] = ()
+    PARAMETERS: ClassVar[tuple[ParamSpec, ...]] = ()
+
+    def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
+        resolved, problems = resolve_parameters(self.describe(), params, name)
+        if not problems:
+            problems = [f"{name}.{p}" for p in self.check_parameters(resolved)]
+        if problems:
+            raise ScenarioError(f"component {name}", [Problem(p) for p in problems])
+        self.name = name
+        self.period_ns = period_ns
+        self.params = resolved
+        self.ctx = ctx
+
+    @classmethod
+    def describe(cls, spec: Mapping[str, Any] | None = None) -> Interface:
+        """The interface, known before any instance exists (for validation)."""
+        return Interface(inputs=cls.INPUTS, outputs=cls.OUTPUTS, parameters=cls.PARAMETERS)
+
+    @classmethod
+    def check_parameters(cls, params: Mapping[str, Any]) -> list[str]:
+        """Checks across parameters beyond each one's kind and bounds, run at validation time.
+
+        Returns one message per problem, each starting with the parameter's name
+        (``"insertion_mm: expected ..."``); the caller prefixes the component's name.
+        """
+        return []
+
+    def set_initial_inputs(self, inputs: Mapping[str, np.ndarray]) -> None:
+        """The values the connected producers start at, given just before :meth:`initialize`."""
+
+    def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
+        """Prepare for the first step; return output values that differ from the ports' initials."""
+        return {}
+
+    def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
+        """Advance one period from ``t_ns``; return a value for each output (missing: held)."""
+        raise NotImplementedError
+
+    def metrics(self) -> dict[str, float]:
+        """Figures of merit at the end of a run (merged into the run's result)."""
+        return {}
+
+    def terminate(self) -> None:
+        """Release resources; called once, also after an error."""
+
+
+def resolve_parameters(
+    interface: Interface, given: Mapping[str, Any], owner: str
+) -> tuple[dict[str, Any], list[str]]:
+    """Merge given parameters over the defaults and check them.
+
+    Returns
+    -------
+    params : dict
+        Defaults overridden by ``given``, converted to each parameter's kind.
+    problems : list of str
+        One message per unknown name or badly typed value (empty when all is well).
+    """
+    params = {p.name: p.default for p in interface.parameters}
+    problems: list[str] = []
+    known = ", ".join(p.name for p in interface.parameters) or "none"
+    for key, value in given.items():
+        spec = interface.parameter(key)
+        if spec is None:
+            problems.append(f"{owner} has no parameter '{key}' (parameters: {known})")
+            continue
+        try:
+            params[key] = convert_parameter(spec, value)
+        except (TypeError, ValueError) as exc:
+            problems.append(f"{owner}.{key}: {exc}")
+    return params, problems
+
+
+def convert_parameter(spec: ParamSpec, value: Any) -> Any:
+    """Check one parameter value against its spec and convert it."""
+    unit = f" ({spec.unit})" if spec.unit else ""
+    if spec.choices is not None and value not in spec.choices:
+        raise ValueError(f"expected one of {', '.join(map(str, spec.choices))}, got {value!r}")
+    if spec.kind == "float":
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"expected a number{unit}, got {value!r}")
+        out: Any = float(value)
+    elif spec.kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"expected an integer{unit}, got {value!r}")
+        out = int(value)
+    elif spec.kind == "bool":
+        if not isinstance(value, bool):
+            raise ValueError(f"expected true or false, got {value!r}")
+        out = value
+    elif spec.kind == "str":
+        if not isinstance(value, str):
+            raise ValueError(f"expected a string, got {value!r}")
+        out = value
+    elif spec.kind == "list":
+        if not isinstance(value, list | tuple) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value
+        ):
+            raise ValueError(f"expected a list of numbers{unit}, got {value!r}")
+        out = [float(v) for v in value]
+        if spec.size is not None and len(out) != spec.size:
+            raise ValueError(f"expected {spec.size} numbers{unit}, got {value!r}")
+    elif spec.kind == "names":
+        if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+            raise ValueError(f"expected a list of names, got {value!r}")
+        out = [str(v) for v in value]
+    elif spec.kind == "dict":
+        if not isinstance(value, Mapping):
+            raise ValueError(f"expected a mapping, got {value!r}")
+        out = dict(value)
+    else:
+        raise ValueError(f"unknown parameter kind {spec.kind!r}")
+    if spec.minimum is not None and spec.kind in ("float", "int", "list"):
+        values = out if isinstance(out, list) else [out]
+        if not all(v >= spec.minimum for v in values):
+            raise ValueError(f"expected a number >= {spec.minimum:g}{unit}, got {value!r}")
+    return out
+
+
+def as_port_value(port: PortSpec, value: Sequence[float], owner: str) -> np.ndarray:
+    """Convert a step's output to a float vector, with a clear error when it does not fit."""
+    if (
+        type(value) is np.ndarray
+        and value.dtype == np.float64
+        and value.shape == (len(port.fields),)
+    ):
+        return value  # what FMUs return: the conversion below would give this very array
+    array = np.asarray(value, dtype=float).reshape(-1)
+    if array.shape[0] != port.size:
+        raise PortError(
+            f"{owner}.{port.name}: expected {port.size} values ({', '.join(port.fields)}), "
+            f"got {array.shape[0]}"
+        )
+    return array
+
+
+def load_class(path: str) -> type[Component]:
+    """Import ``package.module:Class``; raise TwinError saying what was expected."""
+    if not isinstance(path, str) or ":" not in path:
+        raise TwinError(f"expected a class path 'package.module:Class', got {path!r}")
+    module_name, _, attr = path.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise TwinError(
+            f"unknown component class '{path}': cannot import {module_name} ({exc})"
+        ) from None
+    cls = getattr(module, attr, None)
+    if cls is None:
+        raise TwinError(f"unknown component class '{path}': {module_name} has no '{attr}'")
+    if not (isinstance(cls, type) and issubclass(cls, Component)):
+        raise TwinError(f"'{path}' is not a twin.core.component.Component subclass")
+    return cls

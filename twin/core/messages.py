@@ -1,0 +1,144 @@
+"""Messages on the bus and in recordings: JSON objects with a JSON Schema per message type.
+
+A port value travels as ``{"stamp_ns": <int>, <field>: <float>, ...}``. The schema of a port is
+derived from its :class:`~twin.core.component.PortSpec`, so one declaration is the single source of
+the type; encoding tag ``application/json;twin.<msg_type>``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from twin.core.component import Event, PortSpec
+
+ENCODING = "json"
+
+KNOWN_TYPES: dict[tuple[str, ...], str] = {
+    ("x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw"): "Pose",
+    ("x_mm", "y_mm", "z_mm"): "Point",
+}
+"""Message types recognised from a port's fields, for ports that do not name one (FMU ports)."""
+
+
+def infer_msg_type(fields: tuple[str, ...]) -> str:
+    """``Pose``/``Point`` for their exact fields, ``Scalar`` for one field, else ``Vector``."""
+    if fields in KNOWN_TYPES:
+        return KNOWN_TYPES[fields]
+    return "Scalar" if len(fields) == 1 else "Vector"
+
+
+_encoder = msgspec.json.Encoder()
+_decoder = msgspec.json.Decoder()
+
+
+def encoding_tag(msg_type: str) -> str:
+    return f"application/json;twin.{msg_type}"
+
+
+def port_schema(port: PortSpec) -> dict[str, Any]:
+    """JSON Schema of a port's message."""
+    properties: dict[str, Any] = {"stamp_ns": {"type": "integer", "description": "sim time, ns"}}
+    for name in port.fields:
+        properties[name] = {"type": "number"}
+    return {
+        "title": f"twin.{port.msg_type}",
+        "type": "object",
+        "properties": properties,
+        "required": ["stamp_ns", *port.fields],
+        "additionalProperties": False,
+    }
+
+
+EVENT_SCHEMA: dict[str, Any] = {
+    "title": "twin.Event",
+    "type": "object",
+    "properties": {
+        "stamp_ns": {"type": "integer"},
+        "source": {"type": "string"},
+        "name": {"type": "string"},
+        "data": {"type": "object"},
+    },
+    "required": ["stamp_ns", "source", "name", "data"],
+}
+
+PHASE_SCHEMA: dict[str, Any] = {
+    "title": "twin.Phase",
+    "type": "object",
+    "properties": {
+        "stamp_ns": {"type": "integer"},
+        "phase": {"type": "string"},
+        "reason": {"type": "string"},
+    },
+    "required": ["stamp_ns", "phase", "reason"],
+}
+
+
+def encode_value(port: PortSpec, stamp_ns: int, value: np.ndarray) -> bytes:
+    """One port value as JSON bytes; floats keep their exact value (shortest repr)."""
+    message: dict[str, Any] = {"stamp_ns": int(stamp_ns)}
+    for name, x in zip(port.fields, value.tolist(), strict=True):
+        message[name] = x
+    return _encoder.encode(message)
+
+
+def value_encoder(port: PortSpec) -> Callable[[int, np.ndarray], bytes]:
+    """:func:`encode_value` for one port, the same bytes about twice as fast: the message is a
+    msgspec Struct of the port's fields (encoded in declaration order, as the dict is), so no
+    dict is built per message. The master makes one per recorded signal."""
+    names = ("stamp_ns", *port.fields)
+    if len(set(names)) != len(names):  # a field named stamp_ns: the dict's last value wins
+        return lambda stamp_ns, value: encode_value(port, stamp_ns, value)
+    message = msgspec.defstruct(
+        f"{port.msg_type}Message",
+        [(f"f{i}", Any) for i in range(len(names))],
+        rename={f"f{i}": name for i, name in enumerate(names)},
+    )
+    encode = _encoder.encode
+    size = len(port.fields)
+
+    def encode_port_value(stamp_ns: int, value: np.ndarray) -> bytes:
+        values = value.tolist()
+        if len(values) != size:
+            raise ValueError(f"{port.name}: expected {size} values, got {len(values)}")
+        return encode(message(int(stamp_ns), *values))
+
+    return encode_port_value
+
+
+def decode_value(port: PortSpec, payload: bytes) -> tuple[int, np.ndarray]:
+    """Inverse of :func:`encode_value`."""
+    message = _decoder.decode(payload)
+    return int(message["stamp_ns"]), np.array([float(message[f]) for f in port.fields])
+
+
+def encode_event(event: Event) -> bytes:
+    return _encoder.encode(
+        {
+            "stamp_ns": event.stamp_ns,
+            "source": event.source,
+            "name": event.name,
+            "data": dict(event.data),
+        }
+    )
+
+
+def decode_event(payload: bytes) -> Event:
+    message = _decoder.decode(payload)
+    return Event(message["stamp_ns"], message["source"], message["name"], message["data"])
+
+
+def encode_json(obj: Mapping[str, Any]) -> bytes:
+    return _encoder.encode(obj)
+
+
+def decode_json(payload: bytes) -> Any:
+    return _decoder.decode(payload)
+
+
+def schema_bytes(schema: Mapping[str, Any]) -> bytes:
+    return json.dumps(schema, sort_keys=True).encode("utf-8")

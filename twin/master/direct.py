@@ -1,0 +1,199 @@
+"""Services called directly in the master's process: the lock-step protocol without the bus.
+
+When every service runs in the master's process (``--services inprocess``, the default), a tick
+needs no zenoh round trip: :class:`DirectBus` implements the master's
+:class:`~twin.master.scheduler.Bus`
+protocol by stepping each service's component in place. It keeps the service host's semantics
+exactly (:class:`twin.bus.service_host.ServiceHost`): each input is looked up by the stamp the
+master expects, outputs are held between steps, the first tick initializes the component, a failing
+step aborts with the same message, events and values are what the bus would have carried (port
+values are float64 vectors, which survive the bus's JSON unchanged; event data is passed through
+the same JSON round trip). So a run records byte-identical messages with ``inprocess``,
+``thread`` (the bus, services on threads) and ``process`` (the bus, one OS process per service);
+``tests/scenarios/test_gelatin.py`` checks it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from twin.bus.lockstep import check_name, sim_time
+from twin.bus.service_host import select_inputs
+from twin.core.component import (
+    Component,
+    ComponentContext,
+    Interface,
+    PortSpec,
+    as_port_value,
+    load_class,
+)
+from twin.core.errors import BusError, PortError
+from twin.core.messages import decode_json, encode_json
+from twin.scenario.model import ComponentDecl, Scenario
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+@dataclass
+class _DirectService:
+    name: str
+    class_path: str
+    interface: Interface
+    component: Component
+    ctx: ComponentContext
+    sources: dict[str, tuple[str, str]]
+    """input port -> (producing component, its output port)"""
+    held: dict[str, np.ndarray]
+    values: dict[str, dict[int, np.ndarray]] = field(default_factory=dict)
+    initialized: bool = False
+    terminated: bool = False
+    result: tuple[dict[str, np.ndarray], list[tuple[str, dict[str, Any]]]] | None = None
+    error: str | None = None
+
+    def terminate(self) -> None:
+        if not self.terminated:
+            self.terminated = True
+            self.component.terminate()
+
+
+class DirectBus:
+    """The master's bus when the services live in its own process: direct calls, no zenoh.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its services (``host == "service"``) are built here, each with the context
+        (name, seed) a service host would give it.
+    """
+
+    def __init__(self, scenario: Scenario):
+        self._services: dict[str, _DirectService] = {}
+        self._consumers: dict[tuple[str, str], list[tuple[_DirectService, str]]] = {}
+        for decl in scenario.components:
+            if decl.host == "service":
+                self._add(decl, scenario)
+        for service in self._services.values():
+            for port_name, source in service.sources.items():
+                self._consumers.setdefault(source, []).append((service, port_name))
+
+    def _add(self, decl: ComponentDecl, scenario: Scenario) -> None:
+        check_name("service name", decl.name)
+        cls = load_class(decl.source)
+        interface = cls.describe({"class": decl.source, "parameters": dict(decl.params)})
+        ctx = ComponentContext(decl.name, scenario.seed)
+        try:
+            component = cls(decl.name, decl.period_ns, dict(decl.params), ctx)
+        except Exception as exc:
+            raise BusError(
+                f"service '{decl.name}': cannot build {decl.source}: {_one_line(exc)}"
+            ) from None
+        sources = {
+            c.dst_port: (c.src, c.src_port) for c in scenario.connections if c.dst == decl.name
+        }
+        self._services[decl.name] = _DirectService(
+            name=decl.name,
+            class_path=decl.source,
+            interface=interface,
+            component=component,
+            ctx=ctx,
+            sources=sources,
+            held={p.name: p.initial_value() for p in interface.outputs},
+            values={port: {} for port in sources},
+        )
+
+    def __enter__(self) -> DirectBus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def publish(self, component: str, port: PortSpec, stamp_ns: int, value: np.ndarray) -> None:
+        """Hand an in-master output to the services that read it."""
+        for service, input_name in self._consumers.get((component, port.name), ()):
+            service.values[input_name][int(stamp_ns)] = value
+
+    def tick(self, name: str, t_ns: int, phase: str, expect: Mapping[str, int | None]) -> None:
+        """Step service ``name`` at ``t_ns`` now; :meth:`wait` returns what it produced."""
+        service = self._service(name)
+        service.result = service.error = None
+        try:
+            service.result = self._step(service, t_ns, phase, expect)
+        except Exception as exc:
+            service.error = f"{_one_line(exc)} (in {service.class_path}.step)"
+
+    def wait(
+        self, name: str, t_ns: int, deadline_s: float
+    ) -> tuple[dict[str, np.ndarray], list[tuple[str, dict[str, Any]]]]:
+        """The outputs (each stamped ``t_ns``) and events of the tick just stepped.
+
+        Raises
+        ------
+        BusError
+            The step failed (the same message the bus gives), or no tick was sent.
+        """
+        service = self._service(name)
+        if service.error is not None:
+            raise BusError(f"service '{name}' failed at {sim_time(t_ns)}: {service.error}")
+        if service.result is None:
+            raise BusError(f"service '{name}': no tick at {sim_time(t_ns)} to wait for")
+        outputs, events = service.result
+        service.result = None
+        return outputs, events
+
+    def _step(
+        self, service: _DirectService, t_ns: int, phase: str, expect: Mapping[str, int | None]
+    ) -> tuple[dict[str, np.ndarray], list[tuple[str, dict[str, Any]]]]:
+        inputs = select_inputs(service.name, service.interface, service.values, t_ns, expect)
+        held = dict(service.held)
+        if not service.initialized:
+            service.initialized = True
+            for port_name, start_value in service.component.initialize(t_ns).items():
+                held[port_name] = self._output_value(service, port_name, start_value)
+        service.ctx.phase = phase
+        for port_name, value in (service.component.step(t_ns, inputs) or {}).items():
+            held[port_name] = self._output_value(service, port_name, value)
+        raised = service.ctx.drain_events()
+        # The bus carries events as JSON: the same round trip gives the same data (lists, not
+        # tuples; an unencodable value fails the step as it would on the bus).
+        events = decode_json(encode_json({"events": [[n, d] for n, d in raised]}))["events"]
+        service.held = held
+        for port_name, value in held.items():
+            for consumer, input_name in self._consumers.get((service.name, port_name), ()):
+                consumer.values[input_name][t_ns] = value
+        return dict(held), [(str(e[0]), dict(e[1])) for e in events]
+
+    @staticmethod
+    def _output_value(service: _DirectService, name: str, value: Any) -> np.ndarray:
+        port = service.interface.output(name)
+        if port is None:
+            outputs = ", ".join(p.name for p in service.interface.outputs) or "none"
+            raise PortError(f"{service.name} has no output '{name}' (outputs: {outputs})")
+        return as_port_value(port, value, service.name)
+
+    def stop(self, name: str, timeout_s: float) -> dict[str, float]:
+        """Terminate a service; return its metrics (as floats, as over the bus)."""
+        service = self._service(name)
+        try:
+            service.terminate()
+            return {str(k): float(v) for k, v in service.component.metrics().items()}
+        except Exception as exc:
+            raise BusError(f"service '{name}' failed while stopping: {_one_line(exc)}") from None
+
+    def close(self) -> None:
+        """Terminate every service not stopped yet; idempotent."""
+        for service in self._services.values():
+            service.terminate()
+
+    def _service(self, name: str) -> _DirectService:
+        service = self._services.get(name)
+        if service is None:
+            known = ", ".join(self._services) or "none"
+            raise BusError(f"unknown service '{name}' (registered: {known})")
+        return service

@@ -1,0 +1,334 @@
+"""Writing a run to MCAP: one channel per signal, JSON messages with their JSON Schema.
+
+One :class:`Recorder` owns the only mcap ``Writer`` of its file (foxglove-sdk's writer cannot share
+a file with it). Messages go into zstd-compressed chunks in the order :meth:`Recorder.write` is
+called, which is the master's deterministic schedule order. After a write, once ``flush_interval_s``
+of wall time has passed since the last flush, the chunk in progress is closed and the file object
+flushed, so a killed writer loses about that much data; :func:`twin.recording.reader.open_recording`
+recovers the rest.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import platform
+import struct
+import time
+from collections.abc import Callable, Mapping
+from itertools import chain
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
+from mcap.writer import CompressionType, Writer
+
+from twin.core.messages import ENCODING, schema_bytes
+from twin.recording.reader import FMU_SHA256_PREFIX, RUN_METADATA, VERSION_PREFIX, RecordingError
+
+SCHEMA_ENCODING = "jsonschema"
+RECORDED_PACKAGES = ("needle-twin", "mcap", "fmpy", "casadi", "eclipse-zenoh", "numpy", "scipy")
+_SEQUENCE_MODULUS = 2**32  # MCAP's message sequence field is a uint32
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, 2 times
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_FIXED_BYTES = 2 + 4 + 8 + 8
+_INDEX_HEAD = struct.Struct("<HI")  # channel, byte length of the (time, offset) records
+
+
+class _MessageIndex(MessageIndex):
+    """A chunk's message index that packs its records in one ``struct.pack``: mcap's
+    ``MessageIndex.write`` makes two calls per message (a tenth of a recorded run's time),
+    for the same bytes."""
+
+    def write(self, stream: Any) -> None:
+        records = self.records
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write(_INDEX_HEAD.pack(self.channel_id, len(records) * 16))
+        stream.write(struct.pack(f"<{2 * len(records)}Q", *chain.from_iterable(records)))
+        stream.finish_record()
+
+
+class _ChunkAppender:
+    """Appends Message records to the chunk of an mcap ``Writer`` without its per-message objects.
+
+    ``Writer.add_message`` builds a record object and packs its fields one by one (about 18 us a
+    message here, more than the rest of a 250 Hz tick); this does the same bookkeeping (file
+    statistics, the chunk's time range and message index) with one ``struct.pack``, so the file
+    is byte-identical (``tests/unit/test_recorder.py`` compares both). It reads the writer's
+    private state, so it is only used when that state looks as expected (mcap 1.x); otherwise
+    the recorder uses ``add_message``.
+    """
+
+    def __init__(self, writer: Writer):
+        self._stats = writer._Writer__statistics  # type: ignore[attr-defined]
+        self._chunk = writer._Writer__chunk_builder  # type: ignore[attr-defined]
+        self._chunk_size = int(writer._Writer__chunk_size)  # type: ignore[attr-defined]
+        self._finalize = writer._Writer__finalize_chunk  # type: ignore[attr-defined]
+        if self._chunk is None or not hasattr(self._chunk.record_writer, "_buffer"):
+            raise AttributeError("the writer has no chunk builder with a buffer")
+
+    @classmethod
+    def attach(cls, writer: Writer) -> _ChunkAppender | None:
+        try:
+            return cls(writer)
+        except AttributeError:
+            return None
+
+    def append(self, channel_id: int, time_ns: int, sequence: int, data: bytes) -> None:
+        stats = self._stats
+        if stats.message_count == 0 or time_ns < stats.message_start_time:
+            stats.message_start_time = time_ns
+        if time_ns > stats.message_end_time:
+            stats.message_end_time = time_ns
+        stats.channel_message_counts[channel_id] += 1
+        stats.message_count += 1
+        chunk = self._chunk
+        if chunk.num_messages == 0 or time_ns < chunk.message_start_time:
+            chunk.message_start_time = time_ns
+        if time_ns > chunk.message_end_time:
+            chunk.message_end_time = time_ns
+        index = chunk.message_indices.get(channel_id)
+        if index is None:
+            index = chunk.message_indices[channel_id] = _MessageIndex(channel_id, [])
+        buffer = chunk.record_writer._buffer
+        index.records.append((time_ns, buffer.tell()))
+        chunk.num_messages += 1
+        buffer.write(
+            _MESSAGE_HEAD.pack(
+                _MESSAGE_OPCODE,
+                _MESSAGE_FIXED_BYTES + len(data),
+                channel_id,
+                sequence,
+                time_ns,
+                time_ns,
+            )
+        )
+        buffer.write(data)
+        if buffer.tell() > self._chunk_size:
+            self._finalize()
+
+
+class Recorder:
+    """Writes one MCAP file.
+
+    Parameters
+    ----------
+    path : str or Path
+        Written in place (parent folders created), so a killed run leaves a recoverable file.
+    metadata : dict of str to str, optional
+        Written at once as the :data:`~twin.recording.reader.RUN_METADATA` record.
+    flush_interval_s : float
+        Wall time after which a write closes the chunk in progress and flushes the file; 0 flushes
+        after every write.
+    clock : callable returning float seconds
+        Wall clock for the flush interval (``time.monotonic``); tests pass a fake one.
+    fast : bool
+        Append messages to the chunk directly (:class:`_ChunkAppender`, the same bytes about 4x
+        faster); False goes through ``Writer.add_message``.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        metadata: Mapping[str, str] | None = None,
+        flush_interval_s: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+        fast: bool = True,
+    ):
+        if flush_interval_s < 0:
+            raise RecordingError(f"flush_interval_s: expected >= 0, got {flush_interval_s}")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file: IO[bytes] = self.path.open("wb")
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD, use_chunking=True)
+        self._writer.start(profile="", library="needle-twin")
+        self._appender = _ChunkAppender.attach(self._writer) if fast else None
+        self._flush_interval_s = flush_interval_s
+        self._clock = clock
+        self._schemas: dict[tuple[str, str, bytes], int] = {}
+        self._channels: dict[str, tuple[int, tuple[str, str, bytes, str]]] = {}
+        self._channel_ids: set[int] = set()
+        self._sequence = 0
+        self._closed = False
+        self._last_flush = clock()
+        if metadata is not None:
+            self.add_metadata(RUN_METADATA, metadata)
+        self.flush()
+
+    def add_channel(
+        self,
+        topic: str,
+        schema_name: str,
+        schema: Mapping[str, Any] | bytes,
+        message_encoding: str = ENCODING,
+        *,
+        schema_encoding: str = SCHEMA_ENCODING,
+    ) -> int:
+        """Register a channel and return its id; the same topic and schema again give the same id.
+
+        ``schema`` is a JSON Schema (a mapping, stored with sorted keys) or, for another
+        ``schema_encoding``, the schema's bytes.
+
+        Raises
+        ------
+        RecordingError
+            The topic is already registered with another schema or encoding, or the recorder is
+            closed.
+        """
+        self._check_open()
+        data = schema if isinstance(schema, bytes) else schema_bytes(schema)
+        key = (schema_name, schema_encoding, data)
+        signature = (*key, message_encoding)
+        known = self._channels.get(topic)
+        if known is not None:
+            channel_id, known_signature = known
+            if known_signature != signature:
+                raise RecordingError(
+                    f"{self.path}: topic {topic!r} is already recorded with schema "
+                    f"{known_signature[0]!r} ({known_signature[1]}, {known_signature[3]}); "
+                    f"expected the same schema again, got {schema_name!r} "
+                    f"({schema_encoding}, {message_encoding}) with different content"
+                )
+            return channel_id
+        schema_id = self._schemas.get(key)
+        if schema_id is None:
+            schema_id = self._writer.register_schema(schema_name, schema_encoding, data)
+            self._schemas[key] = schema_id
+        channel_id = self._writer.register_channel(topic, message_encoding, schema_id)
+        self._channels[topic] = (channel_id, signature)
+        self._channel_ids.add(channel_id)
+        return channel_id
+
+    def write(self, channel_id: int, log_time_ns: int, payload: bytes) -> None:
+        """Append one message; ``log_time_ns`` (sim time) is both its log and publish time.
+
+        The message's sequence number counts every message of the file, in write order.
+        """
+        if channel_id not in self._channel_ids:
+            self._check_open()
+            raise RecordingError(
+                f"{self.path}: expected a channel id from add_channel "
+                f"({sorted(self._channel_ids)}), got {channel_id!r}"
+            )
+        if log_time_ns < 0:
+            raise RecordingError(f"{self.path}: expected log_time_ns >= 0, got {log_time_ns}")
+        if self._appender is not None:
+            self._appender.append(channel_id, log_time_ns, self._sequence, payload)
+        else:
+            self._writer.add_message(
+                channel_id,
+                log_time=log_time_ns,
+                data=payload,
+                publish_time=log_time_ns,
+                sequence=self._sequence,
+            )
+        self._sequence = (self._sequence + 1) % _SEQUENCE_MODULUS
+        if self._clock() - self._last_flush >= self._flush_interval_s:
+            self.flush()
+
+    def add_metadata(self, name: str, metadata: Mapping[str, str]) -> None:
+        """Write a metadata record at once (``twin.run``, ``twin.result``...).
+
+        Raises
+        ------
+        RecordingError
+            A key or value is not a string, or the recorder is closed.
+        """
+        self._check_open()
+        wrong = [
+            f"{k!r}: {type(v).__name__}" for k, v in metadata.items() if not isinstance(v, str)
+        ]
+        wrong += [f"key {k!r}" for k in metadata if not isinstance(k, str)]
+        if wrong:
+            raise RecordingError(
+                f"{self.path}: metadata {name!r}: expected str keys and values, got "
+                + ", ".join(wrong)
+            )
+        self._writer.add_metadata(name, dict(metadata))
+        self._file.flush()
+
+    def flush(self) -> None:
+        """Close the chunk in progress and push everything written so far to the OS.
+
+        Survives the writer process being killed, not the machine losing power (no fsync).
+        """
+        self._check_open()
+        self._writer.flush()
+        self._last_flush = self._clock()
+
+    def close(self) -> None:
+        """Finish the file (summary, indexes, footer) and close it; later calls do nothing."""
+        if self._closed:
+            return
+        self._closed = True
+        self._channel_ids = set()
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RecordingError(f"{self.path}: the recorder is closed")
+
+
+def run_metadata(
+    *,
+    scenario_name: str,
+    scenario_text: str,
+    seed: int,
+    run_id: str,
+    fmu_sha256: Mapping[str, str] | None = None,
+    extra: Mapping[str, str] | None = None,
+) -> dict[str, str]:
+    """The ``twin.run`` metadata record: scenario, seed, run id, package versions, FMU digests.
+
+    ``fmu_sha256`` maps a component name to its FMU's sha256 hex digest.
+    """
+    record = {
+        "scenario_name": scenario_name,
+        "scenario_text": scenario_text,
+        "seed": str(seed),
+        "run_id": run_id,
+    }
+    record |= {VERSION_PREFIX + name: version for name, version in package_versions().items()}
+    record |= {FMU_SHA256_PREFIX + name: digest for name, digest in (fmu_sha256 or {}).items()}
+    record |= dict(extra or {})
+    return record
+
+
+def result_metadata(status: str, reason: str, **values: float | int | str) -> dict[str, str]:
+    """The ``twin.result`` metadata record, e.g. ``result_metadata("completed", "target plane
+    passed", targeting_error_mm=0.43)``; numbers are written with ``repr`` so they read back
+    exactly."""
+    record = {"status": status, "reason": reason}
+    record |= {k: v if isinstance(v, str) else repr(v) for k, v in values.items()}
+    return record
+
+
+def package_versions(names: tuple[str, ...] = RECORDED_PACKAGES) -> dict[str, str]:
+    """Installed versions of ``names``, ``"not installed"`` for a missing one, plus Python's."""
+    versions = {"python": platform.python_version()}
+    for name in names:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions

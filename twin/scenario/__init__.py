@@ -1,0 +1,3 @@
+"""Scenario files: YAML in, a validated scenario out or one error listing every problem
+(:mod:`.load`), the scenario as data (:mod:`.model`), its connection graph (:mod:`.graph`).
+"""
