@@ -54,6 +54,13 @@ DIGITS = {"default": 9, "gelatin-3dof-quatnet3d": 5, "gelatin-5dof-axangnet": 5}
 """Significant digits kept of every float. The torch scenarios keep fewer: a network's output
 can differ in its last bits between CPUs (kernels chosen by instruction set)."""
 
+SCHEDULE_ONLY = {"gelatin-6dof-smc-hil": ("events",)}
+"""Scenarios whose values depend on the wall clock, digested by topic and log time alone (what
+is recorded when), without the channels named. ``gelatin-6dof-smc-hil``'s tracker is an
+emulated Aurora in its own process with its own 40 Hz frame loop on the wall clock, started with
+the run: which noise sample a step receives, and whether the adapter raises a late-frame event,
+depends on timing, as with the real device."""
+
 ZERO = 1e-9
 WINDOW_S = 1.0
 WALL_FIELDS = {"realtime/": ("step_wall_us", "lateness_us", "missed")}
@@ -86,11 +93,19 @@ def _drop_wall_fields(topic: str, value: Any) -> Any:
     return value
 
 
-def canonical_messages(path: Path, digits: int) -> Iterator[tuple[str, int, str]]:
-    """``(topic, log_time_ns, canonical payload text)`` for each message, in file order."""
+def canonical_messages(
+    path: Path, digits: int, schedule_only: Iterable[str] | None = None
+) -> Iterator[tuple[str, int, str]]:
+    """``(topic, log_time_ns, canonical payload text)`` for each message, in file order.
+
+    With ``schedule_only`` (topics to leave out) the payload text is empty."""
     schemas: dict[int, ProtobufSchema] = {}
     with path.open("rb") as stream:
         for schema, channel, message in make_reader(stream).iter_messages(log_time_order=False):
+            if schedule_only is not None:
+                if channel.topic not in schedule_only:
+                    yield channel.topic, message.log_time, ""
+                continue
             if channel.message_encoding == "json":
                 value = json.loads(message.data)
             elif channel.message_encoding == "protobuf":
@@ -179,7 +194,10 @@ def compute(paths: Iterable[Path], out_dir: Path) -> dict[str, Any]:
             "sim_time_s": setting(SIM_TIME_S, name),
             "digits": setting(DIGITS, name),
             "phases": phases(mcap),
-            "channels": digest_messages(canonical_messages(mcap, setting(DIGITS, name))),
+            "schedule_only": name in SCHEDULE_ONLY,
+            "channels": digest_messages(
+                canonical_messages(mcap, setting(DIGITS, name), SCHEDULE_ONLY.get(name))
+            ),
         }
     return found
 
@@ -195,7 +213,8 @@ def differences(expected: dict[str, Any], found: dict[str, Any]) -> list[str]:
             lines.append(f"{name}: not in the digest file (new scenario? regenerate with --write)")
             continue
         want, got = expected[name], found[name]
-        if (want["sim_time_s"], want["digits"]) != (got["sim_time_s"], got["digits"]):
+        settings = ("sim_time_s", "digits", "schedule_only")
+        if [want.get(k) for k in settings] != [got.get(k) for k in settings]:
             lines.append(f"{name}: digested with other settings; regenerate with --write")
             continue
         want_ch, got_ch = want["channels"], got["channels"]
