@@ -1,11 +1,19 @@
-"""Campaign files, and the runs a campaign expands into.
+"""Campaigns: many seeded runs of one scenario over grids and random draws of its parameters.
 
 A campaign file names a scenario, the parameters to vary (a grid: the cartesian product of value
 lists; random draws: uniform, normal or choice, drawn from the campaign seed), the seeds to repeat
 every point with, fixed overrides and the services mode. :func:`load_campaign` checks it the way
 scenarios are checked (every problem with its line); :func:`expand` turns it into a deterministic
-list of :class:`RunSpec` (grid points, random draws, seeds), each with its stable key;
-:func:`campaign_hash` is what a resume compares. Running it: :mod:`twin.campaigns.sweep`.
+list of :class:`RunSpec`; :func:`run_campaign` builds the FMUs once, dispatches the runs to local
+worker processes and writes, under the output directory::
+
+    campaign.json    the campaign's hash and origin (a changed campaign is refused)
+    progress.jsonl   one line per finished run, flushed and fsynced: what a resume skips
+    runs/<run_key>/  each run's recording
+    results.csv      one row per run, in run order, rewritten from progress.jsonl at the end
+
+This module holds the campaign file and its expansion into runs; running it is
+:mod:`twin.campaigns.sweep`.
 """
 
 from __future__ import annotations
@@ -13,7 +21,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -104,6 +112,41 @@ class RunSpec:
     @property
     def parameters(self) -> dict[str, Any]:
         return dict(self.point)
+
+
+@dataclass(frozen=True)
+class CampaignResult:
+    """What :func:`run_campaign` produced.
+
+    ``rows`` are the table's rows in run order (column name to value, ``None`` for an empty
+    cell); ``n_executed`` counts the runs this call ran, ``n_skipped`` those a resume found done.
+    """
+
+    out_dir: Path
+    table: Path
+    parameters: tuple[str, ...]
+    rows: tuple[dict[str, Any], ...]
+    n_runs: int
+    n_failed: int
+    n_executed: int
+    n_skipped: int
+    wall_time_s: float
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "n_runs": self.n_runs,
+            "n_failed": self.n_failed,
+            "n_executed": self.n_executed,
+            "n_skipped": self.n_skipped,
+            "table": str(self.table),
+            "wall_time_s": self.wall_time_s,
+        }
+
+
+Progress = Callable[[int, int, dict[str, Any] | None], None]
+"""``progress(n_done, n_total, row)``: called once before dispatch (``row`` None) and after each
+finished run with its table row. An exception it raises (``KeyboardInterrupt``) stops the
+campaign as Ctrl-C does; the runs recorded so far stay recorded."""
 
 
 # ----------------------------------------------------------------------------------- loading

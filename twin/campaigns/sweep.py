@@ -10,53 +10,23 @@ once, dispatch the runs (local worker processes or a Dask cluster) and write the
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from twin.campaigns.campaign import Campaign, RunSpec, campaign_hash, expand
+from twin.campaigns.campaign import (
+    Campaign,
+    CampaignResult,
+    Progress,
+    RunSpec,
+    campaign_hash,
+    expand,
+)
 from twin.campaigns.dask_executor import dispatch_dask
 from twin.campaigns.local_executor import _dispatch
 from twin.campaigns.progress import _prepare, _ProgressLog, read_progress
 from twin.campaigns.table import FAILED, _row, write_table
 from twin.fmu.build import ensure_built
 from twin.scenario.load import load_scenario
-
-
-@dataclass(frozen=True)
-class CampaignResult:
-    """What :func:`run_campaign` produced.
-
-    ``rows`` are the table's rows in run order (column name to value, ``None`` for an empty
-    cell); ``n_executed`` counts the runs this call ran, ``n_skipped`` those a resume found done.
-    """
-
-    out_dir: Path
-    table: Path
-    parameters: tuple[str, ...]
-    rows: tuple[dict[str, Any], ...]
-    n_runs: int
-    n_failed: int
-    n_executed: int
-    n_skipped: int
-    wall_time_s: float
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "n_runs": self.n_runs,
-            "n_failed": self.n_failed,
-            "n_executed": self.n_executed,
-            "n_skipped": self.n_skipped,
-            "table": str(self.table),
-            "wall_time_s": self.wall_time_s,
-        }
-
-
-Progress = Callable[[int, int, dict[str, Any] | None], None]
-"""``progress(n_done, n_total, row)``: called once before dispatch (``row`` None) and after each
-finished run with its table row. An exception it raises (``KeyboardInterrupt``) stops the
-campaign as Ctrl-C does; the runs recorded so far stay recorded."""
 
 
 def _build_fmus(scenario_path: Path) -> None:

@@ -13,8 +13,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from twin.campaigns.campaign import load_campaign
-from twin.campaigns.sweep import CampaignResult, run_campaign
+from twin.campaigns.campaign import CampaignResult, load_campaign
+from twin.campaigns.sweep import run_campaign
 from twin.campaigns.table import FAILED, summarize
 
 

@@ -1,7 +1,18 @@
-"""Counterfactuals from a recording, open loop: another service on the same recorded inputs.
+"""Counterfactuals from a recording: another service on the same recorded inputs (open loop), or
+the whole run again from its recorded scenario and seed with a service swapped (closed loop).
 
-The service to swap in is a ``TARGET=NAME`` swap (:mod:`twin.replay.swaps`); the closed-loop
-counterfactual, the whole run again with a service swapped, is :mod:`twin.replay.resimulate`.
+This module holds the open loop; the closed loop is :mod:`twin.replay.resimulate`, and the
+swaps are parsed and resolved by :mod:`twin.replay.swaps`.
+
+A swap is ``TARGET=NAME``. ``TARGET`` is a component of the recorded scenario (``ekf``) or a role
+(``estimator``, ``controller``): the services whose class lives in a package named after the role
+(``components.estimators``, ``components.controllers``); when several match, the one whose
+outputs feed another service (the one in the loop). ``NAME`` is, in this order: another
+component of the scenario (its class and parameters), a class path ``package.module:Class``, or
+a class of the target's package found by name, case-insensitively: the exact name, else the
+one class whose name starts with it, else the one that contains it (``AxangNet`` finds
+``AxangNetEstimator`` once it exists). Parameters of the original that the new class declares
+are kept (all of them for the same class), then ``--set TARGET.param=value`` applies.
 
 Re-estimation (:func:`reestimate`) steps the swapped-in service at exactly the instants the
 recorded one stepped, in file order, with the inputs the master gave it: for each connection,

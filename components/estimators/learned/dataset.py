@@ -161,7 +161,7 @@ def make_dataset(
     jobs : int, optional
         Worker processes of the campaign.
     progress : callable, optional
-        :data:`twin.campaigns.sweep.Progress`.
+        :data:`twin.campaigns.campaign.Progress`.
 
     Raises
     ------
