@@ -120,6 +120,7 @@ def test_a_broken_plugin_costs_one_line_naming_its_entry_point(tmp_path):
     broken = _twin(["explode", "--anything"], env)
     assert broken.returncode == 1
     assert "Traceback" not in broken.stderr
-    assert broken.stderr.splitlines()[-1].startswith("twin: verb 'explode' failed to load")
+    explode = [line for line in broken.stderr.splitlines() if "'explode'" in line]
+    assert len(explode) == 1 and explode[0].startswith("twin: verb 'explode' failed to load")
     valid = _twin(["validate", "scenarios/gelatin-6dof-smc.yaml"], env)
     assert valid.returncode == 0, valid.stderr

@@ -107,7 +107,14 @@ def _warn(line: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    problems: list[str] = []
+    parser = build_parser(warn=problems.append)
+    # a broken verb that is invoked says its line itself, once
+    invoked = next((a for a in argv if not a.startswith("-")), None)
+    for line in problems:
+        if not line.startswith(f"verb '{invoked}' failed"):
+            _warn(line)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
