@@ -15,7 +15,7 @@ ROOT = TESTS.parent
 @pytest.fixture(scope="session")
 def built_fmus() -> dict:
     """Our FMUs, built (when stale) once per session into fmus/build: ``{name: BuildResult}``."""
-    from twin.fmubuild import build_all
+    from twin.fmu.build import build_all
 
     return {r.name: r for r in build_all(ROOT / "fmus")}
 
@@ -24,7 +24,7 @@ def built_fmus() -> dict:
 def test_fmus(tmp_path_factory) -> dict:
     """The test FMUs of tests/fmus/ (every FMI type; an FMI 3.0 one), built once per session
     into a temporary folder: ``{name: path of the .fmu}``."""
-    from twin.fmubuild import build_one
+    from twin.fmu.build import build_one
 
     out = tmp_path_factory.mktemp("test-fmus")
     return {

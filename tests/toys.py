@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from twin.component import Component, ParamSpec, PortSpec
+from twin.core.component import Component, ParamSpec, PortSpec
 
 SCALAR = ("value",)
 

@@ -6,12 +6,12 @@ Used to check that a campaign run on Dask gives the local executor's table::
     twin sweep campaigns/fig-3-6.yaml --out runs/fig-3-6-dask --scheduler local-dask --jobs 2
     python tools/compare_campaign_tables.py runs/fig-3-6/results.csv runs/fig-3-6-dask/results.csv
 
-Columns in ``twin.sweep.VOLATILE_COLUMNS`` (wall time, real-time factor, run id) are ignored; a
-recording path is compared relative to its table's folder. ``--ignore-wall-clock-metrics`` also
-ignores the component metrics that time the computer rather than the simulation (a planner's
-``*_time_s``, MPC's ``solve_ms_*``): they differ between any two runs of the same spec. Exit
-status 0 when every other cell is equal (as text, so floats must match to the last digit), 1
-otherwise, with the first differences.
+Columns in ``twin.campaigns.table.VOLATILE_COLUMNS`` (wall time, real-time factor, run id) are
+ignored; a recording path is compared relative to its table's folder.
+``--ignore-wall-clock-metrics`` also ignores the component metrics that time the computer rather
+than the simulation (a planner's ``*_time_s``, MPC's ``solve_ms_*``): they differ between any
+two runs of the same spec. Exit status 0 when every other cell is equal (as text, so floats must
+match to the last digit), 1 otherwise, with the first differences.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import re
 import sys
 from pathlib import Path
 
-from twin.sweep import VOLATILE_COLUMNS
+from twin.campaigns.table import VOLATILE_COLUMNS
 
 
 def read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:

@@ -25,7 +25,7 @@ TOOLS = Path(__file__).resolve().parent
 if str(TOOLS) not in sys.path:
     sys.path.insert(0, str(TOOLS))  # the plant scenario names ssp_libcosim_compare:HostSetpoints
 
-from twin.component import Component, PortSpec  # noqa: E402
+from twin.core.component import Component, PortSpec  # noqa: E402
 
 PERIOD_NS = 4_000_000
 HOST = {
@@ -64,10 +64,10 @@ def main(argv: list[str] | None = None) -> int:
     from libcosimpy.CosimManipulator import CosimManipulator
     from libcosimpy.CosimObserver import CosimObserver
 
-    from twin.recording import open_recording
-    from twin.runner import RunOptions, run_scenario
-    from twin.scenario import load_scenario
-    from twin.ssp import export_ssp, plant_scenario_text
+    from twin.recording.reader import open_recording
+    from twin.runner.run import RunOptions, run_scenario
+    from twin.scenario.load import load_scenario
+    from twin.scenario.ssp import export_ssp, plant_scenario_text
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenario", type=Path)

@@ -68,7 +68,7 @@ from components.rotations import (
     quat_from_rotvec,
     quat_multiply,
 )
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 FLEXURE_ARC_RADIUS_MM = 120.0
 """Default terminal-arc radius for the flexure model: with the Table 4.1 parameters its base
@@ -485,13 +485,13 @@ class MPCController(Component):
 
     def save_state(self) -> dict[str, Any]:
         """The attributes and the solver's warm start (initial guess, multipliers, last rate)."""
-        from twin.state import encode
+        from twin.core.state import encode
 
         warm = (self.mpc._guess, self.mpc._lam_x, self.mpc.last_rotation_rad_per_s)
         return {"attributes": super().save_state(), "warm_start": encode(warm, "mpc warm start")}
 
     def restore_state(self, state: Mapping[str, Any]) -> None:
-        from twin.state import decode, parts
+        from twin.core.state import decode, parts
 
         attributes, warm = parts(state, ("attributes", "warm_start"), self.name)
         super().restore_state(attributes)

@@ -19,7 +19,7 @@
  * GUID, the byte count) before those bytes; fmi2DeSerializeFMUstate refuses a state of another
  * FMU, GUID or size with a logged reason.
  *
- * twin/fmubuild.py compiles this folder's *.c into every FMU (with -I on this folder) and ships
+ * twin/fmu/build.py compiles this folder's *.c into every FMU (with -I on this folder) and ships
  * its sources in the FMU's sources/ folder, so a source FMU stays self-contained.
  */
 #ifndef FMI2_COMMON_H

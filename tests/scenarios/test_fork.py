@@ -8,12 +8,13 @@ from pathlib import Path
 
 import pytest
 
-from twin.checkpoint import CheckpointPolicy, read_checkpoints
-from twin.counterfactual import compare_messages
-from twin.fork import ForkError, fork
-from twin.recording import open_recording
-from twin.runner import Runner, RunOptions
-from twin.scenario import load_scenario_text
+from twin.recording.checkpoints import read_checkpoints
+from twin.recording.reader import open_recording
+from twin.replay.fork import ForkError, fork
+from twin.replay.resimulate import compare_messages
+from twin.runner.run import Runner, RunOptions
+from twin.scenario.checkpoints import CheckpointPolicy
+from twin.scenario.load import load_scenario_text
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = sorted(p.name for p in (ROOT / "scenarios").glob("*.yaml") if "-hil" not in p.name)
@@ -71,7 +72,7 @@ def test_the_in_vivo_run_forked_after_its_plan_hold_continues_identically_in_eve
 
 
 def test_a_fork_with_another_controller_names_its_parent_and_reports_both(tmp_path):
-    from twin.report import write_report
+    from twin.replay.report import write_report
 
     parent = short_run("gelatin-6dof-smc.yaml", tmp_path, duration_s=1.6)
     out = tmp_path / "mpc.mcap"
@@ -97,7 +98,7 @@ def test_a_fork_with_another_controller_names_its_parent_and_reports_both(tmp_pa
 
 def test_twin_fork_prints_the_run_contract_and_its_parent_as_json(tmp_path, capsys):
     from twin.cli import main
-    from twin.runner import RESULT_KEYS
+    from twin.runner.run import RESULT_KEYS
 
     parent = short_run("gelatin-6dof-smc.yaml", tmp_path, duration_s=1.5)
     argv = ["fork", str(parent), "--at", "1 s", "--out", str(tmp_path / "cli"), "--json"]

@@ -15,10 +15,10 @@ import pytest
 import yaml
 from toys import host_setpoints
 
-from twin.recording import open_recording
-from twin.runner import RunOptions, run_scenario
-from twin.scenario import load_scenario
-from twin.ssp import SSD_NAME, SspError, check_ssd, export_ssp, plant_scenario_text
+from twin.recording.reader import open_recording
+from twin.runner.run import RunOptions, run_scenario
+from twin.scenario.load import load_scenario
+from twin.scenario.ssp import SSD_NAME, SspError, check_ssd, export_ssp, plant_scenario_text
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "scenarios" / "gelatin-6dof-smc.yaml"

@@ -6,8 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from twin.errors import ScenarioError
-from twin.sweep import VOLATILE_COLUMNS, expand, load_campaign, run_campaign
+from twin.campaigns.campaign import expand, load_campaign
+from twin.campaigns.sweep import run_campaign
+from twin.campaigns.table import VOLATILE_COLUMNS
+from twin.core.errors import ScenarioError
 
 ROOT = Path(__file__).resolve().parents[2]
 CAMPAIGN = f"""

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from toys import typed_values
 
-from twin.recording import open_recording
-from twin.runner import RunOptions, run_scenario
-from twin.scenario import load_scenario
+from twin.recording.reader import open_recording
+from twin.runner.run import RunOptions, run_scenario
+from twin.scenario.load import load_scenario
 
 PERIOD_S = 0.125  # a binary fraction: fmpy's and the twin's communication points agree exactly
 DURATION_S = 3.0
@@ -260,7 +260,7 @@ def test_the_cli_prints_the_fmus_log_line_of_an_abort(tmp_path, test_fmus, capsy
 
 
 def test_a_real_output_cannot_feed_an_integer_input(tmp_path, test_fmus):
-    from twin.errors import ScenarioError
+    from twin.core.errors import ScenarioError
 
     scenario = write_scenario(
         tmp_path, test_fmus["typed"], FMI2_PARAMS, {**FMI2_INPUTS, "u": "count_in"}
@@ -276,7 +276,7 @@ def test_a_real_output_cannot_feed_an_integer_input(tmp_path, test_fmus):
 def test_an_extracted_fmu_folder_runs_as_the_fmu_file_does(tmp_path, test_fmus):
     import zipfile
 
-    from twin.counterfactual import compare_messages
+    from twin.replay.resimulate import compare_messages
 
     folder = tmp_path / "typed-folder"
     with zipfile.ZipFile(test_fmus["typed"]) as zf:
@@ -306,7 +306,7 @@ def test_what_cannot_run_is_refused_at_validation(tmp_path, test_fmus, what, mes
     import shutil
     import zipfile
 
-    from twin.errors import ScenarioError
+    from twin.core.errors import ScenarioError
 
     folder = tmp_path / "extracted"
     with zipfile.ZipFile(test_fmus["typed"]) as zf:

@@ -7,23 +7,24 @@ import numpy as np
 import pytest
 import zstandard
 
-from twin.checkpoint import (
+from twin.core.component import ComponentContext
+from twin.core.errors import FmuError
+from twin.core.state import CheckpointError
+from twin.fmu.wrapper import FmuComponent
+from twin.recording.checkpoints import (
     ATTACHMENT_PREFIX,
     MEDIA_TYPE,
-    CheckpointError,
-    CheckpointPolicy,
-    Resume,
     read_checkpoints,
     scenario_digest,
 )
-from twin.component import ComponentContext
-from twin.counterfactual import compare_messages, recorded_scenario
-from twin.errors import FmuError
-from twin.fmu import FmuComponent
-from twin.recorder import Recorder
-from twin.recording import open_recording
-from twin.runner import Runner, RunOptions
-from twin.scenario import load_scenario
+from twin.recording.reader import open_recording
+from twin.recording.recorder import Recorder
+from twin.replay.resimulate import compare_messages
+from twin.replay.swaps import recorded_scenario
+from twin.runner.checkpoints import Resume
+from twin.runner.run import Runner, RunOptions
+from twin.scenario.checkpoints import CheckpointPolicy
+from twin.scenario.load import load_scenario
 
 PERIOD_NS = 4_000_000
 DRIVES = {

@@ -11,8 +11,8 @@ import pytest
 from toys import Counter
 
 from components.planning.planner import NeedleLimits
-from twin.component import Component, ComponentContext, PortSpec
-from twin.state import StateError, decode, encode, restore_rng, rng_state
+from twin.core.component import Component, ComponentContext, PortSpec
+from twin.core.state import StateError, decode, encode, restore_rng, rng_state
 
 
 def roundtrip(value):

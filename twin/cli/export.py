@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from twin.scenario import load_scenario, parse_overrides
+from twin.scenario.load import load_scenario, parse_overrides
 
 
 def register(sub: Any) -> None:
@@ -37,7 +37,7 @@ def register(sub: Any) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from twin.ssp import export_ssp, plant_scenario_text
+    from twin.scenario.ssp import export_ssp, plant_scenario_text
 
     scenario = load_scenario(args.scenario, overrides=parse_overrides(args.overrides))
     export = export_ssp(scenario, args.ssp)

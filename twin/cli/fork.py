@@ -1,6 +1,6 @@
 """``twin fork RUN.mcap --at PHASE_EVENT_OR_TIME``: continue a recorded session from an instant,
 every FMU, component and service restored, with a component swapped or parameters changed;
-recorded as a new run that names its parent (see twin.fork)."""
+recorded as a new run that names its parent (see twin.replay.fork)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from twin.runner import SERVICE_MODES
-from twin.scenario import parse_overrides
+from twin.runner.run import SERVICE_MODES
+from twin.scenario.load import parse_overrides
 
 
 def register(sub: Any) -> None:
@@ -49,8 +49,8 @@ def register(sub: Any) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from twin.counterfactual import parse_swaps
-    from twin.fork import fork, format_fork
+    from twin.replay.fork import fork, format_fork
+    from twin.replay.swaps import parse_swaps
 
     out = args.out
     if out is not None and out.suffix != ".mcap":

@@ -13,7 +13,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from twin.sweep import FAILED, CampaignResult, load_campaign, run_campaign, summarize
+from twin.campaigns.campaign import CampaignResult, load_campaign
+from twin.campaigns.sweep import run_campaign
+from twin.campaigns.table import FAILED, summarize
 
 
 def register(sub: Any) -> None:
@@ -51,7 +53,7 @@ def register(sub: Any) -> None:
     p.set_defaults(func=main)
 
 
-class _Bar:
+class CampaignProgressBar:
     """Runs done out of all, on stderr, only when stderr is a terminal (stdout stays clean)."""
 
     def __init__(self, name: str):
@@ -147,7 +149,7 @@ def main(args: argparse.Namespace) -> int:
         from dataclasses import replace
 
         campaign = replace(campaign, fork=None)
-    bar = _Bar(campaign.name)
+    bar = CampaignProgressBar(campaign.name)
     try:
         result = run_campaign(
             campaign,

@@ -4,8 +4,8 @@ eq 3.4's axis) and QuatNet3D (3DOF). Same input ports and the same ``estimated_t
 
 Inference is streaming: one LSTM step per 40 Hz tick, the state carried from tick to tick, fed
 only in ``active_phases`` (the warm-up at rest and the steer, as the dataset's rows). A service's
-``step`` runs in :class:`twin.service.ServiceHost`'s own loop, never in a zenoh callback (the
-callbacks only queue), so torch never runs on a zenoh thread.
+``step`` runs in :class:`twin.bus.service_host.ServiceHost`'s own loop, never in a zenoh callback
+(the callbacks only queue), so torch never runs on a zenoh thread.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from components.estimators.learned.features import axangnet_features, quatnet3d_
 from components.estimators.learned.models import LoadedModel, load_model
 from components.rotations import POSE_FIELDS, POSE_IDENTITY, join_pose, split_pose
 from components.tracking.aurora import AXIS_FIELDS
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 ACTIVE = ParamSpec(
     "active_phases", ["warmup", "steer"], "names", "", "phases in which the network is fed"
@@ -135,7 +135,7 @@ class AxangNetEstimator(_AxisRollEstimator):
 
     def save_state(self) -> dict[str, Any]:
         """The attributes, the LSTM state and the MC-dropout generator's state."""
-        from twin.state import encode
+        from twin.core.state import encode
 
         mc = self._mc_rng.get_state().numpy() if self._mc_rng is not None else None
         return {
@@ -147,7 +147,7 @@ class AxangNetEstimator(_AxisRollEstimator):
     def restore_state(self, state: Mapping[str, Any]) -> None:
         import torch
 
-        from twin.state import decode, parts
+        from twin.core.state import decode, parts
 
         attributes, lstm, mc = parts(state, ("attributes", "lstm", "mc_rng"), self.name)
         super().restore_state(attributes)
@@ -242,13 +242,13 @@ class QuatNet3DEstimator(Component):
 
     def save_state(self) -> dict[str, Any]:
         """The attributes and the LSTM state."""
-        from twin.state import encode
+        from twin.core.state import encode
 
         lstm = encode(self.model.stream_state(), f"{self.name} lstm")
         return {"attributes": super().save_state(), "lstm": lstm}
 
     def restore_state(self, state: Mapping[str, Any]) -> None:
-        from twin.state import decode, parts
+        from twin.core.state import decode, parts
 
         attributes, lstm = parts(state, ("attributes", "lstm"), self.name)
         super().restore_state(attributes)
