@@ -104,8 +104,8 @@ def ndarray(**over):
         (ndarray(b64="!!"), "malformed ndarray"),
         ({"$": "record", "class": "os:system", "v": {}}, "class 'os:system' is outside"),
         (
-            {"$": "record", "class": "twin.component:Component", "v": {}},
-            "twin.component:Component is not a dataclass or named tuple",
+            {"$": "record", "class": "twin.core.component:Component", "v": {}},
+            "twin.core.component:Component is not a dataclass or named tuple",
         ),
         (
             {"$": "record", "class": "components.planning.planner:NeedleLimits", "v": {"x": 1}},

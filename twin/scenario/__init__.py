@@ -1,3 +1,5 @@
 """Scenario files: YAML in, a validated scenario out or one error listing every problem
-(:mod:`.load`), the scenario as data (:mod:`.model`), its connection graph (:mod:`.graph`).
+(:mod:`.load`), the scenario as data (:mod:`.model`), its connection graph (:mod:`.graph`), when a
+run stores checkpoints (:mod:`.checkpoints`), which component and class a swap names
+(:mod:`.swaps`), the FMU plant written out as SSP (:mod:`.ssp`).
 """
