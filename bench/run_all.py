@@ -375,7 +375,7 @@ def recorder_loss(rate: float, seconds: float) -> tuple[int, int, float]:
             deadline = time.monotonic() + seconds + 120
             while sent < 0 and time.monotonic() < deadline:
                 try:
-                    tag, _, _, payload = inbox.get(timeout=1.0)
+                    tag, _, _, payload, _ = inbox.get(timeout=1.0)
                 except queues.Empty:
                     continue
                 if tag == "c":

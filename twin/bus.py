@@ -1,40 +1,63 @@
 """The zenoh bus between the master and its services, in lock-step.
 
-Topology: the master's session is a zenoh peer listening on a free loopback port of its own (one
-port per run, multicast scouting off, so parallel runs never hear each other); every service
-session is a zenoh *client* of that endpoint. The star is deliberate: a service's subscriptions
-travel to the master on the same link, before its liveliness token, and the master forwards them
-to every other service before it sends any tick (each link is FIFO). So once :meth:`BusMaster.
-wait_alive` returns, a service's output reaches every service that consumes it. In a peer mesh
-(services listening, gossip) the service-to-service links come up on their own schedule and the
-first messages of a chain are lost now and then (measured: 1 in 20 fresh runs).
+Topology: the master's session is a zenoh peer listening on one endpoint of its own (one per run,
+multicast scouting off, so parallel runs never hear each other); every service session is a zenoh
+*client* of that endpoint. By default the endpoint is a Unix socket in a folder only this user can
+open, and every session needs the run's password (:class:`twin.bus_security.PrivateBus`); a
+scenario's ``bus:`` block can put it on TLS instead (:mod:`twin.bus_security`).
+
+The master is the one source of every service's inputs: it keeps, per service input, the values
+its producer published (in-master outputs through :meth:`BusMaster.publish`, other services'
+outputs from their replies), picks the value of each input for a tick exactly as the direct calls
+do (:func:`select_inputs`), and sends them in the tick. A service steps on the tick
+alone and replies with all its outputs in one message. So one tick costs one message each way per
+service, and a chain of services inside one instant is ordered by the master: a tick whose input
+stamp has not arrived yet is held until the reply that carries it (the barrier).
 
 Keys, all under ``twin/<run>/``:
 
-- ``<component>/<port>``: a port value, :func:`twin.messages.encode_value`, stamped in sim ns;
-- ``<service>/@tick``: master to service, ``{"t_ns", "phase", "expect": {input: stamp or null}}``
-  or ``{"stop": true}``;
-- ``<service>/@ack``: service to master, ``{"t_ns", "events": [[name, data], ...], "error"}``;
-  after a stop ``{"t_ns": null, "stopped": true, "metrics": {...}}``;
-- ``@alive/<name>``: liveliness tokens of the master (``master``) and of each service.
+- ``<service>/@tick``: master to service, ``{"t_ns", "phase", "inputs": {input: [values]}}`` or
+  ``{"stop": true}``;
+- ``<service>/@ack``: service to master, ``{"t_ns", "outputs": {output: [values]}, "events":
+  [[name, data], ...], "error"}``; after a stop ``{"t_ns": null, "stopped": true, "metrics":
+  {...}, "error"}``;
+- ``@alive/<name>``: liveliness tokens of the master (``master``) and of each service;
+- ``<component>/<port>``: values that no service reads in lock-step but a device does (the side
+  channel of an emulated device, :mod:`twin.emulation`), :func:`twin.messages.encode_value`.
 
-Zenoh callbacks only copy the payload into one unbounded queue per endpoint (nothing to leave
-undrained, nothing that can stall the session); all decoding, stepping and waiting happens in
-the owner's loop, which wakes as soon as anything arrives and looks at the clock at least every
-``POLL_S``, so a dropped liveliness token ends a wait within milliseconds.
+Values travel as JSON lists of floats (shortest repr, so float64 values arrive bit for bit;
+``"NaN"``, ``"Infinity"``, ``"-Infinity"`` for what JSON cannot carry). Every tick and every reply
+is signed with the service's own key (HMAC-SHA256 of the key expression and the payload, in the
+sample's attachment), made by the master for this run and handed to the service alone (in
+memory, or on its process's stdin). The master takes a reply only when it is signed with that
+service's key and answers the tick it is waiting for; a service takes a tick only when it is
+signed and later than the last one it stepped. Everything else is dropped and counted by reason
+(``bus.rejected.<reason>`` in the run's result, ``<service>.rejected.<reason>`` for what a
+service dropped): ``unsigned``, ``bad signature``, ``unasked stamp`` (a reply to a tick the
+master did not send: a future or a replayed stamp), ``stale tick``, ``unexpected key`` (anything
+a remote session puts under a service's keys but its own replies), ``oversized``, ``malformed``,
+``not an object``, ``out of schema``.
+
+Zenoh callbacks only copy the sample into one unbounded queue per endpoint (nothing to leave
+undrained, nothing that can stall the session); all checking, decoding, stepping and waiting
+happens in the owner's loop, which wakes as soon as anything arrives and looks at the clock at
+least every ``POLL_S``, so a dropped liveliness token ends a wait within milliseconds.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hmac
 import json
+import math
 import queue
 import re
+import secrets
 import socket
 import time
 import uuid
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -43,7 +66,7 @@ import zenoh
 from twin.component import Interface, PortSpec
 from twin.errors import BusError
 from twin.messages import encode_json, encode_value, encoding_tag
-from twin.safety import MessageGuard
+from twin.safety import MAX_PAYLOAD_BYTES, MessageGuard
 
 MASTER = "master"
 """Name of the master's liveliness token (``twin/<run>/@alive/master``)."""
@@ -53,8 +76,11 @@ POLL_S = 0.05
 """Longest a wait blocks without looking at the clock again."""
 STOP_GRACE_S = 1.0
 """How long a stopping service's final ack may trail the drop of its liveliness token."""
+KEY_BYTES = 32
+"""Length of a service's signing key."""
 
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
+_NON_FINITE = {"NaN": math.nan, "Infinity": math.inf, "-Infinity": -math.inf}
 
 
 def new_run_id() -> str:
@@ -93,6 +119,93 @@ def sim_time(t_ns: int | None) -> str:
     return "t=?" if t_ns is None else f"t={t_ns / 1e9:.9g} s"
 
 
+def new_service_key() -> str:
+    """A fresh signing key for one service of one run, as hex."""
+    return secrets.token_hex(KEY_BYTES)
+
+
+def signature(key: bytes, prefix: bytes, payload: bytes) -> bytes:
+    """HMAC-SHA256 over ``prefix`` (the key expression and a NUL) and the payload: a message
+    signed for one key expression is no good on another (a tick is no ack)."""
+    return hmac.digest(key, prefix + payload, "sha256")
+
+
+def signing_prefix(key_expr: str) -> bytes:
+    return key_expr.encode("utf-8") + b"\0"
+
+
+def signed(key: bytes, prefix: bytes, payload: bytes, attachment: bytes | None) -> str | None:
+    """None when ``attachment`` is ``payload``'s signature, else the reason to drop it."""
+    if attachment is None:
+        return "unsigned"
+    if not hmac.compare_digest(signature(key, prefix, payload), attachment):
+        return "bad signature"
+    return None
+
+
+def wire_values(value: np.ndarray) -> list[Any]:
+    """A port value as a JSON list: floats as they are, non-finite ones named."""
+    values = value.tolist()
+    if math.isfinite(sum(values)):  # all finite (an overflowing sum only takes the long way)
+        return values
+    return [
+        x if math.isfinite(x) else ("NaN" if x != x else "Infinity" if x > 0 else "-Infinity")
+        for x in values
+    ]
+
+
+def read_values(raw: Any, size: int) -> np.ndarray | None:
+    """Inverse of :func:`wire_values` for a port of ``size`` fields; None when it does not fit."""
+    if type(raw) is not list or len(raw) != size:
+        return None
+    for x in raw:
+        kind = type(x)
+        if kind is not float and kind is not int and not (kind is str and x in _NON_FINITE):
+            return None
+    return np.array([_NON_FINITE[x] if type(x) is str else x for x in raw], dtype=float)
+
+
+def select_inputs(
+    name: str,
+    interface: Interface,
+    values: dict[str, dict[int, np.ndarray]],
+    t_ns: int,
+    expect: Mapping[str, int | None],
+) -> dict[str, np.ndarray]:
+    """A service's inputs for the tick at ``t_ns``: per input, the value stamped exactly as the
+    master expects (None: the port's initial value), each a copy the step may change in place.
+    ``values`` (input -> stamp -> value, what arrived) keeps the used stamp and later ones, so
+    that the next tick may hold it (sample and hold). Shared by the bus master and the direct
+    calls (:mod:`twin.direct`), so that both give a service the same inputs and errors.
+
+    Raises
+    ------
+    BusError
+        The tick names other inputs than those connected, or a stamp that has not arrived.
+    """
+    unknown = sorted(set(expect) - set(values))
+    missing = sorted(set(values) - set(expect))
+    if unknown or missing:
+        raise BusError(
+            f"tick at {sim_time(t_ns)} expects inputs {', '.join(sorted(expect)) or 'none'}; "
+            f"connected: {', '.join(sorted(values)) or 'none'}"
+        )
+    inputs = {p.name: p.initial_value() for p in interface.inputs}
+    for port_name, stamp in expect.items():
+        if stamp is None:
+            continue
+        arrived = values[port_name]
+        stamp = int(stamp)
+        if stamp not in arrived:
+            raise BusError(
+                f"service '{name}': input '{port_name}' has no value stamped "
+                f"{sim_time(stamp)} at {sim_time(t_ns)}"
+            )
+        inputs[port_name] = np.array(arrived[stamp], dtype=float)
+        values[port_name] = {s: v for s, v in arrived.items() if s >= stamp}
+    return inputs
+
+
 def _free_loopback_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
         probe.bind(("127.0.0.1", 0))
@@ -118,24 +231,25 @@ def _config(mode: str, listen: Sequence[str], connect: Sequence[str]) -> zenoh.C
 def open_session(
     listen: bool, connect: Sequence[str] = (), security: Any = None
 ) -> tuple[zenoh.Session, str]:
-    """Open a loopback zenoh session.
+    """Open a zenoh session.
 
     Parameters
     ----------
     listen : bool
-        True for the master: a peer listening on ``tcp/127.0.0.1:<free port>``. False for a
-        service: a client of the ``connect`` endpoints, listening nowhere.
+        True for a listening peer (the master, ``twin replay``). False for a client of the
+        ``connect`` endpoints, listening nowhere (services, devices).
     connect : sequence of str
         Endpoints to connect to (``tcp/127.0.0.1:7447``); required when ``listen`` is False.
+    security : twin.bus_security.BusSecurity, optional
+        Where to listen (its ``listen`` endpoint instead of a free loopback TCP port) and how to
+        authenticate: TLS, credentials and, when listening, access control. Without it a
+        listening session is a public one on ``tcp/127.0.0.1:<free port>``.
 
     Returns
     -------
     session : zenoh.Session
     endpoint : str
-        The endpoint the session listens on, for services to connect to; ``""`` for a client.
-
-    ``security`` (a :class:`twin.bus_security.BusSecurity` with ``listen`` set) replaces the
-    loopback port by its endpoint and adds TLS, credentials and, when listening, access control.
+        The endpoint the session listens on, for others to connect to; ``""`` for a client.
     """
     if security is not None and security.enabled:
         from twin.bus_security import apply_security
@@ -186,7 +300,19 @@ def declare_json_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
     )
 
 
-Inbox = queue.SimpleQueue  # items: (tag, key, kind, payload bytes)
+def declare_lockstep_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """A tick's or a reply's publisher: never drops, and never delivers to its own session
+    (the master listens under its services' keys for what other sessions put there)."""
+    return session.declare_publisher(
+        key,
+        encoding=JSON_ENCODING,
+        congestion_control=zenoh.CongestionControl.BLOCK,
+        reliability=zenoh.Reliability.RELIABLE,
+        allowed_destination=zenoh.Locality.REMOTE,
+    )
+
+
+Inbox = queue.SimpleQueue  # items: (tag, key, kind, payload bytes, attachment bytes or None)
 
 
 def enqueue(inbox: Inbox, tag: Any) -> zenoh.handlers.Callback:
@@ -198,7 +324,16 @@ def enqueue(inbox: Inbox, tag: Any) -> zenoh.handlers.Callback:
     """
 
     def callback(sample: zenoh.Sample) -> None:
-        inbox.put((tag, str(sample.key_expr), sample.kind, sample.payload.to_bytes()))
+        attachment = sample.attachment
+        inbox.put(
+            (
+                tag,
+                str(sample.key_expr),
+                sample.kind,
+                sample.payload.to_bytes(),
+                None if attachment is None else attachment.to_bytes(),
+            )
+        )
 
     return zenoh.handlers.Callback(callback, indirect=False)
 
@@ -216,20 +351,34 @@ def _host_ended(host: Any) -> str:
     return ""
 
 
+Reply = tuple[dict[str, np.ndarray], list[tuple[str, dict[str, Any]]]]
+
+
 @dataclass
 class _Service:
     name: str
     interface: Interface
-    output_keys: dict[str, PortSpec]
-    acks: dict[int, dict[str, Any]] = field(default_factory=dict)
-    outputs: dict[str, dict[int, np.ndarray]] = field(default_factory=dict)
+    key: bytes
+    tick_prefix: bytes
+    ack_prefix: bytes
+    publisher: zenoh.Publisher
+    values: dict[str, dict[int, np.ndarray]]
+    """input -> stamp -> value: what its producers published, pruned by select_inputs."""
+    sizes: dict[str, int]
+    """output -> number of fields"""
+    pending: tuple[int, str, dict[str, int | None]] | None = None
+    """A tick not sent yet: an input stamp it names has not arrived."""
+    outstanding: int | None = None
+    """The stamp of the tick sent whose reply has not been taken."""
+    reply: tuple[int, Reply] | None = None
+    error: tuple[int, str] | None = None
     final: dict[str, Any] | None = None
     lost_at: float | None = None
     """When its liveliness token dropped (monotonic s), before any final ack."""
 
 
 class BusMaster:
-    """The master's end of the bus: publishes inputs and ticks, collects outputs and acks.
+    """The master's end of the bus: sends ticks with their inputs, takes the signed replies.
 
     Not thread-safe: one thread (the master's loop) calls every method.
 
@@ -237,18 +386,35 @@ class BusMaster:
     ----------
     run_id : str
         Key chunk that names this run (``twin/<run_id>/...``); :func:`new_run_id` makes one.
+    security : twin.bus_security.BusSecurity, optional
+        A bus that leaves the machine (TLS, auth, ACL). None: the run's private bus
+        (:class:`twin.bus_security.PrivateBus`), whose settings are then ``self.security``.
     """
 
     def __init__(self, run_id: str, security: Any = None):
         self.run_id = check_name("run id", run_id)
-        self.security = security  # twin.bus_security.BusSecurity when the bus leaves loopback
-        self.session, self.endpoint = open_session(listen=True, security=security)
+        self._private = None
+        if security is None:
+            from twin.bus_security import PrivateBus
+
+            self._private = PrivateBus(run_id)
+            security = self._private.security
+        self.security = security  # how every session of this run connects (no secret in it)
+        try:
+            self.session, self.endpoint = open_session(listen=True, security=security)
+        except BaseException:
+            if self._private is not None:
+                self._private.close()
+            raise
+        if self._private is not None:
+            self._private.opened()
         self._inbox: Inbox = queue.SimpleQueue()
         self._services: dict[str, _Service] = {}
+        self._consumers: dict[tuple[str, str], list[tuple[_Service, str]]] = {}
         self._alive: set[str] = set()
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._closed = False
-        self.guard = MessageGuard()  # service outputs and acks that do not fit: dropped, counted
+        self.guard = MessageGuard()  # replies and messages that do not fit: dropped, counted
         self._declared: list[Any] = [
             self.session.liveliness().declare_token(alive_key(run_id, MASTER)),
             self.session.liveliness().declare_subscriber(
@@ -263,32 +429,78 @@ class BusMaster:
         self.close()
 
     def publish(self, component: str, port: PortSpec, stamp_ns: int, value: np.ndarray) -> None:
-        """Publish an in-master output on ``twin/<run>/<component>/<port>`` stamped ``stamp_ns``."""
-        key = source_key(self.run_id, component, port.name)
-        publisher = self._publishers.get(key)
-        if publisher is None:
-            publisher = declare_value_publisher(self.session, key, port)
-            self._publishers[key] = publisher
-        publisher.put(encode_value(port, stamp_ns, np.asarray(value, dtype=float)))
+        """Hand an in-master output stamped ``stamp_ns`` to the services that read it; one that
+        no service reads goes on ``twin/<run>/<component>/<port>`` (a device's side channel)."""
+        consumers = self._consumers.get((component, port.name))
+        if consumers is None:
+            key = source_key(self.run_id, component, port.name)
+            publisher = self._publishers.get(key)
+            if publisher is None:
+                publisher = declare_value_publisher(self.session, key, port)
+                self._publishers[key] = publisher
+            publisher.put(encode_value(port, stamp_ns, np.asarray(value, dtype=float)))
+            return
+        stamp = int(stamp_ns)
+        for service, input_name in consumers:
+            service.values[input_name][stamp] = value
+            if service.pending is not None:
+                self._send_ready(service)
 
-    def register_service(self, name: str, interface: Interface) -> None:
-        """Listen to a service's outputs and acks; call before its first tick."""
+    def register_service(
+        self,
+        name: str,
+        interface: Interface,
+        sources: Mapping[str, tuple[str, str]] | None = None,
+    ) -> str:
+        """Listen to a service's replies; call before its first tick.
+
+        ``sources`` maps each connected input to its producer ``(component, port)``; the others
+        hold their initial value. Returns the service's signing key (hex), for its
+        :class:`twin.service.ServiceSpec` and for nobody else.
+        """
         check_name("service name", name)
         if name in self._services:
             raise BusError(f"service '{name}' is registered twice")
-        outputs = {source_key(self.run_id, name, p.name): p for p in interface.outputs}
+        key = new_service_key()
+        sources = dict(sources or {})
+        unknown = sorted(set(sources) - {p.name for p in interface.inputs})
+        if unknown:
+            inputs = ", ".join(p.name for p in interface.inputs) or "none"
+            raise BusError(
+                f"service '{name}' has no input {', '.join(repr(u) for u in unknown)} "
+                f"(inputs: {inputs})"
+            )
+        ticks, acks = tick_key(self.run_id, name), ack_key(self.run_id, name)
         service = _Service(
-            name, interface, outputs, outputs={p.name: {} for p in interface.outputs}
+            name=name,
+            interface=interface,
+            key=bytes.fromhex(key),
+            tick_prefix=signing_prefix(ticks),
+            ack_prefix=signing_prefix(acks),
+            publisher=declare_lockstep_publisher(self.session, ticks),
+            values={port: {} for port in sources},
+            sizes={p.name: p.size for p in interface.outputs},
         )
         self._services[name] = service
-        for key in outputs:
-            self._declared.append(self.session.declare_subscriber(key, enqueue(self._inbox, name)))
-        self._declared.append(
-            self.session.declare_subscriber(ack_key(self.run_id, name), enqueue(self._inbox, name))
-        )
-        self._publishers[tick_key(self.run_id, name)] = declare_json_publisher(
-            self.session, tick_key(self.run_id, name)
-        )
+        self._publishers[ticks] = service.publisher
+        for input_name, source in sources.items():
+            self._consumers.setdefault(source, []).append((service, input_name))
+        remote = zenoh.Locality.REMOTE
+        self._declared += [
+            self.session.declare_subscriber(
+                acks, enqueue(self._inbox, name), allowed_origin=remote
+            ),
+            # anything else another session puts under the service's keys is forged: counted
+            self.session.declare_subscriber(
+                f"twin/{self.run_id}/{name}/**",
+                enqueue(self._inbox, "@forged"),
+                allowed_origin=remote,
+            ),
+            self.session.declare_subscriber(
+                ticks, enqueue(self._inbox, "@forged"), allowed_origin=remote
+            ),
+        ]
+        return key
 
     def wait_alive(
         self, names: Iterable[str], timeout_s: float, hosts: Mapping[str, Any] | None = None
@@ -319,15 +531,25 @@ class BusMaster:
             self._pump(remaining)
 
     def tick(self, name: str, t_ns: int, phase: str, expect: Mapping[str, int | None]) -> None:
-        """Ask a service to step at ``t_ns`` with, per input, the exact stamp to use (or None)."""
-        self._service(name)
-        message = {"t_ns": int(t_ns), "phase": phase, "expect": dict(expect)}
-        self._publishers[tick_key(self.run_id, name)].put(encode_json(message))
+        """Ask a service to step at ``t_ns`` with, per input, the value of the exact stamp
+        named (None: the port's initial value). Sent at once, or as soon as the reply that
+        carries a stamp not arrived yet comes in."""
+        service = self._service(name)
+        busy = service.pending[0] if service.pending is not None else service.outstanding
+        if busy is not None:
+            raise BusError(
+                f"service '{name}' ticked at {sim_time(t_ns)} before its tick at "
+                f"{sim_time(busy)} was answered"
+            )
+        expect = dict(expect)
+        if set(expect) != set(service.values):
+            select_inputs(name, service.interface, service.values, t_ns, expect)  # raises
+        service.pending = (int(t_ns), phase, expect)
+        service.reply = service.error = None
+        self._send_ready(service)
 
-    def wait(
-        self, name: str, t_ns: int, deadline_s: float
-    ) -> tuple[dict[str, np.ndarray], list[tuple[str, dict[str, Any]]]]:
-        """Wait for a service's ack of tick ``t_ns`` and all its outputs stamped ``t_ns``.
+    def wait(self, name: str, t_ns: int, deadline_s: float) -> Reply:
+        """Wait for a service's reply to its tick at ``t_ns``.
 
         Returns
         -------
@@ -344,13 +566,17 @@ class BusMaster:
         service = self._service(name)
         deadline = time.monotonic() + deadline_s
         while True:
-            ack = service.acks.get(t_ns)
-            if ack is not None and ack.get("error"):
-                raise BusError(f"service '{name}' failed at {sim_time(t_ns)}: {ack['error']}")
-            if ack is not None and all(t_ns in v for v in service.outputs.values()):
-                outputs = {port: values[t_ns] for port, values in service.outputs.items()}
-                self._forget_until(service, t_ns)
-                return outputs, [(str(e[0]), dict(e[1])) for e in ack.get("events", [])]
+            if service.reply is not None and service.reply[0] == t_ns:
+                reply = service.reply[1]
+                service.reply = None
+                return reply
+            if service.error is not None and service.error[0] == t_ns:
+                raise BusError(f"service '{name}' failed at {sim_time(t_ns)}: {service.error[1]}")
+            waiting = service.outstanding == t_ns or (
+                service.pending is not None and service.pending[0] == t_ns
+            )
+            if not waiting:
+                raise BusError(f"service '{name}': no tick at {sim_time(t_ns)} to wait for")
             if service.lost_at is not None:
                 raise BusError(
                     f"service '{name}' lost (liveliness token dropped) at {sim_time(t_ns)}"
@@ -365,7 +591,7 @@ class BusMaster:
     def stop(self, name: str, timeout_s: float) -> dict[str, float]:
         """Ask a service to terminate; return its metrics. BusError if it does not answer."""
         service = self._service(name)
-        self._publishers[tick_key(self.run_id, name)].put(encode_json({"stop": True}))
+        self._put(service, {"stop": True})
         deadline = time.monotonic() + timeout_s
         while service.final is None:
             now = time.monotonic()
@@ -380,7 +606,8 @@ class BusMaster:
         return {str(k): float(v) for k, v in (service.final.get("metrics") or {}).items()}
 
     def close(self) -> None:
-        """Drop the master's token (services then exit) and close the session; idempotent."""
+        """Drop the master's token (services then exit), close the session and remove the
+        private bus's folder; idempotent."""
         if self._closed:
             return
         self._closed = True
@@ -390,6 +617,8 @@ class BusMaster:
         self._declared.clear()
         self._publishers.clear()
         self.session.close()
+        if self._private is not None:
+            self._private.close()
 
     def _service(self, name: str) -> _Service:
         service = self._services.get(name)
@@ -398,10 +627,25 @@ class BusMaster:
             raise BusError(f"unknown service '{name}' (registered: {known})")
         return service
 
-    def _forget_until(self, service: _Service, t_ns: int) -> None:
-        service.acks = {t: a for t, a in service.acks.items() if t > t_ns}
-        for port, values in service.outputs.items():
-            service.outputs[port] = {t: v for t, v in values.items() if t > t_ns}
+    def _put(self, service: _Service, message: Mapping[str, Any]) -> None:
+        payload = encode_json(message)
+        service.publisher.put(
+            payload, attachment=signature(service.key, service.tick_prefix, payload)
+        )
+
+    def _send_ready(self, service: _Service) -> None:
+        """Send the service's pending tick if every stamp it names has arrived."""
+        assert service.pending is not None
+        t_ns, phase, expect = service.pending
+        values = service.values
+        for port, stamp in expect.items():
+            if stamp is not None and int(stamp) not in values[port]:
+                return
+        inputs = select_inputs(service.name, service.interface, values, t_ns, expect)
+        wire = {port: wire_values(value) for port, value in inputs.items()}
+        self._put(service, {"t_ns": t_ns, "phase": phase, "inputs": wire})
+        service.pending = None
+        service.outstanding = t_ns
 
     def _drain(self) -> None:
         with contextlib.suppress(queue.Empty):
@@ -416,8 +660,8 @@ class BusMaster:
             return
         self._drain()
 
-    def _handle(self, item: tuple[Any, str, zenoh.SampleKind, bytes]) -> None:
-        tag, key, kind, payload = item
+    def _handle(self, item: tuple[Any, str, zenoh.SampleKind, bytes, bytes | None]) -> None:
+        tag, key, kind, payload, attachment = item
         if tag == "@alive":
             name = key.rsplit("/", 1)[-1]
             if kind == zenoh.SampleKind.PUT:
@@ -428,31 +672,85 @@ class BusMaster:
             if service is not None and service.final is None:
                 service.lost_at = time.monotonic()
             return
+        if tag == "@forged":
+            self.guard.reject(key, "unexpected key")
+            return
         service = self._services[tag]
-        if key.endswith("/@ack"):
-            ack = self.guard.decode(key, payload)
-            if ack is None:
-                return
-            t_ns = ack.get("t_ns")
-            if ack.get("stopped") is True:
+        if len(payload) > MAX_PAYLOAD_BYTES:
+            self.guard.reject(key, "oversized")
+            return
+        refused = signed(service.key, service.ack_prefix, payload, attachment)
+        if refused is not None:
+            self.guard.reject(key, refused)
+            return
+        ack = self.guard.decode(key, payload)
+        if ack is None:
+            return
+        if ack.get("stopped") is True:
+            if _valid_final(ack):
                 service.final = ack
-            elif isinstance(t_ns, int) and not isinstance(t_ns, bool) and _valid_ack(ack):
-                service.acks[t_ns] = ack
             else:
                 self.guard.reject(key, "out of schema")
             return
-        port = service.output_keys[key]
-        checked = self.guard.value(key, port.fields, payload)
-        if checked is not None:
-            service.outputs[port.name][checked[0]] = checked[1]
+        t_ns = ack.get("t_ns")
+        if not _valid_ack(ack):
+            self.guard.reject(key, "out of schema")
+            return
+        if t_ns != service.outstanding:
+            self.guard.reject(key, "unasked stamp")
+            return
+        if ack["error"] is not None:
+            service.outstanding = None
+            service.error = (t_ns, ack["error"])
+            return
+        outputs = self._outputs(service, ack["outputs"])
+        if outputs is None:
+            self.guard.reject(key, "out of schema")
+            return
+        service.outstanding = None
+        service.reply = (t_ns, (outputs, [(e[0], e[1]) for e in ack["events"]]))
+        self.guard.accepted += 1
+        self._route(service, t_ns, outputs)
+
+    def _route(self, service: _Service, t_ns: int, outputs: dict[str, np.ndarray]) -> None:
+        """A reply's outputs become their consumers' inputs (and may release a held tick)."""
+        for port, value in outputs.items():
+            for consumer, input_name in self._consumers.get((service.name, port), ()):
+                consumer.values[input_name][t_ns] = value
+                if consumer.pending is not None:
+                    self._send_ready(consumer)
+
+    @staticmethod
+    def _outputs(service: _Service, raw: Any) -> dict[str, np.ndarray] | None:
+        sizes = service.sizes
+        if type(raw) is not dict or len(raw) != len(sizes):
+            return None
+        outputs = {}
+        for port, size in sizes.items():
+            value = read_values(raw.get(port), size)
+            if value is None:
+                return None
+            outputs[port] = value
+        return outputs
 
 
 def _valid_ack(ack: Mapping[str, Any]) -> bool:
-    """``{"t_ns", "events": [[name, {data}], ...], "error": str or null}``."""
-    events, error = ack.get("events"), ack.get("error")
-    if set(ack) != {"t_ns", "events", "error"} or not (error is None or isinstance(error, str)):
+    """``{"t_ns": int, "outputs": {...}, "events": [[name, {data}], ...], "error": str|null}``."""
+    t_ns, events, error = ack.get("t_ns"), ack.get("events"), ack.get("error")
+    if len(ack) != 4 or "outputs" not in ack or type(t_ns) is not int:
         return False
-    return isinstance(events, list) and all(
-        isinstance(e, list) and len(e) == 2 and isinstance(e[0], str) and isinstance(e[1], dict)
-        for e in events
+    if not (error is None or isinstance(error, str)) or type(events) is not list:
+        return False
+    return all(
+        type(e) is list and len(e) == 2 and type(e[0]) is str and type(e[1]) is dict for e in events
     )
+
+
+def _valid_final(ack: Mapping[str, Any]) -> bool:
+    """``{"t_ns": null, "stopped": true, "metrics": {name: number}, "error": str|null}``."""
+    metrics, error = ack.get("metrics"), ack.get("error")
+    if set(ack) != {"t_ns", "stopped", "metrics", "error"} or ack["t_ns"] is not None:
+        return False
+    if not (error is None or isinstance(error, str)) or type(metrics) is not dict:
+        return False
+    return all(type(v) in (int, float) for v in metrics.values())

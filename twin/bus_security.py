@@ -1,8 +1,29 @@
-"""A bus that leaves loopback: zenoh TLS, user/password authentication and access control.
+"""How the bus is protected: a private bus by default; TLS, authentication and access control
+when it leaves the machine.
 
-By default the bus listens on a free loopback port and needs none of this. A scenario's ``bus:``
-block (or ``twin run --bus-listen ...``) that listens anywhere else must say how the bus is
-protected::
+**The default (no ``bus:`` block): a private bus.** :class:`PrivateBus` gives each run
+
+- a folder only this user can open (``mkdtemp``, mode 0700) holding the master's Unix socket
+  (``unixsock-stream/<folder>/bus.sock``): another local user cannot even connect, the kernel
+  refuses them (``EACCES``);
+- a per-run password (zenoh user/password authentication): the master's session checks every
+  connecting session against a dictionary that holds only this run's user, written 0600 into the
+  private folder and deleted as soon as the master's session has read it. The password reaches
+  the run's own sessions (service threads and processes, device emulators, adapters) through
+  this process's environment (``TWIN_BUS_PASSWORD_<random>``, inherited by the processes the run
+  starts, never on a command line). A process of the same user that was not given it cannot
+  open a session on the bus;
+- on top of the transport, each service's own key: every tick the master sends a service and
+  every reply it takes back is signed with that service's key (HMAC-SHA256, :mod:`twin.bus`),
+  so even a session that holds the run's password (a device emulator, another service) cannot
+  speak for a service; the master also drops any reply to a tick it did not send.
+
+What it does not protect against: root, and this user's own processes that read the run's
+memory, environment or private folder (they can ptrace the run anyway); a session holding the
+run's password can still read the bus and flood it (denial of service, not forgery).
+
+**Off the machine**, a scenario's ``bus:`` block (or ``twin run --bus-config ...``) that listens
+anywhere else must say how the bus is protected::
 
     bus:
       listen: tls/0.0.0.0:7447
@@ -19,12 +40,20 @@ protected::
 - ``writers``: for each key expression, the only users allowed to put on it. Every other user
   of the dictionary is denied ``put`` and ``delete`` there by the master's access control, so a
   setpoint key can be written by the controller alone.
+
+The services' keys sign the lock-step messages on such a bus too. A ``bus.listen`` on a loopback
+TCP port without ``auth`` is a public bus: any local user can connect, read it and write device
+keys; only the services' signed messages stay safe there.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import secrets
+import shutil
+import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -224,3 +253,57 @@ def with_bus_config(scenario: Any, path: Path) -> Any:
     if problems:
         raise ScenarioError(str(path), problems)
     return dataclasses.replace(scenario, bus_security=security)
+
+
+PRIVATE_USER = "twin"
+"""The one user of a private bus: every session of the run (the run holds the password)."""
+SOCKET_NAME = "bus.sock"
+_MAX_SOCKET_PATH = 100  # sun_path holds 108 bytes on Linux
+
+
+def password_env() -> str:
+    """A fresh name for the environment variable that carries a private bus's password to the
+    run's sessions (unique per bus: two buses of one process, even of one run id, never share
+    it)."""
+    return f"TWIN_BUS_PASSWORD_{secrets.token_hex(6)}"
+
+
+class PrivateBus:
+    """The private folder, socket and per-run password of one run's default bus.
+
+    ``security`` configures the master (listening on the socket, checking the dictionary) and,
+    as a mapping (no password in it), every session of the run. Call :meth:`opened` once the
+    master's session is open (the dictionary is deleted) and :meth:`close` when the run ends
+    (the folder and the environment variable are removed). Idempotent.
+    """
+
+    def __init__(self, run_id: str):
+        self.run_id = run_id
+        self.folder = Path(tempfile.mkdtemp(prefix="twin-bus-"))  # mode 0700
+        if len(str(self.folder / SOCKET_NAME)) > _MAX_SOCKET_PATH:
+            shutil.rmtree(self.folder, ignore_errors=True)
+            self.folder = Path(tempfile.mkdtemp(prefix="twin-bus-", dir="/tmp"))
+        os.chmod(self.folder, 0o700)
+        self.env = password_env()
+        password = secrets.token_urlsafe(24)
+        users = self.folder / "users"
+        descriptor = os.open(users, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(descriptor, "w", encoding="utf-8") as handle:
+            handle.write(f"{PRIVATE_USER}:{password}\n")
+        os.environ[self.env] = password
+        self.security = BusSecurity(
+            listen=f"unixsock-stream/{self.folder / SOCKET_NAME}",
+            users=str(users),
+            user=PRIVATE_USER,
+            password_env=self.env,
+        )
+
+    def opened(self) -> None:
+        """The master's session has read the dictionary: delete it."""
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(self.security.users)
+
+    def close(self) -> None:
+        self.opened()
+        os.environ.pop(self.env, None)
+        shutil.rmtree(self.folder, ignore_errors=True)

@@ -2,14 +2,15 @@
 
 When every service runs in the master's process (``--services inprocess``, the default), a tick
 needs no zenoh round trip: :class:`DirectBus` implements the master's :class:`~twin.master.Bus`
-protocol by stepping each service's component in place. It keeps the service host's semantics
-exactly (:class:`twin.service.ServiceHost`): each input is looked up by the stamp the master
-expects, outputs are held between steps, the first tick initializes the component, a failing
-step aborts with the same message, events and values are what the bus would have carried (port
-values are float64 vectors, which survive the bus's JSON unchanged; event data is passed through
-the same JSON round trip). So a run records byte-identical messages with ``inprocess``,
-``thread`` (the bus, services on threads) and ``process`` (the bus, one OS process per service);
-``tests/scenarios/test_gelatin.py`` checks it.
+protocol by stepping each service's component in place. It shares with the bus what decides a
+step: the input selection (:func:`twin.bus.select_inputs`: each input is looked up by the stamp
+the master expects, the master's bus does the same before it sends a tick) and the stepping
+(:class:`twin.service.ServiceCore`: outputs held between steps, the first tick initializes the
+component, a failing step aborts with the same message). Values and events are what the bus
+would have carried (port values are float64 vectors, which survive the bus's JSON unchanged;
+event data is passed through the same JSON round trip). So a run records byte-identical messages
+with ``inprocess``, ``thread`` (the bus, services on threads) and ``process`` (the bus, one OS
+process per service); ``tests/scenarios/test_gelatin.py`` checks it.
 """
 
 from __future__ import annotations
@@ -20,39 +21,23 @@ from typing import Any
 
 import numpy as np
 
-from twin.bus import check_name, sim_time
-from twin.component import Component, ComponentContext, Interface, PortSpec, as_port_value
-from twin.errors import BusError, PortError
+from twin.bus import check_name, select_inputs, sim_time
+from twin.component import PortSpec
+from twin.errors import BusError
 from twin.messages import decode_json, encode_json
-from twin.scenario import ComponentDecl, Scenario, load_class
-from twin.service import select_inputs
-
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+from twin.scenario import ComponentDecl, Scenario
+from twin.service import ServiceCore, one_line
 
 
 @dataclass
 class _DirectService:
     name: str
-    class_path: str
-    interface: Interface
-    component: Component
-    ctx: ComponentContext
+    core: ServiceCore
     sources: dict[str, tuple[str, str]]
     """input port -> (producing component, its output port)"""
-    held: dict[str, np.ndarray]
     values: dict[str, dict[int, np.ndarray]] = field(default_factory=dict)
-    initialized: bool = False
-    terminated: bool = False
     result: tuple[dict[str, np.ndarray], list[tuple[str, dict[str, Any]]]] | None = None
     error: str | None = None
-
-    def terminate(self) -> None:
-        if not self.terminated:
-            self.terminated = True
-            self.component.terminate()
 
 
 class DirectBus:
@@ -77,27 +62,14 @@ class DirectBus:
 
     def _add(self, decl: ComponentDecl, scenario: Scenario) -> None:
         check_name("service name", decl.name)
-        cls = load_class(decl.source)
-        interface = cls.describe({"class": decl.source, "parameters": dict(decl.params)})
-        ctx = ComponentContext(decl.name, scenario.seed)
-        try:
-            component = cls(decl.name, decl.period_ns, dict(decl.params), ctx)
-        except Exception as exc:
-            raise BusError(
-                f"service '{decl.name}': cannot build {decl.source}: {_one_line(exc)}"
-            ) from None
         sources = {
             c.dst_port: (c.src, c.src_port) for c in scenario.connections if c.dst == decl.name
         }
+        core = ServiceCore(
+            decl.name, decl.source, decl.params, decl.period_ns, scenario.seed, sources
+        )
         self._services[decl.name] = _DirectService(
-            name=decl.name,
-            class_path=decl.source,
-            interface=interface,
-            component=component,
-            ctx=ctx,
-            sources=sources,
-            held={p.name: p.initial_value() for p in interface.outputs},
-            values={port: {} for port in sources},
+            name=decl.name, core=core, sources=sources, values={port: {} for port in sources}
         )
 
     def __enter__(self) -> DirectBus:
@@ -118,7 +90,7 @@ class DirectBus:
         try:
             service.result = self._step(service, t_ns, phase, expect)
         except Exception as exc:
-            service.error = f"{_one_line(exc)} (in {service.class_path}.step)"
+            service.error = service.core.failure(exc)
 
     def wait(
         self, name: str, t_ns: int, deadline_s: float
@@ -142,46 +114,30 @@ class DirectBus:
     def _step(
         self, service: _DirectService, t_ns: int, phase: str, expect: Mapping[str, int | None]
     ) -> tuple[dict[str, np.ndarray], list[tuple[str, dict[str, Any]]]]:
-        inputs = select_inputs(service.name, service.interface, service.values, t_ns, expect)
-        held = dict(service.held)
-        if not service.initialized:
-            service.initialized = True
-            for port_name, start_value in service.component.initialize(t_ns).items():
-                held[port_name] = self._output_value(service, port_name, start_value)
-        service.ctx.phase = phase
-        for port_name, value in (service.component.step(t_ns, inputs) or {}).items():
-            held[port_name] = self._output_value(service, port_name, value)
-        raised = service.ctx.drain_events()
+        core = service.core
+        inputs = select_inputs(service.name, core.interface, service.values, t_ns, expect)
+        held, raised = core.step(t_ns, phase, inputs)
         # The bus carries events as JSON: the same round trip gives the same data (lists, not
         # tuples; an unencodable value fails the step as it would on the bus).
-        events = decode_json(encode_json({"events": [[n, d] for n, d in raised]}))["events"]
-        service.held = held
+        events = decode_json(encode_json({"events": raised}))["events"]
         for port_name, value in held.items():
             for consumer, input_name in self._consumers.get((service.name, port_name), ()):
                 consumer.values[input_name][t_ns] = value
         return dict(held), [(str(e[0]), dict(e[1])) for e in events]
 
-    @staticmethod
-    def _output_value(service: _DirectService, name: str, value: Any) -> np.ndarray:
-        port = service.interface.output(name)
-        if port is None:
-            outputs = ", ".join(p.name for p in service.interface.outputs) or "none"
-            raise PortError(f"{service.name} has no output '{name}' (outputs: {outputs})")
-        return as_port_value(port, value, service.name)
-
     def stop(self, name: str, timeout_s: float) -> dict[str, float]:
         """Terminate a service; return its metrics (as floats, as over the bus)."""
         service = self._service(name)
         try:
-            service.terminate()
-            return {str(k): float(v) for k, v in service.component.metrics().items()}
+            service.core.terminate()
+            return service.core.metrics()
         except Exception as exc:
-            raise BusError(f"service '{name}' failed while stopping: {_one_line(exc)}") from None
+            raise BusError(f"service '{name}' failed while stopping: {one_line(exc)}") from None
 
     def close(self) -> None:
         """Terminate every service not stopped yet; idempotent."""
         for service in self._services.values():
-            service.terminate()
+            service.core.terminate()
 
     def _service(self, name: str) -> _DirectService:
         service = self._services.get(name)

@@ -317,12 +317,13 @@ class Runner:
         hosts: list[Any] = []
         try:
             for decl in services:
-                bus.register_service(decl.name, decl.interface)
-                inputs = {
-                    c.dst_port: source_key(self.run_id, c.src, c.src_port)
+                sources = {
+                    c.dst_port: (c.src, c.src_port)
                     for c in self.scenario.connections
                     if c.dst == decl.name
                 }
+                key = bus.register_service(decl.name, decl.interface, sources)
+                inputs = {port: source_key(self.run_id, *src) for port, src in sources.items()}
                 spec = ServiceSpec(
                     run_id=self.run_id,
                     endpoint=bus.endpoint,
@@ -332,7 +333,8 @@ class Runner:
                     period_ns=decl.period_ns,
                     seed=self.scenario.seed,
                     inputs=inputs,
-                    security=bus.security.to_mapping() if bus.security is not None else {},
+                    security=bus.security.to_mapping(),
+                    key=key,
                 )
                 if self.options.services == "process" or decl.origin.origin == "remote":
                     proc = spawn_service_process(spec)

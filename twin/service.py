@@ -1,10 +1,12 @@
 """Services: a component stepped behind the bus, in a thread or in its own process.
 
 A :class:`ServiceHost` builds the component from a :class:`ServiceSpec`, connects to the master's
-endpoint and runs its own loop. Zenoh callbacks only queue what arrives; the loop decodes, keeps
-each input's values by stamp, and steps a tick once every input carries the exact stamp the
-master expects for it (the barrier that keeps a chain of services inside one instant correct).
-The protocol and keys are described in :mod:`twin.bus`.
+endpoint and runs its own loop. Zenoh callbacks only queue what arrives; the loop checks each
+tick (signed with the service's key, later than the last one stepped, in schema), steps the
+component with the inputs the tick carries and replies with all its outputs and events in one
+signed message. The protocol and keys are described in :mod:`twin.bus`; :class:`ServiceCore`
+(the component, its held outputs, its first-step initialization) is shared with the direct calls
+(:mod:`twin.direct`), so both step a service the same way.
 """
 
 from __future__ import annotations
@@ -14,11 +16,11 @@ import dataclasses
 import json
 import os
 import queue
+import re
 import subprocess
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,33 +35,36 @@ from twin.bus import (
     ack_key,
     alive_key,
     check_name,
-    declare_json_publisher,
-    declare_value_publisher,
+    declare_lockstep_publisher,
     enqueue,
     open_session,
-    sim_time,
-    source_key,
+    read_values,
+    signature,
+    signed,
+    signing_prefix,
     tick_key,
+    wire_values,
 )
-from twin.component import ComponentContext, Interface, PortSpec, as_port_value, load_class
+from twin.component import ComponentContext, Interface, as_port_value, load_class
 from twin.errors import BusError, PortError
-from twin.messages import encode_json, encode_value
-from twin.safety import MessageGuard
+from twin.messages import encode_json
+from twin.safety import MAX_PAYLOAD_BYTES, MessageGuard
 
 STARTUP_TIMEOUT_S = 10.0
 """How long a service waits to see the master's liveliness token before giving up."""
+_KEY = re.compile(r"^[0-9a-f]{64}$")
 
 
 @dataclass(frozen=True)
 class ServiceSpec:
-    """Everything a service host needs; JSON-serializable (``twin serve --spec-json``).
+    """Everything a service host needs; JSON-serializable (``twin serve --spec -`` on stdin).
 
     Parameters
     ----------
     run_id : str
         The run's key chunk (``twin/<run_id>/...``).
     endpoint : str
-        The master's endpoint (``tcp/127.0.0.1:<port>``).
+        The master's endpoint (``unixsock-stream/<folder>/bus.sock``, ``tls/host:port``).
     name : str
         The service's component name: its keys, its RNG stream.
     class_path : str
@@ -71,8 +76,14 @@ class ServiceSpec:
     seed : int
         The scenario seed.
     inputs : dict of str to str
-        For each connected input port, the zenoh key of its source. Unconnected inputs hold their
-        initial value.
+        For each connected input port, the zenoh key of its source (the master sends the values
+        in each tick). Unconnected inputs hold their initial value.
+    security : dict
+        How to connect: a :class:`twin.bus_security.BusSecurity` as a mapping (endpoint, paths
+        and user; the password comes from the environment variable it names).
+    key : str
+        The service's signing key, 64 hex digits, from :meth:`twin.bus.BusMaster.register_service`:
+        a secret, never on a command line (``twin serve --spec -`` reads the spec from stdin).
     """
 
     run_id: str
@@ -84,7 +95,7 @@ class ServiceSpec:
     seed: int = 0
     inputs: dict[str, str] = field(default_factory=dict)
     security: dict[str, Any] = field(default_factory=dict)
-    """A :class:`twin.bus_security.BusSecurity` as a mapping (paths and user, no password)."""
+    key: str = ""
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
@@ -105,25 +116,106 @@ class ServiceSpec:
                 f"service spec: expected an object with {', '.join(names)}, got {data!r}"
             )
         unknown = sorted(set(data) - set(names))
-        missing = [n for n in ("run_id", "endpoint", "name", "class_path") if n not in data]
+        missing = [n for n in ("run_id", "endpoint", "name", "class_path", "key") if n not in data]
         if unknown or missing:
             raise BusError(
                 f"service spec: expected keys {', '.join(names)}; "
                 f"missing: {', '.join(missing) or 'none'}; unknown: {', '.join(unknown) or 'none'}"
             )
         spec = cls(**data)
-        for name, kind in (("params", dict), ("inputs", dict), ("period_ns", int), ("seed", int)):
+        kinds = (("params", dict), ("inputs", dict), ("security", dict), ("period_ns", int))
+        for name, kind in (*kinds, ("seed", int)):
             if not isinstance(getattr(spec, name), kind):
                 raise BusError(
                     f"service spec: expected {name} to be {kind.__name__}, "
                     f"got {getattr(spec, name)!r}"
                 )
+        if not isinstance(spec.key, str) or not _KEY.match(spec.key):
+            raise BusError("service spec: expected key to be 64 hex digits (the master's)")
         return spec
 
 
-def _one_line(exc: BaseException) -> str:
+def one_line(exc: BaseException) -> str:
+    """``ZeroDivisionError: unlucky input 13``: an exception in one line."""
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+class ServiceCore:
+    """One service's component and what it holds between steps, whoever hosts it.
+
+    The first step initializes the component; each step starts from the outputs held since the
+    last one (sample and hold), so every output has a value at every step. Events come out as
+    ``[[name, data], ...]`` (what the bus carries as JSON).
+    """
+
+    def __init__(
+        self,
+        name: str,
+        class_path: str,
+        params: Mapping[str, Any],
+        period_ns: int,
+        seed: int,
+        inputs: Any = (),
+    ):
+        self.name = name
+        self.class_path = class_path
+        cls = load_class(class_path)
+        self.interface: Interface = cls.describe({"class": class_path, "parameters": dict(params)})
+        known = {p.name for p in self.interface.inputs}
+        unknown = sorted(set(inputs) - known)
+        if unknown:
+            names = ", ".join(sorted(known)) or "none"
+            raise BusError(
+                f"service '{name}': {class_path} has no input "
+                f"{', '.join(repr(u) for u in unknown)} (inputs: {names})"
+            )
+        self.ctx = ComponentContext(name, seed)
+        try:
+            self.component = cls(name, period_ns, dict(params), self.ctx)
+        except Exception as exc:
+            raise BusError(
+                f"service '{name}': cannot build {class_path}: {one_line(exc)}"
+            ) from None
+        self.held = {p.name: p.initial_value() for p in self.interface.outputs}
+        self.initialized = False
+        self.terminated = False
+
+    def step(
+        self, t_ns: int, phase: str, inputs: Mapping[str, np.ndarray]
+    ) -> tuple[dict[str, np.ndarray], list[list[Any]]]:
+        """Step at ``t_ns``; return every output (held or new) and the events raised. An
+        exception leaves the held outputs as they were."""
+        held = dict(self.held)
+        if not self.initialized:
+            self.initialized = True
+            for port_name, start_value in self.component.initialize(t_ns).items():
+                held[port_name] = self._output_value(port_name, start_value)
+        self.ctx.phase = phase
+        for port_name, value in (self.component.step(t_ns, inputs) or {}).items():
+            held[port_name] = self._output_value(port_name, value)
+        events = [[event, data] for event, data in self.ctx.drain_events()]
+        self.held = held
+        return held, events
+
+    def failure(self, exc: BaseException) -> str:
+        """The reason a step failed, as the master reports it."""
+        return f"{one_line(exc)} (in {self.class_path}.step)"
+
+    def _output_value(self, name: str, value: Any) -> np.ndarray:
+        port = self.interface.output(name)
+        if port is None:
+            outputs = ", ".join(p.name for p in self.interface.outputs) or "none"
+            raise PortError(f"{self.name} has no output '{name}' (outputs: {outputs})")
+        return as_port_value(port, value, self.name)
+
+    def metrics(self) -> dict[str, float]:
+        return {str(k): float(v) for k, v in self.component.metrics().items()}
+
+    def terminate(self) -> None:
+        if not self.terminated:
+            self.terminated = True
+            self.component.terminate()
 
 
 class _Stop(Exception):
@@ -138,35 +230,19 @@ class ServiceHost:
         self.startup_timeout_s = startup_timeout_s
         check_name("run id", spec.run_id)
         check_name("service name", spec.name)
-        cls = load_class(spec.class_path)
-        self.interface = cls.describe({"class": spec.class_path, "parameters": dict(spec.params)})
-        known = {p.name for p in self.interface.inputs}
-        unknown = sorted(set(spec.inputs) - known)
-        if unknown:
-            inputs = ", ".join(sorted(known)) or "none"
-            raise BusError(
-                f"service '{spec.name}': {spec.class_path} has no input "
-                f"{', '.join(repr(u) for u in unknown)} (inputs: {inputs})"
-            )
-        self.ctx = ComponentContext(spec.name, spec.seed)
-        try:
-            self.component = cls(spec.name, spec.period_ns, dict(spec.params), self.ctx)
-        except Exception as exc:
-            raise BusError(
-                f"service '{spec.name}': cannot build {spec.class_path}: {_one_line(exc)}"
-            ) from None
-        self._values: dict[str, dict[int, np.ndarray]] = {name: {} for name in spec.inputs}
-        self._ports_of_key: dict[str, list[PortSpec]] = {}
-        for input_name, key in spec.inputs.items():
-            port = self.interface.input(input_name)
-            assert port is not None
-            self._ports_of_key.setdefault(key, []).append(port)
-        self._held = {p.name: p.initial_value() for p in self.interface.outputs}
-        self._pending: deque[dict[str, Any]] = deque()
-        self._initialized = False
-        self._terminated = False
+        if not isinstance(spec.key, str) or not _KEY.match(spec.key):
+            raise BusError(f"service '{spec.name}': expected its 64-hex-digit key in the spec")
+        self._key = bytes.fromhex(spec.key)
+        self.core = ServiceCore(
+            spec.name, spec.class_path, spec.params, spec.period_ns, spec.seed, spec.inputs
+        )
+        self.interface = self.core.interface
+        self._sizes = {p.name: p.size for p in self.interface.inputs}
+        self._tick_prefix = signing_prefix(tick_key(spec.run_id, spec.name))
+        self._ack_prefix = signing_prefix(ack_key(spec.run_id, spec.name))
+        self._last_ns = -1
         self._master_seen = False
-        self.guard = MessageGuard()  # malformed, out-of-schema, NaN inputs: dropped, counted
+        self.guard = MessageGuard()  # unsigned, stale, malformed, out-of-schema ticks: counted
 
     def run(self) -> None:
         """Serve ticks until a stop message; BusError if the master vanishes or never appears."""
@@ -191,21 +267,13 @@ class ServiceHost:
                     tick_key(spec.run_id, spec.name), enqueue(inbox, "@tick")
                 )
             )
-            for key in self._ports_of_key:
-                declared.append(session.declare_subscriber(key, enqueue(inbox, "input")))
-            self._outputs = {
-                p.name: declare_value_publisher(
-                    session, source_key(spec.run_id, spec.name, p.name), p
-                )
-                for p in self.interface.outputs
-            }
-            self._ack = declare_json_publisher(session, ack_key(spec.run_id, spec.name))
-            declared += [*self._outputs.values(), self._ack]
-            # The token goes last: once the master sees it, every subscription above is known.
+            self._ack = declare_lockstep_publisher(session, ack_key(spec.run_id, spec.name))
+            declared.append(self._ack)
+            # The token goes last: once the master sees it, the tick subscription is known.
             declared.append(liveliness.declare_token(alive_key(spec.run_id, spec.name)))
             self._loop(inbox)
         finally:
-            self._terminate()
+            self.core.terminate()
             for entity in reversed(declared):
                 with contextlib.suppress(zenoh.ZError):
                     entity.undeclare()
@@ -225,17 +293,12 @@ class ServiceHost:
                 continue
             try:
                 self._handle(item)
-                with contextlib.suppress(queue.Empty):
-                    while True:
-                        self._handle(inbox.get_nowait())
-                while self._pending and self._ready(self._pending[0]):
-                    self._step(self._pending.popleft())
             except _Stop:
                 self._stop()
                 return
 
-    def _handle(self, item: tuple[str, str, zenoh.SampleKind, bytes]) -> None:
-        tag, key, kind, payload = item
+    def _handle(self, item: tuple[str, str, zenoh.SampleKind, bytes, bytes | None]) -> None:
+        tag, key, kind, payload, attachment = item
         if tag == "@alive":
             if kind == zenoh.SampleKind.PUT:
                 self._master_seen = True
@@ -243,137 +306,70 @@ class ServiceHost:
             raise BusError(
                 f"service '{self.spec.name}': the master's liveliness token dropped; exiting"
             )
-        if tag == "@tick":
-            message = self.guard.decode(key, payload)
-            if message is not None and message.get("stop") is True:
-                raise _Stop
-            if message is not None and _valid_tick(message):
-                self._pending.append(message)
-            elif message is not None:
-                self.guard.reject(key, "out of schema")
+        if len(payload) > MAX_PAYLOAD_BYTES:
+            self.guard.reject(key, "oversized")
             return
-        ports = self._ports_of_key[key]
-        checked = self.guard.value(key, ports[0].fields, payload)  # one source: one schema
-        if checked is not None:
-            for port in ports:
-                self._values[port.name][checked[0]] = checked[1]
+        refused = signed(self._key, self._tick_prefix, payload, attachment)
+        if refused is not None:
+            self.guard.reject(key, refused)
+            return
+        message = self.guard.decode(key, payload)
+        if message is None:
+            return
+        if message.get("stop") is True and len(message) == 1:
+            raise _Stop
+        tick = self._tick(message)
+        if tick is None:
+            self.guard.reject(key, "out of schema")
+            return
+        t_ns, phase, inputs = tick
+        if t_ns <= self._last_ns:  # a replayed or reordered tick: never step twice
+            self.guard.reject(key, "stale tick")
+            return
+        self._last_ns = t_ns
+        self._step(t_ns, phase, inputs)
 
-    def _ready(self, tick: Mapping[str, Any]) -> bool:
-        """True once every expected stamp has arrived (an unknown input counts as ready: the
-        step reports it)."""
-        for name, stamp in (tick.get("expect") or {}).items():
-            values = self._values.get(name)
-            if stamp is not None and values is not None and int(stamp) not in values:
-                return False
-        return True
+    def _tick(self, message: Mapping[str, Any]) -> tuple[int, str, dict[str, np.ndarray]] | None:
+        """``{"t_ns": int >= 0, "phase": str, "inputs": {every input: [values]}}``, or None."""
+        t_ns, phase, raw = message.get("t_ns"), message.get("phase"), message.get("inputs")
+        if len(message) != 3 or type(t_ns) is not int or t_ns < 0 or type(phase) is not str:
+            return None
+        sizes = self._sizes
+        if type(raw) is not dict or len(raw) != len(sizes):
+            return None
+        inputs = {}
+        for port, size in sizes.items():
+            value = read_values(raw.get(port), size)
+            if value is None:
+                return None
+            inputs[port] = value
+        return t_ns, phase, inputs
 
-    def _step(self, tick: Mapping[str, Any]) -> None:
-        t_ns = int(tick["t_ns"])
+    def _step(self, t_ns: int, phase: str, inputs: dict[str, np.ndarray]) -> None:
         try:
-            inputs = self._inputs_for(tick)
-            held = dict(self._held)
-            if not self._initialized:
-                self._initialized = True
-                for name, start_value in self.component.initialize(t_ns).items():
-                    held[name] = self._output_value(name, start_value)
-            self.ctx.phase = str(tick.get("phase", ""))
-            for name, value in (self.component.step(t_ns, inputs) or {}).items():
-                held[name] = self._output_value(name, value)
-            events = [[name, data] for name, data in self.ctx.drain_events()]
-            ack = encode_json({"t_ns": t_ns, "events": events, "error": None})
+            held, events = self.core.step(t_ns, phase, inputs)
+            outputs = {port: wire_values(value) for port, value in held.items()}
+            reply = encode_json({"t_ns": t_ns, "outputs": outputs, "events": events, "error": None})
         except Exception as exc:
-            error = f"{_one_line(exc)} (in {self.spec.class_path}.step)"
-            self._ack.put(encode_json({"t_ns": t_ns, "events": [], "error": error}))
-            return
-        self._held = held
-        for port in self.interface.outputs:
-            self._outputs[port.name].put(encode_value(port, t_ns, held[port.name]))
-        self._ack.put(ack)
+            error = self.core.failure(exc)
+            reply = encode_json({"t_ns": t_ns, "outputs": {}, "events": [], "error": error})
+        self._reply(reply)
 
-    def _inputs_for(self, tick: Mapping[str, Any]) -> dict[str, np.ndarray]:
-        t_ns, expect = int(tick["t_ns"]), tick.get("expect") or {}
-        return select_inputs(self.spec.name, self.interface, self._values, t_ns, expect)
-
-    def _output_value(self, name: str, value: Any) -> np.ndarray:
-        port = self.interface.output(name)
-        if port is None:
-            outputs = ", ".join(p.name for p in self.interface.outputs) or "none"
-            raise PortError(f"{self.spec.name} has no output '{name}' (outputs: {outputs})")
-        return as_port_value(port, value, self.spec.name)
+    def _reply(self, payload: bytes) -> None:
+        self._ack.put(payload, attachment=signature(self._key, self._ack_prefix, payload))
 
     def _stop(self) -> None:
         metrics: dict[str, float] = {}
         error = None
         try:
-            self._terminate()
-            metrics = {str(k): float(v) for k, v in self.component.metrics().items()}
+            self.core.terminate()
+            metrics = self.core.metrics()
             metrics.update(self.guard.metrics())
         except Exception as exc:
-            error = _one_line(exc)
-        self._ack.put(
+            error = one_line(exc)
+        self._reply(
             encode_json({"t_ns": None, "stopped": True, "metrics": metrics, "error": error})
         )
-
-    def _terminate(self) -> None:
-        if not self._terminated:
-            self._terminated = True
-            self.component.terminate()
-
-
-def select_inputs(
-    name: str,
-    interface: Interface,
-    values: dict[str, dict[int, np.ndarray]],
-    t_ns: int,
-    expect: Mapping[str, int | None],
-) -> dict[str, np.ndarray]:
-    """A service's inputs for the tick at ``t_ns``: per input, the value stamped exactly as the
-    master expects (None: the port's initial value), each a copy the step may change in place.
-    ``values`` (input -> stamp -> value, what arrived) keeps the used stamp and later ones, so
-    that the next tick may hold it (sample and hold). Shared by the bus host and the direct calls
-    (:mod:`twin.direct`), so that both give a service the same inputs and errors.
-
-    Raises
-    ------
-    BusError
-        The tick names other inputs than those connected, or a stamp that has not arrived.
-    """
-    unknown = sorted(set(expect) - set(values))
-    missing = sorted(set(values) - set(expect))
-    if unknown or missing:
-        raise BusError(
-            f"tick at {sim_time(t_ns)} expects inputs {', '.join(sorted(expect)) or 'none'}; "
-            f"connected: {', '.join(sorted(values)) or 'none'}"
-        )
-    inputs = {p.name: p.initial_value() for p in interface.inputs}
-    for port_name, stamp in expect.items():
-        if stamp is None:
-            continue
-        arrived = values[port_name]
-        stamp = int(stamp)
-        if stamp not in arrived:
-            raise BusError(
-                f"service '{name}': input '{port_name}' has no value stamped "
-                f"{sim_time(stamp)} at {sim_time(t_ns)}"
-            )
-        inputs[port_name] = np.array(arrived[stamp], dtype=float)
-        values[port_name] = {s: v for s, v in arrived.items() if s >= stamp}
-    return inputs
-
-
-def _valid_tick(message: Mapping[str, Any]) -> bool:
-    """``{"t_ns": int >= 0, "phase": str, "expect": {input: int >= 0 or null}}``."""
-    t_ns, phase, expect = message.get("t_ns"), message.get("phase"), message.get("expect")
-    if set(message) != {"t_ns", "phase", "expect"} or not isinstance(phase, str):
-        return False
-    if not isinstance(t_ns, int) or isinstance(t_ns, bool) or t_ns < 0:
-        return False
-    if not isinstance(expect, dict):
-        return False
-    return all(
-        v is None or (isinstance(v, int) and not isinstance(v, bool) and v >= 0)
-        for v in expect.values()
-    )
 
 
 class ServiceThread(threading.Thread):
@@ -401,21 +397,40 @@ def start_service_thread(spec: ServiceSpec) -> ServiceThread:
 def spawn_service_process(
     spec: ServiceSpec, log: str | Path | IO[Any] | None = None
 ) -> subprocess.Popen[bytes]:
-    """Run a service as ``python -m twin serve --spec-json ...`` in a child process.
+    """Run a service as ``python -m twin serve --spec -`` in a child process, the spec (and
+    its key) written to the child's stdin, never on its command line (which any local user can
+    read in ``/proc``).
 
     The child gets this process's ``sys.path`` on its PYTHONPATH, so a class importable here is
-    importable there. ``log``: a path or an open file for its stdout and stderr (inherited when
-    None).
+    importable there, and this process's environment (the private bus's password). ``log``: a
+    path or an open file for its stdout and stderr (inherited when None).
     """
     paths = [os.path.abspath(p or os.curdir) for p in sys.path]
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(
         dict.fromkeys([*(p for p in paths if os.path.isdir(p)), env.get("PYTHONPATH", "")])
     ).rstrip(os.pathsep)
-    command = [sys.executable, "-m", "twin", "serve", "--spec-json", spec.to_json()]
+    command = [sys.executable, "-m", "twin", "serve", "--spec", "-"]
+    handle = None
     if isinstance(log, str | Path):
-        with open(log, "ab") as handle:
-            return subprocess.Popen(command, env=env, stdout=handle, stderr=subprocess.STDOUT)
-    if log is None:
-        return subprocess.Popen(command, env=env)
-    return subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT)
+        handle = open(log, "ab")  # noqa: SIM115 (the child holds it; ours closes below)
+        out: Any = handle
+    else:
+        out = log
+    try:
+        process = subprocess.Popen(
+            command,
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=out,
+            stderr=None if out is None else subprocess.STDOUT,
+        )
+    finally:
+        if handle is not None:
+            handle.close()
+    assert process.stdin is not None
+    with contextlib.suppress(BrokenPipeError):  # a child that died at once: its status says why
+        process.stdin.write(spec.to_json().encode("utf-8"))
+    with contextlib.suppress(BrokenPipeError):
+        process.stdin.close()
+    return process

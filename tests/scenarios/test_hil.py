@@ -14,6 +14,7 @@ import pytest
 import zenoh
 
 from twin.bus import open_session
+from twin.bus_security import BusSecurity
 from twin.recording import open_recording
 from twin.runner import Runner, RunOptions, run_scenario
 from twin.scenario import load_scenario
@@ -116,21 +117,23 @@ def bad_values(fields: tuple[str, ...], stamp: int) -> list[bytes]:
 
 
 class Fuzzer:
-    """A zenoh session of its own on the run's bus that publishes bad messages. It stays open
+    """A zenoh session of its own on the run's bus that publishes bad messages. It holds the
+    run's password (it connects as the run's devices do) but no service's key. It stays open
     until the test ends: closing a session right after a put may drop what is still queued."""
 
     def __init__(self):
         self.session = None
 
-    def publish(self, endpoint: str, messages: dict[str, list[bytes]]) -> int:
+    def publish(self, bus, messages: dict[str, list[bytes]], attachment=None) -> int:
         if self.session is None:
-            self.session, _ = open_session(listen=False, connect=[endpoint])
+            security = BusSecurity.from_mapping(bus.security.to_mapping())
+            self.session, _ = open_session(listen=False, connect=[bus.endpoint], security=security)
         for key, payloads in messages.items():
             publisher = self.session.declare_publisher(
                 key, congestion_control=zenoh.CongestionControl.BLOCK
             )
             for payload in payloads:
-                publisher.put(payload)
+                publisher.put(payload, attachment=attachment)
         return sum(len(v) for v in messages.values())
 
     def close(self):
@@ -157,40 +160,58 @@ def test_bad_messages_on_every_controller_key_are_dropped_and_counted(tmp_path, 
             return
         run = f"twin/{runner.run_id}"
         stamp = (t_ns // TICK + 1) * TICK
-        to_controller = {
-            f"{run}/target/target": bad_values(FIELDS["target/target"], stamp),
-            f"{run}/tracker/measured_tip2em": bad_values(FIELDS["tracker/measured_tip2em"], stamp),
+        ticks = {
             f"{run}/controller/@tick": [
                 b"garbage",
-                b'{"t_ns": "soon", "phase": "steer", "expect": {}}',
-                b'{"t_ns": -1, "phase": "steer", "expect": {}}',
-                b'{"t_ns": 1, "phase": "steer", "expect": {"tip2em": -3}}',
-                b'{"stop": "yes"}',
-                b'{"t_ns": 1, "phase": 3, "expect": {}}',
+                b'{"t_ns": "soon", "phase": "steer", "inputs": {}}',
+                b'{"t_ns": -1, "phase": "steer", "inputs": {}}',
+                json.dumps(
+                    {"t_ns": stamp, "phase": "steer", "inputs": {"tip2em": [0.0] * 7}}
+                ).encode(),
+                b'{"stop": true}',
+                b'{"t_ns": 1, "phase": 3, "inputs": {}}',
             ],
         }
-        to_master = {
-            f"{run}/controller/command": bad_values(FIELDS["controller/command"], stamp),
+        acks = {
             f"{run}/controller/@ack": [
                 b"{",
-                b'{"t_ns": "x", "events": [], "error": null}',
-                json.dumps({"t_ns": stamp, "events": "none", "error": None}).encode(),
-                json.dumps({"t_ns": stamp, "events": [], "error": None, "more": 1}).encode(),
+                b'{"t_ns": "x", "outputs": {}, "events": [], "error": null}',
+                json.dumps(
+                    {"t_ns": stamp, "outputs": {"command": [9.0, 9.0]}, "events": [], "error": None}
+                ).encode(),  # fmt: skip
+                json.dumps(
+                    {"t_ns": stamp, "outputs": {}, "events": [], "error": "forged"}
+                ).encode(),
             ],
         }
-        sent["controller"] = fuzzer.publish(runner.master.bus.endpoint, to_controller)
-        sent["master"] = fuzzer.publish(runner.master.bus.endpoint, to_master)
+        # the controller's outputs travel in its signed replies: values on its port keys are
+        # forged whatever they hold
+        values = {f"{run}/controller/command": bad_values(FIELDS["controller/command"], stamp)}
+        bus = runner.master.bus
+        sent["controller"] = fuzzer.publish(bus, ticks)
+        sent["controller"] += fuzzer.publish(bus, ticks, attachment=b"\0" * 32)
+        sent["master"] = fuzzer.publish(bus, acks) + fuzzer.publish(bus, acks, b"\0" * 32)
+        sent["master values"] = fuzzer.publish(bus, values)
 
     fuzzed = run_scenario(
         sim, RunOptions(seed=2, out_dir=tmp_path / "fuzz", **bus), on_progress=fuzz
     )
     assert sent and fuzzed.status == reference.status == "completed"
-    assert fuzzed.metrics["controller.rejected_messages"] == sent["controller"]
-    assert fuzzed.metrics["bus.rejected_messages"] == sent["master"]
-    # NaN and infinities are no JSON: json.dumps writes NaN, Infinity; 1e999 overflows
-    reasons = {k: v for k, v in fuzzed.metrics.items() if k.startswith("controller.rejected.")}
-    assert sum(reasons.values()) == sent["controller"]
-    assert reasons["controller.rejected.malformed"] >= 2 * 6
+    controller = {k: v for k, v in fuzzed.metrics.items() if k.startswith("controller.rejected")}
+    assert controller == {
+        "controller.rejected_messages": 12.0,
+        "controller.rejected.unsigned": 6.0,
+        "controller.rejected.bad_signature": 6.0,
+    }
+    # the master hears what others put on the controller's keys, forged ticks included
+    master = {k: v for k, v in fuzzed.metrics.items() if k.startswith("bus.rejected")}
+    unexpected = sent["master values"] + sent["controller"]
+    assert master == {
+        "bus.rejected_messages": sent["master"] + unexpected,
+        "bus.rejected.unsigned": 4.0,
+        "bus.rejected.bad_signature": 4.0,
+        "bus.rejected.unexpected_key": float(unexpected),
+    }
     # nothing was forwarded: the run recorded exactly what the undisturbed run recorded
     same = [(m.topic, m.log_time_ns, m.payload) for m in open_recording(fuzzed.mcap).messages()]
     ref = [(m.topic, m.log_time_ns, m.payload) for m in open_recording(reference.mcap).messages()]
@@ -230,8 +251,8 @@ def test_killing_the_aurora_mid_run_aborts_holds_the_robot_and_keeps_the_recordi
             }
             state = ("seq", "stamp_ns", "needle_insertion_mm", "needle_roll_rad", "homed")
             to_host = {f"{gateway}/state": bad_values(state, t_ns)}
-            fuzz_counts["gateway"] = fuzzer.publish(runner.master.bus.endpoint, to_gateway)
-            fuzz_counts["host"] = fuzzer.publish(runner.master.bus.endpoint, to_host)
+            fuzz_counts["gateway"] = fuzzer.publish(runner.master.bus, to_gateway)
+            fuzz_counts["host"] = fuzzer.publish(runner.master.bus, to_host)
         if t_ns >= 2_500_000_000 and "kill" not in events:
             os.kill(runner.hil.emulator_pids["tracker"], signal.SIGKILL)
             events["kill"] = time.perf_counter()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import signal
 import sys
 from pathlib import Path
@@ -36,9 +37,14 @@ def master():
     bus.close()
 
 
-def spec_for(bus: BusMaster, name: str, class_path: str = DOUBLER, **inputs: str) -> ServiceSpec:
-    if not inputs and class_path == DOUBLER:
-        inputs = {"x": source_key(bus.run_id, "src", "x")}
+def spec_for(
+    bus: BusMaster, name: str, class_path: str = DOUBLER, sources: dict | None = None
+) -> ServiceSpec:
+    """Register service ``name`` (inputs from ``sources``: input -> (component, port)) and
+    return the spec its host needs, key included."""
+    if sources is None:
+        sources = {"x": ("src", "x")} if class_path == DOUBLER else {}
+    key = bus.register_service(name, interface_of(class_path), sources)
     return ServiceSpec(
         run_id=bus.run_id,
         endpoint=bus.endpoint,
@@ -47,7 +53,9 @@ def spec_for(bus: BusMaster, name: str, class_path: str = DOUBLER, **inputs: str
         params={"gain": 2.0} if class_path == DOUBLER else {},
         period_ns=25_000_000,
         seed=7,
-        inputs=inputs,
+        inputs={port: source_key(bus.run_id, *src) for port, src in sources.items()},
+        security=bus.security.to_mapping(),
+        key=key,
     )
 
 
@@ -56,7 +64,6 @@ def interface_of(class_path: str):
 
 
 def start(bus: BusMaster, spec: ServiceSpec, host: str, tmp_path: Path | None = None):
-    bus.register_service(spec.name, interface_of(spec.class_path))
     if host == "thread":
         handle = start_service_thread(spec)
     else:
@@ -114,11 +121,7 @@ def test_an_input_never_published_uses_the_ports_initial_value(master):
 
 def test_a_chain_inside_one_instant_waits_for_the_upstream_output(master):
     start(master, spec_for(master, "a"), "thread")
-    start(
-        master,
-        spec_for(master, "b", "helpers_bus:AddOne", y=source_key(master.run_id, "a", "y")),
-        "thread",
-    )
+    start(master, spec_for(master, "b", "helpers_bus:AddOne", {"y": ("a", "y")}), "thread")
     t_ns = 1_225_000_000
     master.publish("src", X, t_ns, np.array([3.0]))
     master.tick("b", t_ns, "steer", {"y": t_ns})
@@ -193,8 +196,7 @@ def test_wait_alive_names_the_services_that_never_appeared(master):
 
 
 def test_a_service_that_cannot_start_fails_wait_alive_at_once(master, tmp_path):
-    spec = spec_for(master, "controller", "helpers_bus:Nothing")
-    master.register_service("controller", interface_of(DOUBLER))
+    spec = dataclasses.replace(spec_for(master, "controller"), class_path="helpers_bus:Nothing")
     thread = start_service_thread(spec)
     proc = spawn_service_process(spec, log=tmp_path / "controller.log")
     with pytest.raises(BusError) as info:
@@ -221,7 +223,9 @@ def test_a_service_thread_ends_when_the_master_closes():
 
 
 def test_spec_json_round_trips():
-    spec = ServiceSpec("r1", "tcp/127.0.0.1:1", "c", DOUBLER, {"gain": 3.0}, 25, 7, {"x": "k"})
+    spec = ServiceSpec(
+        "r1", "tcp/127.0.0.1:1", "c", DOUBLER, {"gain": 3.0}, 25, 7, {"x": "k"}, {}, "ab" * 32
+    )
     assert ServiceSpec.from_json(spec.to_json()) == spec
 
 
@@ -229,5 +233,6 @@ def test_serve_with_a_bad_spec_exits_1(capsys):
     assert twin_main(["serve", "--spec-json", '{"name": "c"}']) == 1
     assert capsys.readouterr().err.strip() == (
         "BusError: service spec: expected keys run_id, endpoint, name, class_path, params, "
-        "period_ns, seed, inputs, security; missing: run_id, endpoint, class_path; unknown: none"
+        "period_ns, seed, inputs, security, key; missing: run_id, endpoint, class_path, key; "
+        "unknown: none"
     )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from twin.errors import BusError
@@ -14,13 +15,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "serve", help="run a component behind the zenoh bus (started by the master)"
     )
     source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument(
+        "--spec",
+        metavar="FILE",
+        type=Path,
+        help="a file holding the spec JSON, or - for stdin (how the master starts a service: "
+        "the spec holds the service's key, which a command line would show to every local user)",
+    )
     source.add_argument("--spec-json", metavar="JSON", help="the service spec as a JSON object")
-    source.add_argument("--spec", metavar="FILE", type=Path, help="a file holding the spec JSON")
     parser.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.spec is not None:
+    if args.spec is not None and str(args.spec) == "-":
+        text = sys.stdin.read()
+    elif args.spec is not None:
         try:
             text = args.spec.read_text(encoding="utf-8")
         except OSError as exc:
