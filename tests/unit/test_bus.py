@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
 import signal
+import stat
+import subprocess
 import sys
 from pathlib import Path
 
@@ -12,12 +16,22 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import attack_bus  # noqa: E402
 import helpers_bus  # noqa: E402
 
-from twin.bus import BusMaster, new_run_id, source_key  # noqa: E402
+from twin.bus import (  # noqa: E402
+    BusMaster,
+    new_run_id,
+    open_session,
+    signature,
+    signing_prefix,
+    source_key,
+)
+from twin.bus_security import BusSecurity  # noqa: E402
 from twin.cli import main as twin_main  # noqa: E402
 from twin.component import PortSpec  # noqa: E402
 from twin.errors import BusError  # noqa: E402
+from twin.messages import encode_json  # noqa: E402
 from twin.service import (  # noqa: E402
     ServiceSpec,
     spawn_service_process,
@@ -236,3 +250,111 @@ def test_serve_with_a_bad_spec_exits_1(capsys):
         "period_ns, seed, inputs, security, key; missing: run_id, endpoint, class_path, key; "
         "unknown: none"
     )
+
+
+# --------------------------------------------------------------------------- who may speak
+
+
+def rogue_session(bus: BusMaster):
+    """A session holding the run's password (as the run's devices do), on the run's bus."""
+    security = BusSecurity.from_mapping(bus.security.to_mapping())
+    return open_session(listen=False, connect=[bus.endpoint], security=security)[0]
+
+
+def put_signed(session, key_hex: str, key_expr: str, message: dict) -> None:
+    payload = encode_json(message)
+    attachment = signature(bytes.fromhex(key_hex), signing_prefix(key_expr), payload)
+    session.put(key_expr, payload, attachment=attachment)
+
+
+def test_the_private_bus_lives_in_a_folder_of_the_users_own_and_goes_with_the_run():
+    bus = BusMaster(new_run_id())
+    folder = Path(bus.endpoint.removeprefix("unixsock-stream/")).parent
+    password_env = bus.security.password_env
+    assert bus.endpoint == f"unixsock-stream/{folder}/bus.sock"
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o700
+    assert stat.S_ISSOCK((folder / "bus.sock").stat().st_mode)
+    assert not Path(bus.security.users).exists()  # the dictionary was read, then deleted
+    password = os.environ[password_env]
+    assert len(password) >= 32 and password not in json.dumps(bus.security.to_mapping())
+    bus.close()
+    assert not folder.exists() and password_env not in os.environ
+
+
+def test_a_session_without_the_runs_password_cannot_connect(master):
+    with pytest.raises(BusError, match="cannot connect to unixsock-stream/"):
+        open_session(listen=False, connect=[master.endpoint])
+    wrong = BusSecurity.from_mapping({**master.security.to_mapping(), "password_env": "NOPE"})
+    with pytest.raises(BusError, match="expected the password of user 'twin'"):
+        open_session(listen=False, connect=[master.endpoint], security=wrong)
+
+
+def test_another_local_user_cannot_reach_the_socket(master):
+    """Stopped by the folder's mode: the kernel refuses the connection, before any zenoh."""
+    prefix, reason = attack_bus.as_another_user()
+    if prefix is None:
+        pytest.skip(reason)
+    path = master.endpoint.removeprefix("unixsock-stream/")
+    probe = f"import socket; socket.socket(socket.AF_UNIX).connect({path!r})"
+    done = subprocess.run([*prefix, "-c", probe], capture_output=True, text=True, timeout=30)
+    assert done.returncode == 1
+    assert done.stderr.strip().endswith("PermissionError: [Errno 13] Permission denied")
+
+
+def test_a_signed_reply_to_a_tick_not_sent_is_dropped_and_counted(master):
+    spec = start(master, spec_for(master, "doubler"), "thread").spec
+    rogue = rogue_session(master)
+    try:
+        acks = f"twin/{master.run_id}/doubler/@ack"
+        future = {"t_ns": 50_000_000, "outputs": {"y": [9.0], "noise": [0.0]}, "events": [],
+                  "error": None}  # fmt: skip
+        put_signed(rogue, spec.key, acks, future)  # before any tick: nothing asked
+        master.publish("src", X, 0, np.array([1.0]))
+        master.tick("doubler", 0, "steer", {"x": 0})
+        assert master.wait("doubler", 0, DEADLINE_S)[0]["y"].tolist() == [2.0]
+        master.publish("src", X, 50_000_000, np.array([3.0]))
+        master.tick("doubler", 50_000_000, "steer", {"x": 50_000_000})
+        assert master.wait("doubler", 50_000_000, DEADLINE_S)[0]["y"].tolist() == [6.0]
+        assert master.guard.metrics() == {"rejected_messages": 1.0, "rejected.unasked_stamp": 1.0}
+    finally:
+        rogue.close()
+
+
+def test_a_replayed_tick_is_dropped_by_the_service_and_counted(master):
+    spec = start(master, spec_for(master, "doubler"), "thread").spec
+    rogue = rogue_session(master)
+    try:
+        master.publish("src", X, 25_000_000, np.array([1.0]))
+        master.tick("doubler", 25_000_000, "steer", {"x": 25_000_000})
+        master.wait("doubler", 25_000_000, DEADLINE_S)
+        ticks = f"twin/{master.run_id}/doubler/@tick"
+        for t_ns in (0, 25_000_000):  # older, and the same again: never stepped twice
+            put_signed(rogue, spec.key, ticks, {"t_ns": t_ns, "phase": "steer",
+                                                "inputs": {"x": [13.0]}})  # fmt: skip
+        master.publish("src", X, 50_000_000, np.array([2.0]))
+        master.tick("doubler", 50_000_000, "steer", {"x": 50_000_000})
+        assert master.wait("doubler", 50_000_000, DEADLINE_S)[0]["y"].tolist() == [4.0]
+        assert master.stop("doubler", DEADLINE_S) == {
+            "steps": 2.0,
+            "rejected_messages": 2.0,
+            "rejected.stale_tick": 2.0,
+        }
+        # the master heard another session tick its service
+        assert master.guard.metrics() == {"rejected_messages": 2.0, "rejected.unexpected_key": 2.0}
+    finally:
+        rogue.close()
+
+
+def test_neither_the_key_nor_the_password_is_on_a_service_processs_command_line(master, tmp_path):
+    spec = spec_for(master, "doubler")
+    proc = start(master, spec, "process", tmp_path)
+    try:
+        command_line = Path(f"/proc/{proc.pid}/cmdline").read_bytes()
+        assert b"serve\0--spec\0-" in command_line
+        assert spec.key.encode() not in command_line
+        assert os.environ[master.security.password_env].encode() not in command_line
+        master.tick("doubler", 0, "steer", {"x": None})
+        assert master.wait("doubler", 0, DEADLINE_S)[0]["y"].tolist() == [1.0]
+        master.stop("doubler", DEADLINE_S)
+    finally:
+        proc.wait(timeout=DEADLINE_S)
