@@ -1,22 +1,31 @@
 """The lock-step bus: tick round trips and lock-step ticks/s, each beside its floor in one run.
 
 - round trip: the master publishes an input stamped t, ticks a :class:`Relay` service and waits
-  for its output and ack (``twin.bus.BusMaster`` + ``twin.service.ServiceHost``, real zenoh), with
-  the service on a thread of this process and in its own process; baselines: a
+  for its reply (``twin.bus.BusMaster`` + ``twin.service.ServiceHost``, real zenoh on the run's
+  private bus), with the service on a thread of this process and in its own process; baselines: a
   ``queue.SimpleQueue`` ping-pong between two threads and a ``multiprocessing`` pipe ping-pong
   between two processes (the Python/OS floor for the same hop);
 - lock-step: a scenario with a local 1 kHz counter feeding 4 :class:`Relay` services, run by
   ``twin.runner`` with the services as processes, as threads (the bus) and called directly;
-  ticks/s is instants per wall second of the master's loop (startup excluded).
+  ticks/s is instants per wall second of the master's loop (startup excluded);
+- ``--against REV``: the lock-step figure side by side with the twin of git revision ``REV``
+  (``git archive`` into a temporary folder), each run in a fresh process, the two trees
+  alternating ``--repeat`` times, so that both see the same machine load; prints each pair and
+  the ratios. ``BASELINE_REV`` is the bus before issue 15/17's redesign (main at 9a8d7fc).
 
     python bench/bench_bus.py --round-trips 2000 --ticks 3000
+    python bench/bench_bus.py --against 9a8d7fc --ticks 3000 --repeat 5
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing
+import os
 import queue
+import statistics
+import subprocess
 import sys
 import tempfile
 import threading
@@ -38,6 +47,9 @@ from twin.scenario import load_scenario  # noqa: E402
 from twin.service import ServiceSpec, spawn_service_process, start_service_thread  # noqa: E402
 
 VALUE = ("value",)
+ROOT = BENCH.parent
+BASELINE_REV = "9a8d7fc"
+"""main before the bus redesign of issues 15 and 17 (per-port messages, barrier in the service)."""
 
 
 class Relay(Component):
@@ -75,7 +87,9 @@ def tick_round_trips(n: int, process: bool) -> list[float]:
     source = PortSpec("n", VALUE, "Scalar")
     run_id = new_run_id()
     with BusMaster(run_id) as bus:
-        bus.register_service("relay", Relay.describe({"class": "bench_bus:Relay"}))
+        key = bus.register_service(
+            "relay", Relay.describe({"class": "bench_bus:Relay"}), {"x": ("src", "n")}
+        )
         spec = ServiceSpec(
             run_id=run_id,
             endpoint=bus.endpoint,
@@ -83,6 +97,8 @@ def tick_round_trips(n: int, process: bool) -> list[float]:
             class_path="bench_bus:Relay",
             period_ns=1_000_000,
             inputs={"x": source_key(run_id, "src", "n")},
+            security=bus.security.to_mapping(),
+            key=key,
         )
         host: Any = spawn_service_process(spec) if process else start_service_thread(spec)
         try:
@@ -193,12 +209,83 @@ def lockstep_ticks_per_s(scenario_path: Path, services: str) -> float:
     return instants / (runner.outcome.ended_perf_s - started[0])
 
 
+_WORKER = """
+import json, sys, tempfile
+from pathlib import Path
+sys.path.insert(0, str(Path(sys.argv[1]) / "bench"))
+import bench_bus
+with tempfile.TemporaryDirectory() as tmp:
+    path = bench_bus.lockstep_scenario(Path(tmp), int(sys.argv[2]))
+    print(json.dumps({s: bench_bus.lockstep_ticks_per_s(path, s) for s in sys.argv[3:]}))
+"""
+
+
+def export_tree(rev: str, folder: Path) -> Path:
+    """The twin of git revision ``rev`` (``git archive``), unpacked into ``folder``."""
+    archive = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", "--format=tar", rev], check=True, capture_output=True
+    ).stdout
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive, check=True)
+    return folder
+
+
+def tree_lockstep(tree: Path, ticks: int, modes: list[str]) -> dict[str, float]:
+    """Lock-step ticks/s per mode, measured by the twin in ``tree`` in a fresh process."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    done = subprocess.run(
+        [sys.executable, "-c", _WORKER, str(tree), str(ticks), *modes],
+        cwd=tree,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"lock-step run in {tree} failed:\n{done.stderr[-2000:]}")
+    return {k: float(v) for k, v in json.loads(done.stdout.strip().splitlines()[-1]).items()}
+
+
+def side_by_side(
+    rev: str, ticks: int, repeat: int, modes: list[str]
+) -> dict[str, dict[str, list[float]]]:
+    """``{"baseline": {mode: [ticks/s per round]}, "current": {...}}``, rounds interleaved."""
+    out: dict[str, dict[str, list[float]]] = {"baseline": {}, "current": {}}
+    with tempfile.TemporaryDirectory(prefix="bench-baseline-") as tmp:
+        trees = {"baseline": export_tree(rev, Path(tmp)), "current": ROOT}
+        for _ in range(repeat):
+            for name, tree in trees.items():
+                for mode, rate in tree_lockstep(tree, ticks, modes).items():
+                    out[name].setdefault(mode, []).append(rate)
+    return out
+
+
+def print_side_by_side(rev: str, figures: dict[str, dict[str, list[float]]]) -> None:
+    print(f"lock-step ticks/s, this tree beside {rev}, rounds interleaved (fresh process each)")
+    for mode, current in figures["current"].items():
+        baseline = figures["baseline"][mode]
+        ratios = [c / b for c, b in zip(current, baseline, strict=True)]
+        pairs = ", ".join(f"{b:.0f} -> {c:.0f}" for b, c in zip(baseline, current, strict=True))
+        print(
+            f"  services={mode:<10} median {statistics.median(baseline):7.0f} -> "
+            f"{statistics.median(current):7.0f}  ratio median {statistics.median(ratios):.2f} "
+            f"(range {min(ratios):.2f}-{max(ratios):.2f}); rounds: {pairs}"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--round-trips", type=int, default=2000)
     parser.add_argument("--ticks", type=int, default=3000)
+    parser.add_argument("--against", metavar="REV", help="lock-step beside git revision REV")
+    parser.add_argument("--repeat", type=int, default=5, help="rounds of --against")
+    parser.add_argument("--modes", default="process,thread,inprocess", help="for --against")
     args = parser.parse_args(argv)
-    print(f"tick round trip (publish + tick + outputs + ack), {args.round_trips} after warm-up, us")
+    if args.against:
+        modes = [m for m in args.modes.split(",") if m]
+        figures = side_by_side(args.against, args.ticks, args.repeat, modes)
+        print_side_by_side(args.against, figures)
+        return 0
+    print(f"tick round trip (publish + tick + reply), {args.round_trips} after warm-up, us")
     rows = [
         ("bus, service on a thread", tick_round_trips(args.round_trips, process=False)),
         ("bus, service as a process", tick_round_trips(args.round_trips, process=True)),

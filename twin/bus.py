@@ -47,6 +47,7 @@ least every ``POLL_S``, so a dropped liveliness token ends a wait within millise
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import hmac
 import json
 import math
@@ -60,12 +61,13 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import msgspec
 import numpy as np
 import zenoh
 
 from twin.component import Interface, PortSpec
 from twin.errors import BusError
-from twin.messages import encode_json, encode_value, encoding_tag
+from twin.messages import encode_value, encoding_tag
 from twin.safety import MAX_PAYLOAD_BYTES, MessageGuard
 
 MASTER = "master"
@@ -78,6 +80,7 @@ STOP_GRACE_S = 1.0
 """How long a stopping service's final ack may trail the drop of its liveliness token."""
 KEY_BYTES = 32
 """Length of a service's signing key."""
+SIGNATURE_BYTES = 32
 
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
 _NON_FINITE = {"NaN": math.nan, "Infinity": math.inf, "-Infinity": -math.inf}
@@ -125,9 +128,10 @@ def new_service_key() -> str:
 
 
 def signature(key: bytes, prefix: bytes, payload: bytes) -> bytes:
-    """HMAC-SHA256 over ``prefix`` (the key expression and a NUL) and the payload: a message
-    signed for one key expression is no good on another (a tick is no ack)."""
-    return hmac.digest(key, prefix + payload, "sha256")
+    """Keyed BLAKE2b (a MAC by design, RFC 7693; about 3x faster here than OpenSSL's HMAC-SHA256
+    one-shot) over ``prefix`` (the key expression and a NUL) and the payload: a message signed
+    for one key expression is no good on another (a tick is no reply)."""
+    return hashlib.blake2b(prefix + payload, key=key, digest_size=SIGNATURE_BYTES).digest()
 
 
 def signing_prefix(key_expr: str) -> bytes:
@@ -154,15 +158,51 @@ def wire_values(value: np.ndarray) -> list[Any]:
     ]
 
 
-def read_values(raw: Any, size: int) -> np.ndarray | None:
-    """Inverse of :func:`wire_values` for a port of ``size`` fields; None when it does not fit."""
-    if type(raw) is not list or len(raw) != size:
+def read_values(raw: list[float | str], size: int) -> np.ndarray | None:
+    """Inverse of :func:`wire_values` for a port of ``size`` fields (``raw`` as a
+    :class:`Tick` or :class:`Reply` decodes it); None when it does not fit."""
+    if len(raw) != size:
         return None
     for x in raw:
-        kind = type(x)
-        if kind is not float and kind is not int and not (kind is str and x in _NON_FINITE):
-            return None
-    return np.array([_NON_FINITE[x] if type(x) is str else x for x in raw], dtype=float)
+        if type(x) is str:
+            if not all(type(y) is not str or y in _NON_FINITE for y in raw):
+                return None
+            return np.array([_NON_FINITE[y] if type(y) is str else y for y in raw])
+    return np.array(raw, dtype=float)
+
+
+class Tick(msgspec.Struct, forbid_unknown_fields=True):
+    """Master to service: step at ``t_ns`` in ``phase`` with these inputs (every input port)."""
+
+    t_ns: int
+    phase: str
+    inputs: dict[str, list[float | str]]
+
+
+class Reply(msgspec.Struct, forbid_unknown_fields=True):
+    """Service to master: the tick's outputs (every output port) and events, or its error."""
+
+    t_ns: int
+    outputs: dict[str, list[float | str]]
+    events: list[tuple[str, dict[str, Any]]]
+    error: str | None
+
+
+class Final(msgspec.Struct, forbid_unknown_fields=True):
+    """Service to master, after a stop: its metrics, or why it could not give them."""
+
+    t_ns: None
+    stopped: bool
+    metrics: dict[str, float]
+    error: str | None
+
+
+STOP = b'{"stop":true}'
+"""Master to service: terminate."""
+_encode = msgspec.json.Encoder().encode
+decode_tick = msgspec.json.Decoder(Tick).decode
+_decode_reply = msgspec.json.Decoder(Reply).decode
+_decode_final = msgspec.json.Decoder(Final).decode
 
 
 def select_inputs(
@@ -351,7 +391,8 @@ def _host_ended(host: Any) -> str:
     return ""
 
 
-Reply = tuple[dict[str, np.ndarray], list[tuple[str, dict[str, Any]]]]
+TickResult = tuple[dict[str, np.ndarray], list[tuple[str, dict[str, Any]]]]
+"""A service's outputs at a tick (one value per output port) and the events it raised."""
 
 
 @dataclass
@@ -363,16 +404,18 @@ class _Service:
     ack_prefix: bytes
     publisher: zenoh.Publisher
     values: dict[str, dict[int, np.ndarray]]
-    """input -> stamp -> value: what its producers published, pruned by select_inputs."""
+    """input -> stamp -> value: what its producers published (pruned as select_inputs does)."""
+    initial: dict[str, list[Any]]
+    """input -> its initial value, on the wire: what an input without a stamp gets."""
     sizes: dict[str, int]
     """output -> number of fields"""
     pending: tuple[int, str, dict[str, int | None]] | None = None
     """A tick not sent yet: an input stamp it names has not arrived."""
     outstanding: int | None = None
     """The stamp of the tick sent whose reply has not been taken."""
-    reply: tuple[int, Reply] | None = None
+    reply: tuple[int, TickResult] | None = None
     error: tuple[int, str] | None = None
-    final: dict[str, Any] | None = None
+    final: Final | None = None
     lost_at: float | None = None
     """When its liveliness token dropped (monotonic s), before any final ack."""
 
@@ -479,6 +522,7 @@ class BusMaster:
             ack_prefix=signing_prefix(acks),
             publisher=declare_lockstep_publisher(self.session, ticks),
             values={port: {} for port in sources},
+            initial={p.name: wire_values(p.initial_value()) for p in interface.inputs},
             sizes={p.name: p.size for p in interface.outputs},
         )
         self._services[name] = service
@@ -491,13 +535,11 @@ class BusMaster:
                 acks, enqueue(self._inbox, name), allowed_origin=remote
             ),
             # anything else another session puts under the service's keys is forged: counted
+            # (the service counts what others put on its tick key)
             self.session.declare_subscriber(
                 f"twin/{self.run_id}/{name}/**",
                 enqueue(self._inbox, "@forged"),
                 allowed_origin=remote,
-            ),
-            self.session.declare_subscriber(
-                ticks, enqueue(self._inbox, "@forged"), allowed_origin=remote
             ),
         ]
         return key
@@ -534,21 +576,20 @@ class BusMaster:
         """Ask a service to step at ``t_ns`` with, per input, the value of the exact stamp
         named (None: the port's initial value). Sent at once, or as soon as the reply that
         carries a stamp not arrived yet comes in."""
-        service = self._service(name)
-        busy = service.pending[0] if service.pending is not None else service.outstanding
-        if busy is not None:
+        service = self._services.get(name) or self._service(name)
+        if service.pending is not None or service.outstanding is not None:
+            busy = service.pending[0] if service.pending is not None else service.outstanding
             raise BusError(
                 f"service '{name}' ticked at {sim_time(t_ns)} before its tick at "
                 f"{sim_time(busy)} was answered"
             )
-        expect = dict(expect)
-        if set(expect) != set(service.values):
+        if expect.keys() != service.values.keys():
             select_inputs(name, service.interface, service.values, t_ns, expect)  # raises
-        service.pending = (int(t_ns), phase, expect)
+        service.pending = (int(t_ns), phase, dict(expect))
         service.reply = service.error = None
         self._send_ready(service)
 
-    def wait(self, name: str, t_ns: int, deadline_s: float) -> Reply:
+    def wait(self, name: str, t_ns: int, deadline_s: float) -> TickResult:
         """Wait for a service's reply to its tick at ``t_ns``.
 
         Returns
@@ -563,35 +604,36 @@ class BusMaster:
         BusError
             The deadline passed, the service's liveliness token dropped, or its step failed.
         """
-        service = self._service(name)
-        deadline = time.monotonic() + deadline_s
+        service = self._services.get(name) or self._service(name)
+        deadline = 0.0
         while True:
-            if service.reply is not None and service.reply[0] == t_ns:
-                reply = service.reply[1]
+            reply = service.reply
+            if reply is not None and reply[0] == t_ns:
                 service.reply = None
-                return reply
+                return reply[1]
             if service.error is not None and service.error[0] == t_ns:
                 raise BusError(f"service '{name}' failed at {sim_time(t_ns)}: {service.error[1]}")
-            waiting = service.outstanding == t_ns or (
-                service.pending is not None and service.pending[0] == t_ns
-            )
-            if not waiting:
+            if service.outstanding != t_ns and (
+                service.pending is None or service.pending[0] != t_ns
+            ):
                 raise BusError(f"service '{name}': no tick at {sim_time(t_ns)} to wait for")
             if service.lost_at is not None:
                 raise BusError(
                     f"service '{name}' lost (liveliness token dropped) at {sim_time(t_ns)}"
                 )
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
+            now = time.monotonic()
+            if not deadline:
+                deadline = now + deadline_s
+            elif now >= deadline:
                 raise BusError(
                     f"service '{name}' missed its {deadline_s:g} s deadline at {sim_time(t_ns)}"
                 )
-            self._pump(remaining)
+            self._pump(deadline - now)
 
     def stop(self, name: str, timeout_s: float) -> dict[str, float]:
         """Ask a service to terminate; return its metrics. BusError if it does not answer."""
         service = self._service(name)
-        self._put(service, {"stop": True})
+        self._put(service, STOP)
         deadline = time.monotonic() + timeout_s
         while service.final is None:
             now = time.monotonic()
@@ -601,9 +643,9 @@ class BusMaster:
             if now > deadline:
                 raise BusError(f"service '{name}' did not stop within {timeout_s:g} s")
             self._pump(deadline - now)
-        if service.final.get("error"):
-            raise BusError(f"service '{name}' failed while stopping: {service.final['error']}")
-        return {str(k): float(v) for k, v in (service.final.get("metrics") or {}).items()}
+        if service.final.error:
+            raise BusError(f"service '{name}' failed while stopping: {service.final.error}")
+        return {str(k): float(v) for k, v in service.final.metrics.items()}
 
     def close(self) -> None:
         """Drop the master's token (services then exit), close the session and remove the
@@ -627,23 +669,29 @@ class BusMaster:
             raise BusError(f"unknown service '{name}' (registered: {known})")
         return service
 
-    def _put(self, service: _Service, message: Mapping[str, Any]) -> None:
-        payload = encode_json(message)
+    def _put(self, service: _Service, payload: bytes) -> None:
         service.publisher.put(
             payload, attachment=signature(service.key, service.tick_prefix, payload)
         )
 
     def _send_ready(self, service: _Service) -> None:
-        """Send the service's pending tick if every stamp it names has arrived."""
+        """Send the service's pending tick once every stamp it names has arrived: per input,
+        the value :func:`select_inputs` would give it (and the same pruning)."""
         assert service.pending is not None
         t_ns, phase, expect = service.pending
         values = service.values
+        inputs = dict(service.initial)
         for port, stamp in expect.items():
-            if stamp is not None and int(stamp) not in values[port]:
-                return
-        inputs = select_inputs(service.name, service.interface, values, t_ns, expect)
-        wire = {port: wire_values(value) for port, value in inputs.items()}
-        self._put(service, {"t_ns": t_ns, "phase": phase, "inputs": wire})
+            if stamp is None:
+                continue
+            arrived = values[port]
+            value = arrived.get(stamp)
+            if value is None:
+                return  # not yet: the reply that carries it sends the tick (_route)
+            inputs[port] = wire_values(value)
+            if len(arrived) > 1:
+                values[port] = {s: v for s, v in arrived.items() if s >= stamp}
+        self._put(service, _encode(Tick(t_ns, phase, inputs)))
         service.pending = None
         service.outstanding = t_ns
 
@@ -662,95 +710,87 @@ class BusMaster:
 
     def _handle(self, item: tuple[Any, str, zenoh.SampleKind, bytes, bytes | None]) -> None:
         tag, key, kind, payload, attachment = item
-        if tag == "@alive":
-            name = key.rsplit("/", 1)[-1]
-            if kind == zenoh.SampleKind.PUT:
-                self._alive.add(name)
-                return
-            self._alive.discard(name)
-            service = self._services.get(name)
-            if service is not None and service.final is None:
-                service.lost_at = time.monotonic()
+        service = self._services.get(tag)
+        if service is None:
+            self._control(tag, key, kind)
             return
-        if tag == "@forged":
-            self.guard.reject(key, "unexpected key")
-            return
-        service = self._services[tag]
+        guard = self.guard
         if len(payload) > MAX_PAYLOAD_BYTES:
-            self.guard.reject(key, "oversized")
+            guard.reject(key, "oversized")
             return
         refused = signed(service.key, service.ack_prefix, payload, attachment)
         if refused is not None:
-            self.guard.reject(key, refused)
+            guard.reject(key, refused)
             return
-        ack = self.guard.decode(key, payload)
-        if ack is None:
+        try:
+            reply = _decode_reply(payload)
+        except msgspec.ValidationError:
+            self._final(service, key, payload)
             return
-        if ack.get("stopped") is True:
-            if _valid_final(ack):
-                service.final = ack
-            else:
-                self.guard.reject(key, "out of schema")
+        except msgspec.DecodeError:
+            guard.reject(key, "malformed")
             return
-        t_ns = ack.get("t_ns")
-        if not _valid_ack(ack):
-            self.guard.reject(key, "out of schema")
-            return
+        t_ns = reply.t_ns
         if t_ns != service.outstanding:
-            self.guard.reject(key, "unasked stamp")
+            guard.reject(key, "unasked stamp")
             return
-        if ack["error"] is not None:
+        if reply.error is not None:
             service.outstanding = None
-            service.error = (t_ns, ack["error"])
+            service.error = (t_ns, reply.error)
             return
-        outputs = self._outputs(service, ack["outputs"])
+        outputs = self._outputs(service, reply.outputs)
         if outputs is None:
-            self.guard.reject(key, "out of schema")
+            guard.reject(key, "out of schema")
             return
         service.outstanding = None
-        service.reply = (t_ns, (outputs, [(e[0], e[1]) for e in ack["events"]]))
-        self.guard.accepted += 1
+        service.reply = (t_ns, (outputs, reply.events))
+        guard.accepted += 1
         self._route(service, t_ns, outputs)
+
+    def _control(self, tag: str, key: str, kind: zenoh.SampleKind) -> None:
+        """A liveliness change, or something put where only a service may put."""
+        if tag == "@forged":
+            self.guard.reject(key, "unexpected key")
+            return
+        name = key.rsplit("/", 1)[-1]
+        if kind == zenoh.SampleKind.PUT:
+            self._alive.add(name)
+            return
+        self._alive.discard(name)
+        service = self._services.get(name)
+        if service is not None and service.final is None:
+            service.lost_at = time.monotonic()
+
+    def _final(self, service: _Service, key: str, payload: bytes) -> None:
+        try:
+            final = _decode_final(payload)
+        except msgspec.DecodeError:
+            self.guard.reject(key, "out of schema")
+            return
+        if final.stopped:
+            service.final = final
+        else:
+            self.guard.reject(key, "out of schema")
 
     def _route(self, service: _Service, t_ns: int, outputs: dict[str, np.ndarray]) -> None:
         """A reply's outputs become their consumers' inputs (and may release a held tick)."""
+        consumers = self._consumers
         for port, value in outputs.items():
-            for consumer, input_name in self._consumers.get((service.name, port), ()):
+            for consumer, input_name in consumers.get((service.name, port), ()):
                 consumer.values[input_name][t_ns] = value
                 if consumer.pending is not None:
                     self._send_ready(consumer)
 
     @staticmethod
-    def _outputs(service: _Service, raw: Any) -> dict[str, np.ndarray] | None:
+    def _outputs(service: _Service, raw: dict[str, list[Any]]) -> dict[str, np.ndarray] | None:
         sizes = service.sizes
-        if type(raw) is not dict or len(raw) != len(sizes):
+        if len(raw) != len(sizes):
             return None
         outputs = {}
         for port, size in sizes.items():
-            value = read_values(raw.get(port), size)
+            values = raw.get(port)
+            value = None if values is None else read_values(values, size)
             if value is None:
                 return None
             outputs[port] = value
         return outputs
-
-
-def _valid_ack(ack: Mapping[str, Any]) -> bool:
-    """``{"t_ns": int, "outputs": {...}, "events": [[name, {data}], ...], "error": str|null}``."""
-    t_ns, events, error = ack.get("t_ns"), ack.get("events"), ack.get("error")
-    if len(ack) != 4 or "outputs" not in ack or type(t_ns) is not int:
-        return False
-    if not (error is None or isinstance(error, str)) or type(events) is not list:
-        return False
-    return all(
-        type(e) is list and len(e) == 2 and type(e[0]) is str and type(e[1]) is dict for e in events
-    )
-
-
-def _valid_final(ack: Mapping[str, Any]) -> bool:
-    """``{"t_ns": null, "stopped": true, "metrics": {name: number}, "error": str|null}``."""
-    metrics, error = ack.get("metrics"), ack.get("error")
-    if set(ack) != {"t_ns", "stopped", "metrics", "error"} or ack["t_ns"] is not None:
-        return False
-    if not (error is None or isinstance(error, str)) or type(metrics) is not dict:
-        return False
-    return all(type(v) in (int, float) for v in metrics.values())

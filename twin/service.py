@@ -26,16 +26,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+import msgspec
 import numpy as np
 import zenoh
 
 from twin.bus import (
     MASTER,
+    STOP,
+    Final,
     Inbox,
+    Reply,
     ack_key,
     alive_key,
     check_name,
     declare_lockstep_publisher,
+    decode_tick,
     enqueue,
     open_session,
     read_values,
@@ -47,9 +52,9 @@ from twin.bus import (
 )
 from twin.component import ComponentContext, Interface, as_port_value, load_class
 from twin.errors import BusError, PortError
-from twin.messages import encode_json
 from twin.safety import MAX_PAYLOAD_BYTES, MessageGuard
 
+_encode = msgspec.json.Encoder().encode
 STARTUP_TIMEOUT_S = 10.0
 """How long a service waits to see the master's liveliness token before giving up."""
 _KEY = re.compile(r"^[0-9a-f]{64}$")
@@ -177,6 +182,7 @@ class ServiceCore:
             raise BusError(
                 f"service '{name}': cannot build {class_path}: {one_line(exc)}"
             ) from None
+        self._outputs = {p.name: p for p in self.interface.outputs}
         self.held = {p.name: p.initial_value() for p in self.interface.outputs}
         self.initialized = False
         self.terminated = False
@@ -203,7 +209,7 @@ class ServiceCore:
         return f"{one_line(exc)} (in {self.class_path}.step)"
 
     def _output_value(self, name: str, value: Any) -> np.ndarray:
-        port = self.interface.output(name)
+        port = self._outputs.get(name)
         if port is None:
             outputs = ", ".join(p.name for p in self.interface.outputs) or "none"
             raise PortError(f"{self.name} has no output '{name}' (outputs: {outputs})")
@@ -313,46 +319,47 @@ class ServiceHost:
         if refused is not None:
             self.guard.reject(key, refused)
             return
-        message = self.guard.decode(key, payload)
-        if message is None:
-            return
-        if message.get("stop") is True and len(message) == 1:
+        if payload == STOP:
             raise _Stop
-        tick = self._tick(message)
-        if tick is None:
+        try:
+            tick = decode_tick(payload)
+        except msgspec.ValidationError:
             self.guard.reject(key, "out of schema")
             return
-        t_ns, phase, inputs = tick
-        if t_ns <= self._last_ns:  # a replayed or reordered tick: never step twice
+        except msgspec.DecodeError:
+            self.guard.reject(key, "malformed")
+            return
+        inputs = self._inputs(tick.inputs)
+        if inputs is None or tick.t_ns < 0:
+            self.guard.reject(key, "out of schema")
+            return
+        if tick.t_ns <= self._last_ns:  # a replayed or reordered tick: never step twice
             self.guard.reject(key, "stale tick")
             return
-        self._last_ns = t_ns
-        self._step(t_ns, phase, inputs)
+        self._last_ns = tick.t_ns
+        self._step(tick.t_ns, tick.phase, inputs)
 
-    def _tick(self, message: Mapping[str, Any]) -> tuple[int, str, dict[str, np.ndarray]] | None:
-        """``{"t_ns": int >= 0, "phase": str, "inputs": {every input: [values]}}``, or None."""
-        t_ns, phase, raw = message.get("t_ns"), message.get("phase"), message.get("inputs")
-        if len(message) != 3 or type(t_ns) is not int or t_ns < 0 or type(phase) is not str:
-            return None
+    def _inputs(self, raw: dict[str, list[Any]]) -> dict[str, np.ndarray] | None:
+        """Every input port's value from a tick, or None when the tick does not fit."""
         sizes = self._sizes
-        if type(raw) is not dict or len(raw) != len(sizes):
+        if len(raw) != len(sizes):
             return None
         inputs = {}
         for port, size in sizes.items():
-            value = read_values(raw.get(port), size)
+            values = raw.get(port)
+            value = None if values is None else read_values(values, size)
             if value is None:
                 return None
             inputs[port] = value
-        return t_ns, phase, inputs
+        return inputs
 
     def _step(self, t_ns: int, phase: str, inputs: dict[str, np.ndarray]) -> None:
         try:
             held, events = self.core.step(t_ns, phase, inputs)
             outputs = {port: wire_values(value) for port, value in held.items()}
-            reply = encode_json({"t_ns": t_ns, "outputs": outputs, "events": events, "error": None})
+            reply = _encode(Reply(t_ns, outputs, events, None))
         except Exception as exc:
-            error = self.core.failure(exc)
-            reply = encode_json({"t_ns": t_ns, "outputs": {}, "events": [], "error": error})
+            reply = _encode(Reply(t_ns, {}, [], self.core.failure(exc)))
         self._reply(reply)
 
     def _reply(self, payload: bytes) -> None:
@@ -367,9 +374,7 @@ class ServiceHost:
             metrics.update(self.guard.metrics())
         except Exception as exc:
             error = one_line(exc)
-        self._reply(
-            encode_json({"t_ns": None, "stopped": True, "metrics": metrics, "error": error})
-        )
+        self._reply(_encode(Final(None, True, metrics, error)))
 
 
 class ServiceThread(threading.Thread):

@@ -127,19 +127,29 @@ def test_nothing_forged_is_accepted_and_every_forged_message_is_counted(mode, re
         d for _, _, d in open_recording(result.mcap).decoded_messages(["controller/command"])
     ]
     assert not [c for c in commands if c["insertion_speed_mm_per_s"] == attack_bus.FORGED_MM_PER_S]
-    # every forged message dropped and counted, in the recording: the master saw all of them,
-    # the controller the ticks and the stop meant for it
-    counted = open_recording(result.mcap).metadata["twin.result"]
-    per_round = len(attack_bus.forged("r", 0, abort=True))
-    assert insider["sent"] == 2 * attack_bus.ROUNDS * per_round + 1
-    assert float(counted["bus.rejected_messages"]) == insider["sent"]
-    acks_per_round = 2 * (per_round - 2)  # the forged command and tick are no replies
-    assert float(counted["bus.rejected.unsigned"]) == acks_per_round / 2 * attack_bus.ROUNDS
-    assert float(counted["bus.rejected.bad_signature"]) == acks_per_round / 2 * attack_bus.ROUNDS
-    assert float(counted["bus.rejected.unexpected_key"]) == 4 * attack_bus.ROUNDS + 1
-    assert float(counted["controller.rejected_messages"]) == 2 * attack_bus.ROUNDS + 1
-    assert float(counted["controller.rejected.unsigned"]) == attack_bus.ROUNDS + 1
-    assert float(counted["controller.rejected.bad_signature"]) == attack_bus.ROUNDS
+    # every forged message dropped and counted, in the recording: the master counted what
+    # it heard (replies, values on the controller's keys), the controller its ticks and stop
+    counted = {
+        k: float(v)
+        for k, v in open_recording(result.mcap).metadata["twin.result"].items()
+        if ".rejected" in k
+    }
+    rounds = attack_bus.ROUNDS
+    per_round = len(attack_bus.forged("r", 0, abort=True))  # each sent unsigned and mis-signed
+    assert insider["sent"] == 2 * rounds * per_round + 1  # and one stop
+    assert counted == {
+        "bus.rejected_messages": 2 * rounds * (per_round - 1),
+        "bus.rejected.unsigned": rounds * (per_round - 2),
+        "bus.rejected.bad_signature": rounds * (per_round - 2),
+        "bus.rejected.unexpected_key": 2 * rounds,
+        "controller.rejected_messages": 2 * rounds + 1,
+        "controller.rejected.unsigned": rounds + 1,
+        "controller.rejected.bad_signature": rounds,
+    }
+    assert (
+        counted["bus.rejected_messages"] + counted["controller.rejected_messages"]
+        == (insider["sent"])
+    )
     connected = {name: report["connected"] for name, report in reports.items()}
     print(f"\n{mode}: connected {connected}; forged {insider['sent']}, accepted 0, all counted")
 
@@ -161,4 +171,7 @@ def test_on_a_public_loopback_bus_the_service_keys_still_stop_the_forgery(refere
     report = attack.reports["this user, no password"]
     assert report["connected"] and report["heard"] > 0
     assert messages(result.mcap) == reference
-    assert result.metrics["bus.rejected_messages"] == report["sent"]
+    rejected = (
+        result.metrics["bus.rejected_messages"] + result.metrics["controller.rejected_messages"]
+    )
+    assert rejected == report["sent"]

@@ -203,14 +203,12 @@ def test_bad_messages_on_every_controller_key_are_dropped_and_counted(tmp_path, 
         "controller.rejected.unsigned": 6.0,
         "controller.rejected.bad_signature": 6.0,
     }
-    # the master hears what others put on the controller's keys, forged ticks included
     master = {k: v for k, v in fuzzed.metrics.items() if k.startswith("bus.rejected")}
-    unexpected = sent["master values"] + sent["controller"]
     assert master == {
-        "bus.rejected_messages": sent["master"] + unexpected,
+        "bus.rejected_messages": sent["master"] + sent["master values"],
         "bus.rejected.unsigned": 4.0,
         "bus.rejected.bad_signature": 4.0,
-        "bus.rejected.unexpected_key": float(unexpected),
+        "bus.rejected.unexpected_key": float(sent["master values"]),
     }
     # nothing was forwarded: the run recorded exactly what the undisturbed run recorded
     same = [(m.topic, m.log_time_ns, m.payload) for m in open_recording(fuzzed.mcap).messages()]

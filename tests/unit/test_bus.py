@@ -339,8 +339,6 @@ def test_a_replayed_tick_is_dropped_by_the_service_and_counted(master):
             "rejected_messages": 2.0,
             "rejected.stale_tick": 2.0,
         }
-        # the master heard another session tick its service
-        assert master.guard.metrics() == {"rejected_messages": 2.0, "rejected.unexpected_key": 2.0}
     finally:
         rogue.close()
 
