@@ -192,31 +192,49 @@ def lockstep_scenario(folder: Path, ticks: int, n_services: int = 4) -> Path:
     return path
 
 
-def lockstep_ticks_per_s(scenario_path: Path, services: str) -> float:
-    """Master instants per wall second, from the loop's first progress call to its end."""
-    started: list[float] = []
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far (all its threads)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
-    def first(t_ns: int, runner: Runner) -> None:
-        if not started:
-            started.append(time.perf_counter())
+
+def lockstep_figures(scenario_path: Path, services: str) -> dict[str, float]:
+    """``ticks_per_s``: master instants per wall second, from the loop's first progress call to
+    its last; ``cpu_us_per_tick``: CPU time of the master process and the service processes
+    over the same instants, per instant (a figure the machine's load moves much less)."""
+    marks: list[tuple[int, float, float]] = []
+
+    def mark(t_ns: int, runner: Runner) -> None:
+        pids = [os.getpid(), *runner.service_pids.values()]
+        marks.append((t_ns, time.perf_counter(), sum(_cpu_s(pid) for pid in pids)))
 
     scenario = load_scenario(scenario_path)
-    runner = Runner(scenario, RunOptions(services=services, record=False), on_progress=first)
+    runner = Runner(scenario, RunOptions(services=services, record=False), on_progress=mark)
     result = runner.run()
     assert result.status == "completed", result.reason
-    assert runner.outcome is not None
-    instants = scenario.duration_ns // 1_000_000
-    return instants / (runner.outcome.ended_perf_s - started[0])
+    (t0, wall0, cpu0), (t1, wall1, cpu1) = marks[0], marks[-1]
+    instants = (t1 - t0) // 1_000_000
+    return {
+        "ticks_per_s": instants / (wall1 - wall0),
+        "cpu_us_per_tick": (cpu1 - cpu0) / instants * 1e6,
+    }
 
 
+def lockstep_ticks_per_s(scenario_path: Path, services: str) -> float:
+    """Master instants per wall second (:func:`lockstep_figures`)."""
+    return lockstep_figures(scenario_path, services)["ticks_per_s"]
+
+
+# Runs in a fresh process with the twin of another tree first on PYTHONPATH: this file's
+# measurement, that tree's twin.
 _WORKER = """
 import json, sys, tempfile
 from pathlib import Path
-sys.path.insert(0, str(Path(sys.argv[1]) / "bench"))
+sys.path.insert(0, sys.argv[1])
 import bench_bus
 with tempfile.TemporaryDirectory() as tmp:
     path = bench_bus.lockstep_scenario(Path(tmp), int(sys.argv[2]))
-    print(json.dumps({s: bench_bus.lockstep_ticks_per_s(path, s) for s in sys.argv[3:]}))
+    print(json.dumps({s: bench_bus.lockstep_figures(path, s) for s in sys.argv[3:]}))
 """
 
 
@@ -229,11 +247,11 @@ def export_tree(rev: str, folder: Path) -> Path:
     return folder
 
 
-def tree_lockstep(tree: Path, ticks: int, modes: list[str]) -> dict[str, float]:
-    """Lock-step ticks/s per mode, measured by the twin in ``tree`` in a fresh process."""
+def tree_lockstep(tree: Path, ticks: int, modes: list[str]) -> dict[str, dict[str, float]]:
+    """:func:`lockstep_figures` per mode, with the twin in ``tree``, in a fresh process."""
     env = dict(os.environ, PYTHONPATH=str(tree))
     done = subprocess.run(
-        [sys.executable, "-c", _WORKER, str(tree), str(ticks), *modes],
+        [sys.executable, "-c", _WORKER, str(BENCH), str(ticks), *modes],
         cwd=tree,
         env=env,
         capture_output=True,
@@ -242,34 +260,41 @@ def tree_lockstep(tree: Path, ticks: int, modes: list[str]) -> dict[str, float]:
     )
     if done.returncode != 0:
         raise RuntimeError(f"lock-step run in {tree} failed:\n{done.stderr[-2000:]}")
-    return {k: float(v) for k, v in json.loads(done.stdout.strip().splitlines()[-1]).items()}
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def side_by_side(
     rev: str, ticks: int, repeat: int, modes: list[str]
-) -> dict[str, dict[str, list[float]]]:
-    """``{"baseline": {mode: [ticks/s per round]}, "current": {...}}``, rounds interleaved."""
-    out: dict[str, dict[str, list[float]]] = {"baseline": {}, "current": {}}
+) -> dict[str, dict[str, list[dict[str, float]]]]:
+    """``{"baseline": {mode: [figures per round]}, "current": {...}}``, rounds interleaved."""
+    out: dict[str, dict[str, list[dict[str, float]]]] = {"baseline": {}, "current": {}}
     with tempfile.TemporaryDirectory(prefix="bench-baseline-") as tmp:
         trees = {"baseline": export_tree(rev, Path(tmp)), "current": ROOT}
         for _ in range(repeat):
             for name, tree in trees.items():
-                for mode, rate in tree_lockstep(tree, ticks, modes).items():
-                    out[name].setdefault(mode, []).append(rate)
+                for mode, figures in tree_lockstep(tree, ticks, modes).items():
+                    out[name].setdefault(mode, []).append(figures)
     return out
 
 
-def print_side_by_side(rev: str, figures: dict[str, dict[str, list[float]]]) -> None:
-    print(f"lock-step ticks/s, this tree beside {rev}, rounds interleaved (fresh process each)")
-    for mode, current in figures["current"].items():
-        baseline = figures["baseline"][mode]
-        ratios = [c / b for c, b in zip(current, baseline, strict=True)]
-        pairs = ", ".join(f"{b:.0f} -> {c:.0f}" for b, c in zip(baseline, current, strict=True))
-        print(
-            f"  services={mode:<10} median {statistics.median(baseline):7.0f} -> "
-            f"{statistics.median(current):7.0f}  ratio median {statistics.median(ratios):.2f} "
-            f"(range {min(ratios):.2f}-{max(ratios):.2f}); rounds: {pairs}"
-        )
+def ratios(figures: dict[str, dict[str, list[dict[str, float]]]], mode: str, key: str):
+    """(baseline median, current median, median of the per-round ratios current/baseline)."""
+    base = [f[key] for f in figures["baseline"][mode]]
+    current = [f[key] for f in figures["current"][mode]]
+    per_round = [c / b for c, b in zip(current, base, strict=True)]
+    return statistics.median(base), statistics.median(current), per_round
+
+
+def print_side_by_side(rev: str, figures: dict[str, dict[str, list[dict[str, float]]]]) -> None:
+    print(f"lock-step, this tree beside {rev}, rounds interleaved (a fresh process each)")
+    for mode in figures["current"]:
+        for key, unit in (("ticks_per_s", "ticks/s"), ("cpu_us_per_tick", "CPU us per tick")):
+            base, current, per_round = ratios(figures, mode, key)
+            rounds = ", ".join(f"{r:.2f}" for r in per_round)
+            print(
+                f"  services={mode:<10} {unit:<16} median {base:7.0f} -> {current:7.0f}  "
+                f"ratio median {statistics.median(per_round):.2f} (rounds: {rounds})"
+            )
 
 
 def main(argv: list[str] | None = None) -> int:
