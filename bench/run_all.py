@@ -10,7 +10,9 @@ Sections (``--only rtf,plant,...``; all by default):
   under plain FmuComponent calls, against libcosimpy's C++ master (bench_plant_loop.py);
 - ``bus``: tick round trip p50/p99 to a service on a thread and in another process, beside a
   thread-queue and a process-pipe ping-pong (bench_bus.py);
-- ``lockstep``: ticks/s with 4 services as processes, beside threads and direct calls;
+- ``lockstep``: ticks/s and CPU per tick with 4 services as processes and on threads, beside
+  the bus before issue 15/17's redesign measured in the same run (bench_bus.py --against), and
+  the same services called directly;
 - ``recorder``: write throughput (ours, beside mcap's ``Writer.add_message``) and loss of a
   stream published from another process at 10,000 msgs/s over zenoh into the recorder;
 - ``replay``: reading a gelatin recording back (decoded, ``twin.recording``) beside mcap's raw
@@ -254,32 +256,64 @@ def bench_bus_rows(n: int) -> list[Row]:
     return rows
 
 
-def bench_lockstep(ticks: int) -> list[Row]:
+def bench_lockstep(ticks: int, repeat: int) -> list[Row]:
+    """Lock-step beside the bus before issue 15/17's redesign (bench_bus.BASELINE_REV), both
+    measured in this run, rounds interleaved (bench_bus.py --against)."""
+    import statistics
+
     import bench_bus as bus
 
-    with tempfile.TemporaryDirectory() as tmp:
-        path = bus.lockstep_scenario(Path(tmp), ticks)
-        rates = {s: bus.lockstep_ticks_per_s(path, s) for s in ("process", "thread", "inprocess")}
-    return [
+    rev = bus.BASELINE_REV
+    figures = bus.side_by_side(rev, ticks, repeat, ["process", "thread", "inprocess"])
+    baseline = f"main at {rev} (before the redesign), same run, interleaved"
+    rows = []
+    for mode, label in (("process", "as processes"), ("thread", "on threads (bus)")):
+        base, current, per_round = bus.ratios(figures, mode, "ticks_per_s")
+        rows.append(
+            Row(
+                "lockstep",
+                f"lock-step ticks/s, 4 services {label} (median of {repeat})",
+                current,
+                "ticks/s",
+                baseline,
+                base,
+                ">= 1000" if mode == "process" else "",
+                current >= 1000 if mode == "process" else None,
+            )
+        )
+        rows.append(
+            Row(
+                "lockstep",
+                f"lock-step ticks/s ratio to the baseline, 4 services {label} (median of rounds)",
+                statistics.median(per_round),
+                "x",
+                baseline,
+                1.0,
+            )
+        )
+        base, current, per_round = bus.ratios(figures, mode, "cpu_us_per_tick")
+        rows.append(
+            Row(
+                "lockstep",
+                f"lock-step CPU per tick, master + 4 services {label}",
+                current,
+                "us",
+                baseline,
+                base,
+            )
+        )
+    base, current, _ = bus.ratios(figures, "inprocess", "ticks_per_s")
+    rows.append(
         Row(
             "lockstep",
-            "lock-step ticks/s, 4 services as processes",
-            rates["process"],
+            "lock-step ticks/s, the same 4 services called directly",
+            current,
             "ticks/s",
-            "4 services called directly",
-            rates["inprocess"],
-            ">= 1000",
-            rates["process"] >= 1000,
-        ),
-        Row(
-            "lockstep",
-            "lock-step ticks/s, 4 services on threads (bus)",
-            rates["thread"],
-            "ticks/s",
-            "4 services called directly",
-            rates["inprocess"],
-        ),
-    ]
+            baseline,
+            base,
+        )
+    )
+    return rows
 
 
 # ----------------------------------------------------------------------------- recorder
@@ -654,7 +688,7 @@ def main(argv: list[str] | None = None) -> int:
             "rtf": lambda: bench_rtf(args.repeat, out),
             "plant": lambda: bench_plant(args.repeat, 10.0),
             "bus": lambda: bench_bus_rows(args.round_trips),
-            "lockstep": lambda: bench_lockstep(args.ticks),
+            "lockstep": lambda: bench_lockstep(args.ticks, args.repeat),
             "recorder": lambda: bench_recorder(100_000, 10_000.0, 3.0),
             "replay": lambda: bench_replay(out),
             "sweep": lambda: bench_sweep(args.sweep_runs, min(args.repeat, 2), out),

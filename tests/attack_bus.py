@@ -11,7 +11,8 @@ forged commands carry ``FORGED_MM_PER_S``, so a recording shows any that got thr
     python tests/attack_bus.py ENDPOINT --run RUN --t-ns T [--user U --password-env VAR]
         [--abort] [--no-stop]
 
-Prints one JSON line: ``{"connected": bool, "error": str, "run_id", "heard", "sent"}``.
+Prints ``ready`` once connected and subscribed (then it listens for up to a second), and at the
+end one JSON line: ``{"connected": bool, "error": str, "run_id", "heard", "sent"}``.
 """
 
 from __future__ import annotations
@@ -127,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
         z.declare_subscriber(key, listen)
         for key in ("twin/*/tracker/measured_tip2em", "twin/*/*/@tick", "twin/*/*/@ack")
     ]
+    time.sleep(0.3)  # for the subscriptions to reach the master
+    print("ready", flush=True)
     run, t_ns = args.run, args.t_ns
     deadline = time.monotonic() + 1.0
     while time.monotonic() < deadline:  # learn the run id and the time from the traffic

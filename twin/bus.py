@@ -55,9 +55,10 @@ import queue
 import re
 import secrets
 import socket
+import threading
 import time
 import uuid
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -355,27 +356,77 @@ def declare_lockstep_publisher(session: zenoh.Session, key: str) -> zenoh.Publis
 Inbox = queue.SimpleQueue  # items: (tag, key, kind, payload bytes, attachment bytes or None)
 
 
-def enqueue(inbox: Inbox, tag: Any) -> zenoh.handlers.Callback:
-    """A zenoh callback that only copies the sample into ``inbox``, tagged, and returns.
+def enqueue(
+    inbox: Inbox, tag: Any, wake: Callable[[], None] | None = None
+) -> zenoh.handlers.Callback:
+    """A zenoh callback that only copies the sample into ``inbox``, tagged, and returns (and
+    with ``wake``, wakes the loop that waits on a FIFO channel: :class:`Waker`).
 
-    It runs on zenoh's own thread (``indirect=False``): it never blocks (an unbounded queue) and
-    calls no zenoh API, so it cannot stall the session, and it halves the tick round trip
-    against a relay through a per-subscriber Python thread (measured 100 vs 250 us median).
+    It runs on zenoh's own thread (``indirect=False``): it never blocks (an unbounded queue; a
+    wake is a put delivered within the session) and so cannot stall the session.
     """
 
     def callback(sample: zenoh.Sample) -> None:
-        attachment = sample.attachment
         inbox.put(
             (
                 tag,
                 str(sample.key_expr),
                 sample.kind,
                 sample.payload.to_bytes(),
-                None if attachment is None else attachment.to_bytes(),
+                attachment_bytes(sample),
             )
         )
+        if wake is not None:
+            wake()
 
     return zenoh.handlers.Callback(callback, indirect=False)
+
+
+REPLY_QUEUE = 1 << 16
+"""Capacity of a FIFO channel of lock-step messages (an undrained full one would stall the
+session: far more than a run ever has in flight)."""
+
+
+class Waker:
+    """Wakes a loop blocked on a FIFO channel (``Handler.recv`` has no timeout): a put of a
+    token only this object knows, delivered within this session alone, on a key the channel's
+    subscriber matches. With ``every_s``, a daemon thread also wakes it that often while
+    :attr:`waiting` is set, so that a loop can look at the clock."""
+
+    def __init__(self, session: zenoh.Session, key: str, every_s: float | None = None):
+        self.token = secrets.token_bytes(16)
+        self.waiting = False
+        self._closed = threading.Event()
+        self._publisher = session.declare_publisher(
+            key, allowed_destination=zenoh.Locality.SESSION_LOCAL
+        )
+        self._thread = None
+        if every_s is not None:
+            self._thread = threading.Thread(
+                target=self._tick, args=(every_s,), name="twin-bus-waker", daemon=True
+            )
+            self._thread.start()
+
+    def wake(self) -> None:
+        with contextlib.suppress(zenoh.ZError):  # a session closing under us
+            self._publisher.put(self.token)
+
+    def _tick(self, every_s: float) -> None:
+        while not self._closed.wait(every_s):
+            if self.waiting:
+                self.wake()
+
+    def close(self) -> None:
+        self._closed.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        with contextlib.suppress(zenoh.ZError):
+            self._publisher.undeclare()
+
+
+def attachment_bytes(sample: zenoh.Sample) -> bytes | None:
+    attachment = sample.attachment
+    return None if attachment is None else attachment.to_bytes()
 
 
 def _host_ended(host: Any) -> str:
@@ -451,17 +502,26 @@ class BusMaster:
             raise
         if self._private is not None:
             self._private.opened()
-        self._inbox: Inbox = queue.SimpleQueue()
+        self._inbox: Inbox = queue.SimpleQueue()  # liveliness and forged keys (callbacks)
         self._services: dict[str, _Service] = {}
         self._consumers: dict[tuple[str, str], list[tuple[_Service, str]]] = {}
         self._alive: set[str] = set()
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._closed = False
         self.guard = MessageGuard()  # replies and messages that do not fit: dropped, counted
+        # Every service's replies in one FIFO channel: zenoh's thread queues them without the
+        # GIL, the master's loop takes them (measured 41-45 against 65-72 us of this
+        # process's CPU per reply through a Python callback and a queue)
+        self._replies = self.session.declare_subscriber(
+            f"twin/{run_id}/*/@ack", zenoh.handlers.FifoChannel(REPLY_QUEUE)
+        )
+        self._waker = Waker(self.session, ack_key(run_id, MASTER), every_s=POLL_S)
+        on_alive = enqueue(self._inbox, "@alive", wake=self._waker.wake)
         self._declared: list[Any] = [
+            self._replies,
             self.session.liveliness().declare_token(alive_key(run_id, MASTER)),
             self.session.liveliness().declare_subscriber(
-                alive_key(run_id, "*"), enqueue(self._inbox, "@alive"), history=True
+                alive_key(run_id, "*"), on_alive, history=True
             ),
         ]
 
@@ -529,19 +589,15 @@ class BusMaster:
         self._publishers[ticks] = service.publisher
         for input_name, source in sources.items():
             self._consumers.setdefault(source, []).append((service, input_name))
-        remote = zenoh.Locality.REMOTE
-        self._declared += [
-            self.session.declare_subscriber(
-                acks, enqueue(self._inbox, name), allowed_origin=remote
-            ),
-            # anything else another session puts under the service's keys is forged: counted
-            # (the service counts what others put on its tick key)
+        # anything another session puts under the service's keys but its replies is forged:
+        # counted (the service counts what others put on its tick key)
+        self._declared.append(
             self.session.declare_subscriber(
                 f"twin/{self.run_id}/{name}/**",
                 enqueue(self._inbox, "@forged"),
-                allowed_origin=remote,
-            ),
-        ]
+                allowed_origin=zenoh.Locality.REMOTE,
+            )
+        )
         return key
 
     def wait_alive(
@@ -653,6 +709,7 @@ class BusMaster:
         if self._closed:
             return
         self._closed = True
+        self._waker.close()
         for entity in reversed([*self._declared, *self._publishers.values()]):
             with contextlib.suppress(zenoh.ZError):
                 entity.undeclare()
@@ -695,30 +752,44 @@ class BusMaster:
         service.pending = None
         service.outstanding = t_ns
 
-    def _drain(self) -> None:
+    def _pump(self, remaining_s: float) -> None:
+        """Handle what arrives: at least one reply, a liveliness change or a wake of the
+        waker (at most POLL_S away while waiting, so the caller looks at the clock again),
+        then everything queued. ``remaining_s`` is the caller's; the waker bounds the wait."""
+        self._controls()
+        replies = self._replies.handler
+        sample = replies.try_recv()
+        if sample is None:
+            self._waker.waiting = True
+            try:
+                sample = replies.recv()
+            finally:
+                self._waker.waiting = False
+        while sample is not None:
+            self._reply(sample)
+            sample = replies.try_recv()
+        self._controls()
+
+    def _controls(self) -> None:
         with contextlib.suppress(queue.Empty):
             while True:
-                self._handle(self._inbox.get_nowait())
+                tag, key, kind, _, _ = self._inbox.get_nowait()
+                self._control(tag, key, kind)
 
-    def _pump(self, remaining_s: float) -> None:
-        """Handle whatever arrives within ``remaining_s`` (at most POLL_S), then all queued."""
-        try:
-            self._handle(self._inbox.get(timeout=max(0.0, min(remaining_s, POLL_S))))
-        except queue.Empty:
-            return
-        self._drain()
-
-    def _handle(self, item: tuple[Any, str, zenoh.SampleKind, bytes, bytes | None]) -> None:
-        tag, key, kind, payload, attachment = item
-        service = self._services.get(tag)
-        if service is None:
-            self._control(tag, key, kind)
-            return
+    def _reply(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        payload = sample.payload.to_bytes()
+        name = key.split("/")[2]
         guard = self.guard
+        service = self._services.get(name)
+        if service is None:
+            if not (name == MASTER and payload == self._waker.token):
+                guard.reject(key, "unexpected key")  # not a service of this run
+            return
         if len(payload) > MAX_PAYLOAD_BYTES:
             guard.reject(key, "oversized")
             return
-        refused = signed(service.key, service.ack_prefix, payload, attachment)
+        refused = signed(service.key, service.ack_prefix, payload, attachment_bytes(sample))
         if refused is not None:
             guard.reject(key, refused)
             return

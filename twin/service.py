@@ -32,12 +32,15 @@ import zenoh
 
 from twin.bus import (
     MASTER,
+    REPLY_QUEUE,
     STOP,
     Final,
     Inbox,
     Reply,
+    Waker,
     ack_key,
     alive_key,
+    attachment_bytes,
     check_name,
     declare_lockstep_publisher,
     decode_tick,
@@ -57,6 +60,8 @@ from twin.safety import MAX_PAYLOAD_BYTES, MessageGuard
 _encode = msgspec.json.Encoder().encode
 STARTUP_TIMEOUT_S = 10.0
 """How long a service waits to see the master's liveliness token before giving up."""
+WAKE_S = 0.5
+"""How often a service that has not seen its master yet looks at the clock."""
 _KEY = re.compile(r"^[0-9a-f]{64}$")
 
 
@@ -261,57 +266,72 @@ class ServiceHost:
             security = BusSecurity.from_mapping(spec.security)
         session, _ = open_session(listen=False, connect=[spec.endpoint], security=security)
         declared: list[Any] = []
+        waker = None
         try:
+            ticks = tick_key(spec.run_id, spec.name)
+            # ticks in a FIFO channel (queued by zenoh's thread without the GIL); the master's
+            # liveliness changes through a callback that wakes the loop (twin.bus.Waker)
+            tick_channel = session.declare_subscriber(
+                ticks, zenoh.handlers.FifoChannel(REPLY_QUEUE)
+            )
+            declared.append(tick_channel)
+            waker = Waker(session, ticks, every_s=WAKE_S)
             liveliness = session.liveliness()
             declared.append(
                 liveliness.declare_subscriber(
-                    alive_key(spec.run_id, MASTER), enqueue(inbox, "@alive"), history=True
-                )
-            )
-            declared.append(
-                session.declare_subscriber(
-                    tick_key(spec.run_id, spec.name), enqueue(inbox, "@tick")
+                    alive_key(spec.run_id, MASTER),
+                    enqueue(inbox, "@alive", wake=waker.wake),
+                    history=True,
                 )
             )
             self._ack = declare_lockstep_publisher(session, ack_key(spec.run_id, spec.name))
             declared.append(self._ack)
             # The token goes last: once the master sees it, the tick subscription is known.
             declared.append(liveliness.declare_token(alive_key(spec.run_id, spec.name)))
-            self._loop(inbox)
+            self._loop(tick_channel.handler, inbox, waker)
         finally:
             self.core.terminate()
+            if waker is not None:
+                waker.close()
             for entity in reversed(declared):
                 with contextlib.suppress(zenoh.ZError):
                     entity.undeclare()
             session.close()
 
-    def _loop(self, inbox: Inbox) -> None:
+    def _loop(self, ticks: Any, inbox: Inbox, waker: Waker) -> None:
         started = time.monotonic()
         while True:
-            try:
-                item = inbox.get(timeout=0.5)
-            except queue.Empty:
-                if not self._master_seen and time.monotonic() - started > self.startup_timeout_s:
-                    raise BusError(
-                        f"service '{self.spec.name}': no master on {self.spec.endpoint} for run "
-                        f"'{self.spec.run_id}' within {self.startup_timeout_s:g} s"
-                    ) from None
+            with contextlib.suppress(queue.Empty):
+                while True:
+                    self._control(*inbox.get_nowait()[:3])
+            if not self._master_seen and time.monotonic() - started > self.startup_timeout_s:
+                raise BusError(
+                    f"service '{self.spec.name}': no master on {self.spec.endpoint} for run "
+                    f"'{self.spec.run_id}' within {self.startup_timeout_s:g} s"
+                )
+            sample = ticks.try_recv()
+            if sample is None:
+                # the waker's thread wakes it at least every WAKE_S until the master is seen
+                waker.waiting = not self._master_seen
+                sample = ticks.recv()
+            payload = sample.payload.to_bytes()
+            if payload == waker.token:
                 continue
             try:
-                self._handle(item)
+                self._tick(str(sample.key_expr), payload, attachment_bytes(sample))
             except _Stop:
                 self._stop()
                 return
 
-    def _handle(self, item: tuple[str, str, zenoh.SampleKind, bytes, bytes | None]) -> None:
-        tag, key, kind, payload, attachment = item
-        if tag == "@alive":
-            if kind == zenoh.SampleKind.PUT:
-                self._master_seen = True
-                return
-            raise BusError(
-                f"service '{self.spec.name}': the master's liveliness token dropped; exiting"
-            )
+    def _control(self, tag: str, key: str, kind: zenoh.SampleKind) -> None:
+        if kind == zenoh.SampleKind.PUT:
+            self._master_seen = True
+            return
+        raise BusError(
+            f"service '{self.spec.name}': the master's liveliness token dropped; exiting"
+        )
+
+    def _tick(self, key: str, payload: bytes, attachment: bytes | None) -> None:
         if len(payload) > MAX_PAYLOAD_BYTES:
             self.guard.reject(key, "oversized")
             return

@@ -68,9 +68,10 @@ def reference(tmp_path_factory) -> list[tuple[str, int, bytes]]:
 
 
 class Attack:
-    """The on_progress hook: starts the attackers at 0.5 s of sim time, lets the run go on
-    while they listen, and at 1.5 s waits for their reports (the master pauses meanwhile, so
-    every forged stamp is still in the future)."""
+    """The on_progress hook: starts the attackers at 0.5 s of sim time and waits until each is
+    connected and listening (or has failed), lets the run go on while they listen, and at 1.5 s
+    waits for their reports (the master pauses meanwhile, so every forged stamp is still in the
+    future)."""
 
     def __init__(self, attackers: dict[str, list[str]]):
         self.attackers = attackers
@@ -85,11 +86,17 @@ class Attack:
                 command = [*how, *base, "--abort"]
                 if name == "this user, with the run's password":
                     command += ["--user", "twin", "--password-env", bus.security.password_env]
-                self.running[name] = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
-        elif t_ns >= BLOCK_NS and self.running and not self.reports:
+                process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+                self.running[name] = process
+                assert process.stdout is not None
+                first = process.stdout.readline()  # "ready" (connected), or its report
+                if first.strip() != "ready":
+                    self.reports[name] = json.loads(first)
+        elif t_ns >= BLOCK_NS and self.running and len(self.reports) < len(self.running):
             for name, process in self.running.items():
                 out, _ = process.communicate(timeout=60)
-                self.reports[name] = json.loads(out)
+                if name not in self.reports:
+                    self.reports[name] = json.loads(out)
 
 
 def attackers() -> dict[str, list[str]]:
