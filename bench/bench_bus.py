@@ -1,12 +1,13 @@
 """The lock-step bus: tick round trips and lock-step ticks/s, each beside its floor in one run.
 
 - round trip: the master publishes an input stamped t, ticks a :class:`Relay` service and waits
-  for its reply (``twin.bus.BusMaster`` + ``twin.service.ServiceHost``, real zenoh on the run's
+  for its reply (``twin.bus.lockstep.BusMaster`` +
+  ``twin.bus.service_host.ServiceHost``, real zenoh on the run's
   private bus), with the service on a thread of this process and in its own process; baselines: a
   ``queue.SimpleQueue`` ping-pong between two threads and a ``multiprocessing`` pipe ping-pong
   between two processes (the Python/OS floor for the same hop);
 - lock-step: a scenario with a local 1 kHz counter feeding 4 :class:`Relay` services, run by
-  ``twin.runner`` with the services as processes, as threads (the bus) and called directly;
+  ``twin.runner.run`` with the services as processes, as threads (the bus) and called directly;
   ticks/s is instants per wall second of the master's loop (startup excluded);
 - ``--against REV``: the lock-step figure side by side with the twin of git revision ``REV``
   (``git archive`` into a temporary folder), each run in a fresh process, the two trees
@@ -30,7 +31,6 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -38,42 +38,22 @@ import numpy as np
 
 BENCH = Path(__file__).resolve().parent
 if str(BENCH) not in sys.path:
-    sys.path.insert(0, str(BENCH))  # service processes import bench_bus:Relay
+    sys.path.insert(0, str(BENCH))  # service processes import lockstep_bench:Relay
 
-from twin.bus import BusMaster, new_run_id, source_key  # noqa: E402
-from twin.component import Component, PortSpec  # noqa: E402
-from twin.runner import Runner, RunOptions  # noqa: E402
-from twin.scenario import load_scenario  # noqa: E402
-from twin.service import ServiceSpec, spawn_service_process, start_service_thread  # noqa: E402
+from lockstep_bench import (  # noqa: E402
+    VALUE,
+    Relay,
+    lockstep_figures,
+    lockstep_scenario,
+)
 
-VALUE = ("value",)
+from twin.bus.lockstep import BusMaster, new_run_id, source_key  # noqa: E402
+from twin.bus.service_host import ServiceSpec, spawn_service_process, start_service_thread  # noqa: E402
+from twin.core.component import PortSpec  # noqa: E402
+
 ROOT = BENCH.parent
 BASELINE_REV = "9a8d7fc"
 """main before the bus redesign of issues 15 and 17 (per-port messages, barrier in the service)."""
-
-
-class Relay(Component):
-    """Passes its input through. Inputs: ``x`` (value). Outputs: ``y`` (value). Any rate."""
-
-    INPUTS = (PortSpec("x", VALUE, "Scalar"),)
-    OUTPUTS = (PortSpec("y", VALUE, "Scalar"),)
-
-    def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Any]:
-        return {"y": inputs["x"]}
-
-
-class Count(Component):
-    """Counts its steps. Outputs: ``n`` (value)."""
-
-    OUTPUTS = (PortSpec("n", VALUE, "Scalar"),)
-
-    def initialize(self, start_ns: int) -> Mapping[str, Any]:
-        self._n = 0.0
-        return {}
-
-    def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Any]:
-        self._n += 1.0
-        return {"n": [self._n]}
 
 
 def percentiles_us(samples: list[float]) -> tuple[float, float]:
@@ -88,13 +68,13 @@ def tick_round_trips(n: int, process: bool) -> list[float]:
     run_id = new_run_id()
     with BusMaster(run_id) as bus:
         key = bus.register_service(
-            "relay", Relay.describe({"class": "bench_bus:Relay"}), {"x": ("src", "n")}
+            "relay", Relay.describe({"class": "lockstep_bench:Relay"}), {"x": ("src", "n")}
         )
         spec = ServiceSpec(
             run_id=run_id,
             endpoint=bus.endpoint,
             name="relay",
-            class_path="bench_bus:Relay",
+            class_path="lockstep_bench:Relay",
             period_ns=1_000_000,
             inputs={"x": source_key(run_id, "src", "n")},
             security=bus.security.to_mapping(),
@@ -168,58 +148,6 @@ def thread_round_trips(n: int) -> list[float]:
     return samples[200:]
 
 
-LOCKSTEP = """\
-name: bench-lockstep
-duration: {duration_ms} ms
-components:
-  source: {{class: bench_bus:Count, period: 1 ms}}
-services:
-{services}
-connections:
-{connections}
-"""
-
-
-def lockstep_scenario(folder: Path, ticks: int, n_services: int = 4) -> Path:
-    names = [f"relay{i}" for i in range(n_services)]
-    text = LOCKSTEP.format(
-        duration_ms=ticks,
-        services="\n".join(f"  {n}: {{class: bench_bus:Relay, period: 1 ms}}" for n in names),
-        connections="\n".join(f"  - source.n -> {n}.x" for n in names),
-    )
-    path = folder / "bench-lockstep.yaml"
-    path.write_text(text, encoding="utf-8")
-    return path
-
-
-def _cpu_s(pid: int) -> float:
-    """User + system CPU seconds of a process so far (all its threads)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def lockstep_figures(scenario_path: Path, services: str) -> dict[str, float]:
-    """``ticks_per_s``: master instants per wall second, from the loop's first progress call to
-    its last; ``cpu_us_per_tick``: CPU time of the master process and the service processes
-    over the same instants, per instant (a figure the machine's load moves much less)."""
-    marks: list[tuple[int, float, float]] = []
-
-    def mark(t_ns: int, runner: Runner) -> None:
-        pids = [os.getpid(), *runner.service_pids.values()]
-        marks.append((t_ns, time.perf_counter(), sum(_cpu_s(pid) for pid in pids)))
-
-    scenario = load_scenario(scenario_path)
-    runner = Runner(scenario, RunOptions(services=services, record=False), on_progress=mark)
-    result = runner.run()
-    assert result.status == "completed", result.reason
-    (t0, wall0, cpu0), (t1, wall1, cpu1) = marks[0], marks[-1]
-    instants = (t1 - t0) // 1_000_000
-    return {
-        "ticks_per_s": instants / (wall1 - wall0),
-        "cpu_us_per_tick": (cpu1 - cpu0) / instants * 1e6,
-    }
-
-
 def lockstep_ticks_per_s(scenario_path: Path, services: str) -> float:
     """Master instants per wall second (:func:`lockstep_figures`)."""
     return lockstep_figures(scenario_path, services)["ticks_per_s"]
@@ -231,10 +159,10 @@ _WORKER = """
 import json, sys, tempfile
 from pathlib import Path
 sys.path.insert(0, sys.argv[1])
-import bench_bus
+import lockstep_bench
 with tempfile.TemporaryDirectory() as tmp:
-    path = bench_bus.lockstep_scenario(Path(tmp), int(sys.argv[2]))
-    print(json.dumps({s: bench_bus.lockstep_figures(path, s) for s in sys.argv[3:]}))
+    path = lockstep_bench.lockstep_scenario(Path(tmp), int(sys.argv[2]))
+    print(json.dumps({s: lockstep_bench.lockstep_figures(path, s) for s in sys.argv[3:]}))
 """
 
 

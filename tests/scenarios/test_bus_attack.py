@@ -28,9 +28,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import attack_bus  # noqa: E402
 
-from twin.recording import open_recording  # noqa: E402
-from twin.runner import Runner, RunOptions  # noqa: E402
-from twin.scenario import load_scenario  # noqa: E402
+from twin.recording.reader import open_recording  # noqa: E402
+from twin.runner.run import Runner, RunOptions  # noqa: E402
+from twin.scenario.load import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM = ROOT / "scenarios" / "gelatin-6dof-smc.yaml"

@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import attack_bus  # noqa: E402
 import helpers_bus  # noqa: E402
 
-from twin.bus import (  # noqa: E402
+from twin.bus.lockstep import (  # noqa: E402
     BusMaster,
     new_run_id,
     open_session,
@@ -27,16 +27,16 @@ from twin.bus import (  # noqa: E402
     signing_prefix,
     source_key,
 )
-from twin.bus_security import BusSecurity  # noqa: E402
-from twin.cli import main as twin_main  # noqa: E402
-from twin.component import PortSpec  # noqa: E402
-from twin.errors import BusError  # noqa: E402
-from twin.messages import encode_json  # noqa: E402
-from twin.service import (  # noqa: E402
+from twin.bus.security import BusSecurity  # noqa: E402
+from twin.bus.service_host import (  # noqa: E402
     ServiceSpec,
     spawn_service_process,
     start_service_thread,
 )
+from twin.cli import main as twin_main  # noqa: E402
+from twin.core.component import PortSpec  # noqa: E402
+from twin.core.errors import BusError  # noqa: E402
+from twin.core.messages import encode_json  # noqa: E402
 
 X = PortSpec("x", ("x",))
 DOUBLER = "helpers_bus:Doubler"
