@@ -27,22 +27,25 @@ Keys, all under ``twin/<run>/``:
   :func:`twin.core.messages.encode_value`.
 
 Values travel as JSON lists of floats (shortest repr, so float64 values arrive bit for bit;
-``"NaN"``, ``"Infinity"``, ``"-Infinity"`` for what JSON cannot carry). Every tick and every reply
-is signed with the service's own key (HMAC-SHA256 of the key expression and the payload, in the
-sample's attachment), made by the master for this run and handed to the service alone (in
-memory, or on its process's stdin). The master takes a reply only when it is signed with that
-service's key and answers the tick it is waiting for; a service takes a tick only when it is
-signed and later than the last one it stepped. Everything else is dropped and counted by reason
+``"NaN"``, ``"Infinity"``, ``"-Infinity"`` for what JSON cannot carry), in typed messages
+(:class:`Tick`, :class:`Reply`, :class:`Final`). Every tick and every reply is signed with the
+service's own key (keyed BLAKE2b of the key expression and the payload, in the sample's
+attachment), made by the master for this run and handed to the service alone (in memory, or on
+its process's stdin). The master takes a reply only when it is signed with that service's key
+and answers the tick it is waiting for; a service takes a tick only when it is signed and later
+than the last one it stepped. Everything else is dropped and counted by reason
 (``bus.rejected.<reason>`` in the run's result, ``<service>.rejected.<reason>`` for what a
 service dropped): ``unsigned``, ``bad signature``, ``unasked stamp`` (a reply to a tick the
 master did not send: a future or a replayed stamp), ``stale tick``, ``unexpected key`` (anything
 a remote session puts under a service's keys but its own replies), ``oversized``, ``malformed``,
-``not an object``, ``out of schema``.
+``out of schema``.
 
-Zenoh callbacks only copy the sample into one unbounded queue per endpoint (nothing to leave
-undrained, nothing that can stall the session); all checking, decoding, stepping and waiting
-happens in the owner's loop, which wakes as soon as anything arrives and looks at the clock at
-least every ``POLL_S``, so a dropped liveliness token ends a wait within milliseconds.
+Replies (at the master) and ticks (at a service) are queued by zenoh's own thread in a FIFO
+channel, without the GIL; the owner's loop takes them, checks, decodes, steps and waits there.
+``Handler.recv`` has no timeout, so a :class:`Waker` ends a wait: a liveliness change (queued by
+a callback that never blocks) puts a local wake-up token, and while the master waits its waker
+puts one every ``POLL_S``: a dropped token ends a wait within milliseconds, a deadline within
+``POLL_S``.
 """
 
 from __future__ import annotations
