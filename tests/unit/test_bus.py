@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import os
 import signal
+import stat
+import subprocess
 import sys
 from pathlib import Path
 
@@ -11,13 +16,27 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import attack_bus  # noqa: E402
 import helpers_bus  # noqa: E402
 
-from twin.bus.lockstep import BusMaster, new_run_id, source_key  # noqa: E402
-from twin.bus.service_host import ServiceSpec, spawn_service_process, start_service_thread
+from twin.bus.lockstep import (  # noqa: E402
+    BusMaster,
+    new_run_id,
+    open_session,
+    signature,
+    signing_prefix,
+    source_key,
+)
+from twin.bus.security import BusSecurity  # noqa: E402
+from twin.bus.service_host import (  # noqa: E402
+    ServiceSpec,
+    spawn_service_process,
+    start_service_thread,
+)
 from twin.cli import main as twin_main  # noqa: E402
 from twin.core.component import PortSpec  # noqa: E402
 from twin.core.errors import BusError  # noqa: E402
+from twin.core.messages import encode_json  # noqa: E402
 
 X = PortSpec("x", ("x",))
 DOUBLER = "helpers_bus:Doubler"
@@ -32,9 +51,14 @@ def master():
     bus.close()
 
 
-def spec_for(bus: BusMaster, name: str, class_path: str = DOUBLER, **inputs: str) -> ServiceSpec:
-    if not inputs and class_path == DOUBLER:
-        inputs = {"x": source_key(bus.run_id, "src", "x")}
+def spec_for(
+    bus: BusMaster, name: str, class_path: str = DOUBLER, sources: dict | None = None
+) -> ServiceSpec:
+    """Register service ``name`` (inputs from ``sources``: input -> (component, port)) and
+    return the spec its host needs, key included."""
+    if sources is None:
+        sources = {"x": ("src", "x")} if class_path == DOUBLER else {}
+    key = bus.register_service(name, interface_of(class_path), sources)
     return ServiceSpec(
         run_id=bus.run_id,
         endpoint=bus.endpoint,
@@ -43,7 +67,9 @@ def spec_for(bus: BusMaster, name: str, class_path: str = DOUBLER, **inputs: str
         params={"gain": 2.0} if class_path == DOUBLER else {},
         period_ns=25_000_000,
         seed=7,
-        inputs=inputs,
+        inputs={port: source_key(bus.run_id, *src) for port, src in sources.items()},
+        security=bus.security.to_mapping(),
+        key=key,
     )
 
 
@@ -52,7 +78,6 @@ def interface_of(class_path: str):
 
 
 def start(bus: BusMaster, spec: ServiceSpec, host: str, tmp_path: Path | None = None):
-    bus.register_service(spec.name, interface_of(spec.class_path))
     if host == "thread":
         handle = start_service_thread(spec)
     else:
@@ -110,11 +135,7 @@ def test_an_input_never_published_uses_the_ports_initial_value(master):
 
 def test_a_chain_inside_one_instant_waits_for_the_upstream_output(master):
     start(master, spec_for(master, "a"), "thread")
-    start(
-        master,
-        spec_for(master, "b", "helpers_bus:AddOne", y=source_key(master.run_id, "a", "y")),
-        "thread",
-    )
+    start(master, spec_for(master, "b", "helpers_bus:AddOne", {"y": ("a", "y")}), "thread")
     t_ns = 1_225_000_000
     master.publish("src", X, t_ns, np.array([3.0]))
     master.tick("b", t_ns, "steer", {"y": t_ns})
@@ -189,8 +210,7 @@ def test_wait_alive_names_the_services_that_never_appeared(master):
 
 
 def test_a_service_that_cannot_start_fails_wait_alive_at_once(master, tmp_path):
-    spec = spec_for(master, "controller", "helpers_bus:Nothing")
-    master.register_service("controller", interface_of(DOUBLER))
+    spec = dataclasses.replace(spec_for(master, "controller"), class_path="helpers_bus:Nothing")
     thread = start_service_thread(spec)
     proc = spawn_service_process(spec, log=tmp_path / "controller.log")
     with pytest.raises(BusError) as info:
@@ -217,7 +237,9 @@ def test_a_service_thread_ends_when_the_master_closes():
 
 
 def test_spec_json_round_trips():
-    spec = ServiceSpec("r1", "tcp/127.0.0.1:1", "c", DOUBLER, {"gain": 3.0}, 25, 7, {"x": "k"})
+    spec = ServiceSpec(
+        "r1", "tcp/127.0.0.1:1", "c", DOUBLER, {"gain": 3.0}, 25, 7, {"x": "k"}, {}, "ab" * 32
+    )
     assert ServiceSpec.from_json(spec.to_json()) == spec
 
 
@@ -225,6 +247,112 @@ def test_serve_with_a_bad_spec_exits_1(capsys):
     assert twin_main(["serve", "--spec-json", '{"name": "c"}']) == 1
     assert capsys.readouterr().err.strip() == (
         "BusError: service spec: expected keys run_id, endpoint, name, class_path, params, "
-        "period_ns, seed, inputs, security, state_dir, restore_path; missing: run_id, endpoint, "
-        "class_path; unknown: none"
+        "period_ns, seed, inputs, security, key, state_dir, restore_path; missing: run_id, "
+        "endpoint, class_path, key; unknown: none"
     )
+
+
+# --------------------------------------------------------------------------- who may speak
+
+
+def rogue_session(bus: BusMaster):
+    """A session holding the run's password (as the run's devices do), on the run's bus."""
+    security = BusSecurity.from_mapping(bus.security.to_mapping())
+    return open_session(listen=False, connect=[bus.endpoint], security=security)[0]
+
+
+def put_signed(session, key_hex: str, key_expr: str, message: dict) -> None:
+    payload = encode_json(message)
+    attachment = signature(bytes.fromhex(key_hex), signing_prefix(key_expr), payload)
+    session.put(key_expr, payload, attachment=attachment)
+
+
+def test_the_private_bus_lives_in_a_folder_of_the_users_own_and_goes_with_the_run():
+    bus = BusMaster(new_run_id())
+    folder = Path(bus.endpoint.removeprefix("unixsock-stream/")).parent
+    password_env = bus.security.password_env
+    assert bus.endpoint == f"unixsock-stream/{folder}/bus.sock"
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o700
+    assert stat.S_ISSOCK((folder / "bus.sock").stat().st_mode)
+    assert not Path(bus.security.users).exists()  # the dictionary was read, then deleted
+    password = os.environ[password_env]
+    assert len(password) >= 32 and password not in json.dumps(bus.security.to_mapping())
+    bus.close()
+    assert not folder.exists() and password_env not in os.environ
+
+
+def test_a_session_without_the_runs_password_cannot_connect(master):
+    with pytest.raises(BusError, match="cannot connect to unixsock-stream/"):
+        open_session(listen=False, connect=[master.endpoint])
+    wrong = BusSecurity.from_mapping({**master.security.to_mapping(), "password_env": "NOPE"})
+    with pytest.raises(BusError, match="expected the password of user 'twin'"):
+        open_session(listen=False, connect=[master.endpoint], security=wrong)
+
+
+def test_another_local_user_cannot_reach_the_socket(master):
+    """Stopped by the folder's mode: the kernel refuses the connection, before any zenoh."""
+    prefix, reason = attack_bus.as_another_user()
+    if prefix is None:
+        pytest.skip(reason)
+    path = master.endpoint.removeprefix("unixsock-stream/")
+    probe = f"import socket; socket.socket(socket.AF_UNIX).connect({path!r})"
+    done = subprocess.run([*prefix, "-c", probe], capture_output=True, text=True, timeout=30)
+    assert done.returncode == 1
+    assert done.stderr.strip().endswith("PermissionError: [Errno 13] Permission denied")
+
+
+def test_a_signed_reply_to_a_tick_not_sent_is_dropped_and_counted(master):
+    spec = start(master, spec_for(master, "doubler"), "thread").spec
+    rogue = rogue_session(master)
+    try:
+        acks = f"twin/{master.run_id}/doubler/@ack"
+        future = {"t_ns": 50_000_000, "outputs": {"y": [9.0], "noise": [0.0]}, "events": [],
+                  "error": None}  # fmt: skip
+        put_signed(rogue, spec.key, acks, future)  # before any tick: nothing asked
+        master.publish("src", X, 0, np.array([1.0]))
+        master.tick("doubler", 0, "steer", {"x": 0})
+        assert master.wait("doubler", 0, DEADLINE_S)[0]["y"].tolist() == [2.0]
+        master.publish("src", X, 50_000_000, np.array([3.0]))
+        master.tick("doubler", 50_000_000, "steer", {"x": 50_000_000})
+        assert master.wait("doubler", 50_000_000, DEADLINE_S)[0]["y"].tolist() == [6.0]
+        assert master.guard.metrics() == {"rejected_messages": 1.0, "rejected.unasked_stamp": 1.0}
+    finally:
+        rogue.close()
+
+
+def test_a_replayed_tick_is_dropped_by_the_service_and_counted(master):
+    spec = start(master, spec_for(master, "doubler"), "thread").spec
+    rogue = rogue_session(master)
+    try:
+        master.publish("src", X, 25_000_000, np.array([1.0]))
+        master.tick("doubler", 25_000_000, "steer", {"x": 25_000_000})
+        master.wait("doubler", 25_000_000, DEADLINE_S)
+        ticks = f"twin/{master.run_id}/doubler/@tick"
+        for t_ns in (0, 25_000_000):  # older, and the same again: never stepped twice
+            put_signed(rogue, spec.key, ticks, {"t_ns": t_ns, "phase": "steer",
+                                                "inputs": {"x": [13.0]}})  # fmt: skip
+        master.publish("src", X, 50_000_000, np.array([2.0]))
+        master.tick("doubler", 50_000_000, "steer", {"x": 50_000_000})
+        assert master.wait("doubler", 50_000_000, DEADLINE_S)[0]["y"].tolist() == [4.0]
+        assert master.stop("doubler", DEADLINE_S) == {
+            "steps": 2.0,
+            "rejected_messages": 2.0,
+            "rejected.stale_tick": 2.0,
+        }
+    finally:
+        rogue.close()
+
+
+def test_neither_the_key_nor_the_password_is_on_a_service_processs_command_line(master, tmp_path):
+    spec = spec_for(master, "doubler")
+    proc = start(master, spec, "process", tmp_path)
+    try:
+        command_line = Path(f"/proc/{proc.pid}/cmdline").read_bytes()
+        assert b"serve\0--spec\0-" in command_line
+        assert spec.key.encode() not in command_line
+        assert os.environ[master.security.password_env].encode() not in command_line
+        master.tick("doubler", 0, "steer", {"x": None})
+        assert master.wait("doubler", 0, DEADLINE_S)[0]["y"].tolist() == [1.0]
+        master.stop("doubler", DEADLINE_S)
+    finally:
+        proc.wait(timeout=DEADLINE_S)

@@ -435,12 +435,34 @@ def save_service_host(
     return {
         "component": save_component(component, ctx, owner),
         "held": {port: encode_port_value(v, owner) for port, v in held.items()},
-        "values": {
-            port: [[int(stamp), encode_port_value(v, owner)] for stamp, v in sorted(kept.items())]
-            for port, kept in values.items()
-        },
+        "values": save_inputs(values, owner),
         "initialized": bool(initialized),
     }
+
+
+def save_inputs(values: Mapping[str, Mapping[int, np.ndarray]], owner: str) -> dict[str, Any]:
+    """A service's kept inputs (input -> stamp -> value) as ``{input: [[stamp, value], ...]}``:
+    what the direct calls and the bus master keep for it (sample and hold)."""
+    return {
+        port: [[int(stamp), encode_port_value(v, owner)] for stamp, v in sorted(kept.items())]
+        for port, kept in values.items()
+    }
+
+
+def restore_inputs(data: Any, owner: str) -> dict[str, dict[int, np.ndarray]]:
+    """Inverse of :func:`save_inputs`; CheckpointError on anything else."""
+    if not isinstance(data, Mapping):
+        raise CheckpointError(f"{owner}: expected its kept inputs as a mapping")
+    values: dict[str, dict[int, np.ndarray]] = {}
+    for port, kept in data.items():
+        if not isinstance(kept, list):
+            raise CheckpointError(f"{owner}.{port}: expected a list of [stamp, value]")
+        values[str(port)] = {}
+        for item in kept:
+            if not (isinstance(item, list) and len(item) == 2 and is_stamp(item[0])):
+                raise CheckpointError(f"{owner}.{port}: expected [stamp, value], got {item!r:.60}")
+            values[str(port)][item[0]] = decode_port_value(item[1], f"{owner}.{port}")
+    return values
 
 
 def restore_service_host(
@@ -453,22 +475,22 @@ def restore_service_host(
     if not isinstance(saved, Mapping) or set(saved) != keys:
         raise CheckpointError(f"{owner}: expected a saved service host ({', '.join(sorted(keys))})")
     restore_component(component, ctx, saved["component"], owner, keep)
-    held_data, values_data = saved["held"], saved["values"]
-    if not isinstance(held_data, Mapping) or not isinstance(values_data, Mapping):
-        raise CheckpointError(f"{owner}: expected held outputs and kept inputs as mappings")
+    held_data = saved["held"]
+    if not isinstance(held_data, Mapping):
+        raise CheckpointError(f"{owner}: expected its held outputs as a mapping")
     held = {str(port): decode_port_value(v, f"{owner}.{port}") for port, v in held_data.items()}
-    values: dict[str, dict[int, np.ndarray]] = {}
-    for port, kept in values_data.items():
-        if not isinstance(kept, list):
-            raise CheckpointError(f"{owner}.{port}: expected a list of [stamp, value]")
-        values[str(port)] = {}
-        for item in kept:
-            if not (isinstance(item, list) and len(item) == 2 and is_stamp(item[0])):
-                raise CheckpointError(f"{owner}.{port}: expected [stamp, value], got {item!r:.60}")
-            values[str(port)][item[0]] = decode_port_value(item[1], f"{owner}.{port}")
+    values = restore_inputs(saved["values"], owner)
     if not isinstance(saved["initialized"], bool):
         raise CheckpointError(f"{owner}: expected 'initialized' to be true or false")
     return held, values, saved["initialized"]
+
+
+def service_inputs(saved: Any, owner: str) -> dict[str, dict[int, np.ndarray]]:
+    """The kept inputs of a :func:`save_service_host` (what a bus master restores while the
+    service host restores the rest)."""
+    if not isinstance(saved, Mapping) or "values" not in saved:
+        raise CheckpointError(f"{owner}: expected a saved service host with its kept inputs")
+    return restore_inputs(saved["values"], owner)
 
 
 def is_stamp(value: Any) -> bool:

@@ -19,6 +19,7 @@ from twin.bus.lockstep import BusMaster, source_key
 from twin.bus.service_host import ServiceSpec, spawn_service_process, start_service_thread
 from twin.core.component import ComponentContext, load_class
 from twin.core.errors import TwinError
+from twin.core.state import service_inputs
 from twin.fmu.build import ensure_built
 from twin.fmu.wrapper import FmuComponent, fmu_digest
 from twin.hardware.sources import SOURCES_METADATA
@@ -363,12 +364,16 @@ class Runner:
         restore = self.options.resume.services_restore() if self.options.resume else {}
         try:
             for decl in services:
-                bus.register_service(decl.name, decl.interface)
-                inputs = {
-                    c.dst_port: source_key(self.run_id, c.src, c.src_port)
+                sources = {
+                    c.dst_port: (c.src, c.src_port)
                     for c in self.scenario.connections
                     if c.dst == decl.name
                 }
+                key = bus.register_service(decl.name, decl.interface, sources)
+                if decl.name in restore:  # the inputs it kept are the master's
+                    kept = service_inputs(restore[decl.name][0], decl.name)
+                    bus.restore_inputs(decl.name, kept)
+                inputs = {port: source_key(self.run_id, *src) for port, src in sources.items()}
                 spec = ServiceSpec(
                     run_id=self.run_id,
                     endpoint=bus.endpoint,
@@ -378,7 +383,8 @@ class Runner:
                     period_ns=decl.period_ns,
                     seed=self.scenario.seed,
                     inputs=inputs,
-                    security=bus.security.to_mapping() if bus.security is not None else {},
+                    security=bus.security.to_mapping(),
+                    key=key,
                     state_dir=str(state_dir),
                     restore_path=self._restore_file(state_dir, decl.name, restore),
                 )
