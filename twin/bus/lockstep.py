@@ -16,11 +16,11 @@ stamp has not arrived yet is held until the reply that carries it (the barrier).
 
 Keys, all under ``twin/<run>/``:
 
-- ``<service>/@tick``: master to service, ``{"t_ns", "phase", "inputs": {input: [values]}}`` or
-  ``{"stop": true}``;
+- ``<service>/@tick``: master to service, ``{"t_ns", "phase", "inputs": {input: [values]}}``,
+  ``{"stop": true}``, or between two ticks ``{"save": n}`` (a checkpoint: :class:`Save`);
 - ``<service>/@ack``: service to master, ``{"t_ns", "outputs": {output: [values]}, "events":
   [[name, data], ...], "error"}``; after a stop ``{"t_ns": null, "stopped": true, "metrics":
-  {...}, "error"}``;
+  {...}, "error"}``; after a save ``{"t_ns": null, "saved": n, "error"}``;
 - ``@alive/<name>``: liveliness tokens of the master (``master``) and of each service;
 - ``<component>/<port>``: values that no service reads in lock-step but a device does (the side
   channel of an emulated device, :mod:`twin.hardware.emulation`),
