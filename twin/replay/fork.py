@@ -68,6 +68,8 @@ class ForkResult:
     first_difference: str
     parent_result: Mapping[str, str]
     notes: tuple[str, ...] = ()  # connections dropped for a swapped-in class without the port
+    messages: int = 0  # nothing changed: the parent's messages compared (0: not compared)
+    after_fork: int = 0  # of those, the ones after the fork instant (the fork's own)
 
     def to_json(self) -> dict[str, Any]:
         out = self.result.to_json()
@@ -85,6 +87,8 @@ class ForkResult:
             "swaps": list(self.swaps),
             "overrides": {k: dict(v) for k, v in self.overrides.items()},
             "identical_to_parent": self.identical,
+            "messages_compared": self.messages,
+            "messages_after_fork": self.after_fork,
             "notes": list(self.notes),
         }
         return out
@@ -185,8 +189,9 @@ def fork(
     )
     identical: bool | None = None
     first = ""
+    messages = 0
     if compare and not swapped and not overrides:
-        identical, first, _, _ = compare_messages(recording, open_recording(out))
+        identical, first, messages, _ = compare_messages(recording, open_recording(out))
     return ForkResult(
         result=done.result,
         parent=recording.path,
@@ -200,6 +205,8 @@ def fork(
         first_difference=first,
         parent_result=recording.metadata.get(RESULT_METADATA, {}),
         notes=tuple(notes),
+        messages=messages,
+        after_fork=max(0, messages - done.prefix_messages) if messages else 0,
     )
 
 
@@ -241,7 +248,8 @@ def format_fork(result: ForkResult) -> str:
     lines += [f"note       {note}" for note in result.notes]
     if result.identical is not None:
         lines.append(
-            "identical  every message of the parent, in order (nothing changed)"
+            f"identical  every message of the parent, in order: {result.messages:,}, "
+            f"{result.after_fork:,} after the fork instant (nothing changed)"
             if result.identical
             else f"different  {result.first_difference}"
         )

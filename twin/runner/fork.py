@@ -285,6 +285,7 @@ class ForkRun:
     result: Any  # twin.runner.run.RunResult
     checkpoint_label: str  # the stored checkpoint it started from ("": from the start)
     caught_up_s: float  # sim time run on from that checkpoint to the fork instant
+    prefix_messages: int = 0  # messages of the parent copied into the fork (up to the instant)
 
 
 def run_fork(
@@ -320,7 +321,7 @@ def run_fork(
     )
     runner = Runner(new_scenario, options, on_progress)
     runner.mcap_path = out_path.resolve() if out_path is not None else None
-    return ForkRun(runner.run(), label, caught_up)
+    return ForkRun(runner.run(), label, caught_up, checkpoint.messages)
 
 
 def fork_metadata(recording: Recording, point: ForkPoint, swaps: str, overrides: Any, notes: list):
