@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -68,8 +69,9 @@ class ParamSpec:
 
     ``kind`` is one of ``float``, ``int``, ``str``, ``bool``, ``list`` (a list of numbers),
     ``names`` (a list of strings) or ``dict``; values from YAML are checked and converted
-    against it, and against ``minimum`` (numbers, and every element of a list) and ``size``
-    (the length of a list).
+    against it, and against ``minimum`` and ``maximum`` (inclusive; numbers, and every element
+    of a list) and ``size`` (the length of a list). A number must be finite (no NaN, no
+    infinity).
     """
 
     name: str
@@ -80,6 +82,7 @@ class ParamSpec:
     choices: tuple[Any, ...] | None = None
     minimum: float | None = None
     size: int | None = None
+    maximum: float | None = None
 
 
 @dataclass(frozen=True)
@@ -248,7 +251,7 @@ def convert_parameter(spec: ParamSpec, value: Any) -> Any:
     if spec.kind == "float":
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ValueError(f"expected a number{unit}, got {value!r}")
-        out: Any = float(value)
+        out: Any = _finite(value, unit)
     elif spec.kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise ValueError(f"expected an integer{unit}, got {value!r}")
@@ -266,7 +269,7 @@ def convert_parameter(spec: ParamSpec, value: Any) -> Any:
             isinstance(v, int | float) and not isinstance(v, bool) for v in value
         ):
             raise ValueError(f"expected a list of numbers{unit}, got {value!r}")
-        out = [float(v) for v in value]
+        out = [_finite(v, unit) for v in value]
         if spec.size is not None and len(out) != spec.size:
             raise ValueError(f"expected {spec.size} numbers{unit}, got {value!r}")
     elif spec.kind == "names":
@@ -279,10 +282,30 @@ def convert_parameter(spec: ParamSpec, value: Any) -> Any:
         out = dict(value)
     else:
         raise ValueError(f"unknown parameter kind {spec.kind!r}")
-    if spec.minimum is not None and spec.kind in ("float", "int", "list"):
+    if spec.kind in ("float", "int", "list"):
         values = out if isinstance(out, list) else [out]
-        if not all(v >= spec.minimum for v in values):
-            raise ValueError(f"expected a number >= {spec.minimum:g}{unit}, got {value!r}")
+        low, high = spec.minimum, spec.maximum
+        if (low is not None and not all(v >= low for v in values)) or (
+            high is not None and not all(v <= high for v in values)
+        ):
+            if low is not None and high is not None:
+                expected = f"a number in [{low:g}, {high:g}]"
+            else:
+                expected = f"a number >= {low:g}" if low is not None else f"a number <= {high:g}"
+            raise ValueError(f"expected {expected}{unit}, got {value!r}")
+    return out
+
+
+def _finite(value: int | float, unit: str) -> float:
+    """``value`` as a float, refusing NaN, infinities and integers too large for a float."""
+    try:
+        out = float(value)
+    except OverflowError:
+        raise ValueError(
+            f"expected a finite number{unit}, got an integer of {len(str(value))} digits"
+        ) from None
+    if not math.isfinite(out):
+        raise ValueError(f"expected a finite number{unit}, got {value!r}")
     return out
 
 

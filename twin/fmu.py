@@ -151,7 +151,17 @@ def _parameter(var: Any, source: str) -> _Param:
         default = start in (True, "true", "1", 1)
     else:
         default = str(start)
-    return _Param(ParamSpec(var.name, default, kind, unit, description), vr, var.type)
+    minimum = maximum = None
+    if kind in ("float", "int"):
+        # the variable's own bounds, else its declared type's; FMI Integer is 32-bit
+        declared = var.declaredType
+        minimum = _float_or_none(var.min if var.min is not None else getattr(declared, "min", None))
+        maximum = _float_or_none(var.max if var.max is not None else getattr(declared, "max", None))
+        if kind == "int":
+            minimum = -(2.0**31) if minimum is None else minimum
+            maximum = 2.0**31 - 1 if maximum is None else maximum
+    spec = ParamSpec(var.name, default, kind, unit, description, minimum=minimum, maximum=maximum)
+    return _Param(spec, vr, var.type)
 
 
 _DESCRIPTIONS: dict[str, _Description] = {}

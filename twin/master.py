@@ -14,6 +14,7 @@ with the same scenario and seed record the same messages in the same order.
 from __future__ import annotations
 
 import heapq
+import math
 import time
 from bisect import bisect_right
 from collections.abc import Callable, Mapping
@@ -169,6 +170,19 @@ class RemoteNode(Node):
     pass
 
 
+def _check_finite(owner: str, stamp_ns: int, values: list[tuple[PortSpec, np.ndarray]]) -> None:
+    """Abort the run at the first non-finite value, before anyone reads or records it (a sum
+    that overflowed to infinity from finite values is no reason)."""
+    for port, value in values:
+        bad = np.flatnonzero(~np.isfinite(value))
+        if bad.size:
+            field = port.fields[int(bad[0])] if bad[0] < len(port.fields) else str(bad[0])
+            raise RunAborted(
+                f"{owner}.{port.name}: non-finite output {field} = {value[bad[0]]} at "
+                f"t = {stamp_ns / 1e9:.6g} s; it reaches no consumer and is not recorded"
+            )
+
+
 @dataclass(frozen=True)
 class Outcome:
     """How the master's loop ended."""
@@ -313,6 +327,8 @@ class Master:
 
     def _publish_flat(self, node: LocalNode, stamp_ns: int, values: np.ndarray) -> None:
         """:meth:`_publish` for a :attr:`LocalNode.step_flat` vector, in the same order."""
+        if not math.isfinite(sum(values.tolist())):  # NaN and inf survive a sum
+            _check_finite(node.name, stamp_ns, [(sig.port, values[s]) for sig, s in node.flat_plan])
         last = node.flat_stamp
         if last is not None and stamp_ns <= last:
             # not increasing: the generic path raises or replaces, signal by signal
@@ -350,6 +366,8 @@ class Master:
                 value = raw
             else:
                 value = as_port_value(signal.port, raw, node.name)
+            if not math.isfinite(sum(value.tolist())):
+                _check_finite(node.name, stamp_ns, [(signal.port, value)])
             signal.append(stamp_ns, value)
             if sink is not None:
                 sink.write(signal.channel, stamp_ns, signal.encode(stamp_ns, value))

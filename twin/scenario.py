@@ -17,6 +17,14 @@ import yaml
 from twin.bus_security import BUS_KEYS, BusSecurity, check_bus_block
 from twin.component import Interface, PortSpec, load_class, resolve_parameters
 from twin.errors import Problem, ScenarioError, TwinError
+from twin.limits import (
+    MAX_DURATION_NS,
+    MAX_FILE_BYTES,
+    MAX_YAML_DEPTH,
+    MAX_YAML_NODES,
+    MIN_PERIOD_NS,
+    describe_ns,
+)
 from twin.realtime import RealtimeSpec, check_realtime
 from twin.sources import SourceSpec, check_source
 from twin.timebase import parse_duration
@@ -160,44 +168,118 @@ class _Lines:
         return self.by_path.get((), None)
 
 
-def _construct(
-    loader: yaml.SafeLoader, node: yaml.Node, path: tuple[Any, ...], lines: _Lines, problems: list
-) -> Any:
-    lines.by_path.setdefault(path, node.start_mark.line + 1)
-    if isinstance(node, yaml.MappingNode):
+class _BoundedLoader(yaml.SafeLoader):
+    """PyYAML's safe loader with a cap on nesting (its composer recurses once per level) and
+    YAML 1.2's exponent floats (``1e-3``, which YAML 1.1 reads as a string)."""
+
+    def __init__(self, text: str):
+        super().__init__(text)
+        self._depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        self._depth += 1
+        try:
+            if self._depth > MAX_YAML_DEPTH:
+                raise _TooDeep(self.peek_event().start_mark.line + 1)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+
+_BoundedLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+
+
+class _TooDeep(Exception):
+    def __init__(self, line: int):
+        self.line = line
+
+
+class _TooMany(Exception):
+    def __init__(self, line: int):
+        self.line = line
+
+
+class _Constructor:
+    """Builds plain data from composed nodes, keeping each key's line, counting every node it
+    builds (an alias counts each time it is used) and refusing an alias that contains itself."""
+
+    def __init__(self, loader: yaml.SafeLoader, lines: _Lines, problems: list[Problem]):
+        self.loader = loader
+        self.lines = lines
+        self.problems = problems
+        self.nodes = 0
+        self.open: set[int] = set()
+
+    def build(self, node: yaml.Node, path: tuple[Any, ...]) -> Any:
+        self.nodes += 1
+        line = node.start_mark.line + 1
+        if self.nodes > MAX_YAML_NODES:
+            raise _TooMany(line)
+        self.lines.by_path.setdefault(path, line)
+        if isinstance(node, yaml.ScalarNode):
+            return self._scalar(node)
+        if id(node) in self.open:
+            self.problems.append(Problem("an alias refers to a node that contains it", line=line))
+            return None
+        if len(path) >= MAX_YAML_DEPTH:
+            raise _TooDeep(line)
+        self.open.add(id(node))
+        try:
+            if isinstance(node, yaml.MappingNode):
+                return self._mapping(node, path)
+            return [self.build(item, (*path, i)) for i, item in enumerate(node.value)]
+        finally:
+            self.open.discard(id(node))
+
+    def _scalar(self, node: yaml.ScalarNode) -> Any:
+        try:
+            return self.loader.construct_object(node, deep=True)
+        except (ValueError, OverflowError) as exc:  # a date like 2001-02-30, a 5,000-digit int
+            self.problems.append(
+                Problem(f"cannot read {node.value[:40]!r}: {exc}", line=node.start_mark.line + 1)
+            )
+            return None
+
+    def _mapping(self, node: yaml.MappingNode, path: tuple[Any, ...]) -> dict[Any, Any]:
         out: dict[Any, Any] = {}
         for key_node, value_node in node.value:
-            key = loader.construct_object(key_node, deep=True)
-            if not isinstance(key, str | int | float | bool) or key is None:
-                problems.append(
-                    Problem(f"expected a plain key, got {key!r}", line=key_node.start_mark.line + 1)
-                )
+            key_line = key_node.start_mark.line + 1
+            key = self._scalar(key_node) if isinstance(key_node, yaml.ScalarNode) else None
+            if not isinstance(key, str | int | float | bool):
+                shown = key if isinstance(key_node, yaml.ScalarNode) else key_node.id
+                self.problems.append(Problem(f"expected a plain key, got {shown!r}", line=key_line))
                 continue
             child = (*path, key)
             if key in out:
-                problems.append(
-                    Problem(f"duplicate key '{key}'", line=key_node.start_mark.line + 1)
-                )
-            lines.by_path[child] = key_node.start_mark.line + 1
-            out[key] = _construct(loader, value_node, child, lines, problems)
+                self.problems.append(Problem(f"duplicate key '{key}'", line=key_line))
+            self.lines.by_path[child] = key_line
+            out[key] = self.build(value_node, child)
         return out
-    if isinstance(node, yaml.SequenceNode):
-        return [
-            _construct(loader, item, (*path, i), lines, problems)
-            for i, item in enumerate(node.value)
-        ]
-    return loader.construct_object(node, deep=True)
 
 
 def parse_yaml(text: str, source: str) -> tuple[Any, _Lines]:
-    """Parse YAML keeping each key's line; syntax errors become a ScenarioError."""
+    """Parse YAML keeping each key's line; syntax errors, and a file over the caps of
+    :mod:`twin.limits` (nesting, nodes after alias expansion), become a ScenarioError."""
     lines = _Lines()
     problems: list[Problem] = []
-    loader: yaml.SafeLoader | None = None
+    loader: _BoundedLoader | None = None
     try:
-        loader = yaml.SafeLoader(text)
+        loader = _BoundedLoader(text)
         node = loader.get_single_node()
-        data = None if node is None else _construct(loader, node, (), lines, problems)
+        data = None if node is None else _Constructor(loader, lines, problems).build(node, ())
+    except _TooDeep as exc:
+        message = f"nesting deeper than {MAX_YAML_DEPTH} levels (the limit for these files)"
+        raise ScenarioError(source, [Problem(message, line=exc.line)]) from None
+    except _TooMany as exc:
+        message = (
+            f"expands to more than {MAX_YAML_NODES:,} YAML nodes (aliases counted at each use; "
+            "the limit for these files)"
+        )
+        raise ScenarioError(source, [Problem(message, line=exc.line)]) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark is not None else None
@@ -301,10 +383,13 @@ def topological_order(nodes: list[str], edges: list[Connection]) -> tuple[str, .
 
 
 def _parse_value(text: str) -> Any:
+    """A ``--set`` value read as YAML (``1e-3`` is a number, as in scenario files); what does
+    not parse stays the string it is."""
     try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError:
+        data, _ = parse_yaml(text, "--set")
+    except ScenarioError:
         return text
+    return data
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
@@ -356,20 +441,48 @@ def load_scenario_text(
     """Like :func:`load_scenario` for scenario text that is not (or no longer) in ``path``,
     e.g. the one a recording carries; its paths resolve relative to ``path``."""
     path = Path(path)
+    text = decode_text(text.encode("utf-8", "surrogatepass"), str(path), "scenario")
     data, lines = parse_yaml(text, str(path))
     return _validate(path, text, data, lines, seed=seed, overrides=overrides or {})
 
 
 def read_yaml_file(path: Path, what: str) -> tuple[str, Any, _Lines]:
-    """Read and parse a YAML file (a scenario, a campaign); ScenarioError if it cannot."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(
-            str(path), [Problem(f"cannot read the {what}: {exc.strerror}")]
-        ) from None
+    """Read and parse a YAML file (a scenario, a campaign); ScenarioError if it cannot, if it
+    is not UTF-8 text, or if it is over :data:`twin.limits.MAX_FILE_BYTES`."""
+    text = read_text_file(path, what)
     data, lines = parse_yaml(text, str(path))
     return text, data, lines
+
+
+def read_text_file(path: Path, what: str) -> str:
+    """A small UTF-8 text file's content, or a ScenarioError saying in one line why not."""
+    try:
+        with path.open("rb") as handle:
+            raw = handle.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ScenarioError(
+            str(path), [Problem(f"cannot read the {what}: {exc.strerror or exc}")]
+        ) from None
+    return decode_text(raw, str(path), what)
+
+
+def decode_text(raw: bytes, source: str, what: str) -> str:
+    """``raw`` as text, refusing what is too large, binary or not UTF-8 (one problem)."""
+    if len(raw) > MAX_FILE_BYTES:
+        message = f"the {what} is larger than {MAX_FILE_BYTES:,} bytes (the limit for it)"
+        raise ScenarioError(source, [Problem(message)])
+    if b"\x00" in raw[:8192]:
+        message = f"expected a YAML text file, got binary data (a NUL byte at byte {raw.index(0)})"
+        raise ScenarioError(source, [Problem(message, line=raw[: raw.index(0)].count(10) + 1)])
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        message = (
+            f"expected UTF-8 text, got byte 0x{raw[exc.start]:02x} at byte {exc.start} "
+            "(a binary file?)"
+        )
+        raise ScenarioError(source, [Problem(message, line=line)]) from None
 
 
 def _validate(
@@ -413,6 +526,13 @@ def _validate(
             duration_ns = parse_duration(data["duration"])
             if duration_ns <= 0:
                 problem("'duration' must be positive", "duration")
+            elif duration_ns > MAX_DURATION_NS:
+                problem(
+                    f"'duration' must be at most {describe_ns(MAX_DURATION_NS)}, got "
+                    f"{describe_ns(duration_ns)}",
+                    "duration",
+                )
+                duration_ns = 0
         except ValueError as exc:
             problem(f"duration: {exc}", "duration")
 
@@ -435,6 +555,8 @@ def _validate(
         for comp_name, spec in block.items():
             declared.add(str(comp_name))
             decl = _component(path, section, host, comp_name, spec, overrides, problem)
+            if decl is not None and not _fits_duration(decl, duration_ns, section, problem):
+                decl = None
             if decl is not None:
                 if any(d.name == decl.name for d in decls):
                     problem(f"component '{comp_name}' is declared twice", section, comp_name)
@@ -460,7 +582,7 @@ def _validate(
             )
         )
 
-    phases = _phases(data.get("phases"), known, problem)
+    phases = _phases(data.get("phases"), known, declared, problem)
 
     record = data.get("record", {}) or {}
     record_path = "runs/{name}-{seed}.mcap"
@@ -492,6 +614,14 @@ def _validate(
         if "deadline" in bus:
             try:
                 deadline_ns = parse_duration(bus["deadline"])
+                if not 0 < deadline_ns <= MAX_DURATION_NS:
+                    problem(
+                        f"bus.deadline: expected more than 0 s and at most "
+                        f"{describe_ns(MAX_DURATION_NS)}, got {describe_ns(deadline_ns)}",
+                        "bus",
+                        "deadline",
+                    )
+                    deadline_ns = DEFAULT_DEADLINE_NS
             except ValueError as exc:
                 problem(f"bus.deadline: {exc}", "bus", "deadline")
 
@@ -516,6 +646,40 @@ def _validate(
         realtime=realtime,
         bus_security=bus_security,
     )
+
+
+def _fits_duration(decl: ComponentDecl, duration_ns: int, section: str, problem: Any) -> bool:
+    """A period of at least :data:`~twin.limits.MIN_PERIOD_NS` and at most the duration, and an
+    offset before the end: else the component would step for ever, or never."""
+    at = (section, decl.name)
+    ok = True
+    if decl.period_ns < MIN_PERIOD_NS:
+        problem(
+            f"{decl.name}.period must be at least {describe_ns(MIN_PERIOD_NS)}, got "
+            f"{describe_ns(decl.period_ns)}",
+            *at,
+            "period",
+        )
+        ok = False
+    if duration_ns <= 0:
+        return ok
+    if decl.period_ns > duration_ns:
+        problem(
+            f"{decl.name}.period ({describe_ns(decl.period_ns)}) must not exceed the duration "
+            f"({describe_ns(duration_ns)})",
+            *at,
+            "period",
+        )
+        ok = False
+    if decl.offset_ns >= duration_ns:
+        problem(
+            f"{decl.name}.offset ({describe_ns(decl.offset_ns)}) must lie before the end of the "
+            f"run ({describe_ns(duration_ns)}): the component would never step",
+            *at,
+            "offset",
+        )
+        ok = False
+    return ok
 
 
 def _component(
@@ -666,6 +830,13 @@ def _connections(
                 delay_ns = parse_duration(options["delay"])
             except ValueError as exc:
                 problem(f"'{text}': delay: {exc}", *at)
+            if delay_ns > MAX_DURATION_NS:
+                problem(
+                    f"'{text}': delay must be at most {describe_ns(MAX_DURATION_NS)}, got "
+                    f"{describe_ns(delay_ns)}",
+                    *at,
+                )
+                delay_ns = 0
         line_ok = True
         out_spec = in_spec = None
         for comp, port, direction in ((src, src_port, "output"), (dst, dst_port, "input")):
@@ -714,7 +885,10 @@ def _connections(
     return out
 
 
-def _phases(raw: Any, known: Mapping[str, ComponentDecl], problem: Any) -> tuple[PhaseDecl, ...]:
+def _phases(
+    raw: Any, known: Mapping[str, ComponentDecl], declared: set[str], problem: Any
+) -> tuple[PhaseDecl, ...]:
+    """Parse and check phases; a component that failed its own checks is not re-reported."""
     if raw is None:
         return (PhaseDecl("run"),)
     if not isinstance(raw, list) or not raw:
@@ -741,7 +915,9 @@ def _phases(raw: Any, known: Mapping[str, ComponentDecl], problem: Any) -> tuple
                 comp, port, op, number = match.groups()
                 decl = known.get(comp)
                 spec = decl.interface.output(port) if decl else None
-                if decl is None:
+                if decl is None and comp in declared:
+                    pass
+                elif decl is None:
                     problem(f"phase until: unknown component '{comp}'", *at, "until", where=text)
                 elif spec is None:
                     names = ", ".join(p.name for p in decl.interface.outputs) or "none"
@@ -765,7 +941,7 @@ def _phases(raw: Any, known: Mapping[str, ComponentDecl], problem: Any) -> tuple
                         *at,
                         "until",
                     )
-                elif comp not in known:
+                elif comp not in known and comp not in declared:
                     problem(f"phase until: unknown component '{comp}'", *at, "until", where=text)
                 else:
                     parsed = (comp, event)

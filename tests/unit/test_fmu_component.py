@@ -247,11 +247,11 @@ def test_the_fmu_reports_an_error_naming_the_hinge_angle_instead_of_clamping(bui
 
 
 def test_the_fmu_checks_the_flexure_and_kinked_parameters(built_fmus):
+    # within the modelDescription's min/max: the FMU's own checks at initialization
     for params, expected in [
-        ({"model": "flexure", "c_p": 1.2}, "c_p: expected a value in [0, 1], got 1.2"),
         ({"model": "flexure", "b": 0.0}, "b: expected > 0, got 0"),
-        ({"model": "flexure", "theta_max_rad": 2.0}, "theta_max_rad: expected a value in"),
-        ({"model": "kinked", "kinked_radius_mm": -5.0}, "kinked_radius_mm: expected > 0, got -5"),
+        ({"model": "flexure", "theta_max_rad": 0.0}, "theta_max_rad: expected a value in"),
+        ({"model": "kinked", "kinked_radius_mm": 0.0}, "kinked_radius_mm: expected > 0, got 0"),
     ]:
         fmu = make(built_fmus["needle"].path, **params)
         try:
@@ -259,6 +259,22 @@ def test_the_fmu_checks_the_flexure_and_kinked_parameters(built_fmus):
                 fmu.initialize(0)
         finally:
             fmu.terminate()
+
+
+def test_parameters_outside_the_model_description_min_max_are_refused_before_loading(
+    built_fmus,
+):
+    for params, expected in [
+        ({"model": "flexure", "c_p": 1.2}, "needle.c_p: expected a number in [0, 1] (1), got 1.2"),
+        ({"theta_max_rad": 2.0}, "needle.theta_max_rad: expected a number in [0, 1.5708] (rad)"),
+        (
+            {"kinked_radius_mm": -5.0},
+            "needle.kinked_radius_mm: expected a number >= 0 (mm), got -5",
+        ),
+        ({"radius_mm": float("nan")}, "needle.radius_mm: expected a finite number (mm), got nan"),
+    ]:
+        with pytest.raises(FmuError, match=re.escape(expected)):
+            make(built_fmus["needle"].path, **params)
 
 
 def test_outputs_describe_the_end_of_the_step(built_fmus):
@@ -291,7 +307,7 @@ def test_unknown_parameter_and_input_raise_fmu_error(built_fmus):
 
 
 def test_a_failing_fmi_call_names_the_component_the_call_and_the_fmu_log(built_fmus):
-    fmu = make(built_fmus["needle"].path, name="plant", radius_mm=-1.0)
+    fmu = make(built_fmus["needle"].path, name="plant", radius_mm=0.0)
     try:
         with pytest.raises(FmuError) as err:
             fmu.initialize(0)
@@ -299,7 +315,7 @@ def test_a_failing_fmi_call_names_the_component_the_call_and_the_fmu_log(built_f
         fmu.terminate()
     message = str(err.value)
     assert message.startswith("plant: fmi2ExitInitializationMode returned Error")
-    assert "radius_mm: expected > 0, got -1" in message
+    assert "radius_mm: expected > 0, got 0" in message
 
 
 def test_missing_fmu_spec_and_missing_file_raise(tmp_path):

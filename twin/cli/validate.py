@@ -1,4 +1,7 @@
-"""``twin validate SCENARIO``: check a scenario; print every problem with its line, exit 1."""
+"""``twin validate SCENARIO``: check a scenario; print every problem with its line, exit 1.
+
+Beyond the file's own checks, each FMU is instantiated and initialized with the scenario's
+parameters (what only the FMU checks, such as ``radius_mm: expected > 0``)."""
 
 from __future__ import annotations
 
@@ -6,6 +9,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from twin.preflight import initialize_fmus
 from twin.scenario import load_scenario
 
 
@@ -17,6 +21,7 @@ def register(sub: Any) -> None:
 
 def main(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
+    initialize_fmus(scenario)
     services = sum(1 for c in scenario.components if c.host == "service")
     print(
         f"{args.scenario}: ok ({len(scenario.components) - services} components, "
