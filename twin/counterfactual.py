@@ -42,6 +42,7 @@ from twin.recording import (
     RESULT_METADATA,
     RUN_METADATA,
     Recording,
+    channel_schemas,
     open_recording,
 )
 from twin.scenario import ComponentDecl, Scenario, load_scenario_text, parse_yaml
@@ -601,7 +602,9 @@ class _CopyWriter:
         metadata = dict(recording.metadata.get(RUN_METADATA, {}))
         self.recorder = Recorder(out_path, metadata=metadata)
         self.channels: dict[str, int] = {}
-        for topic, schema_name, encoding, data, message_encoding in _schemas(recording).values():
+        for topic, schema_name, encoding, data, message_encoding in channel_schemas(
+            recording
+        ).values():
             self.channels[topic] = self.recorder.add_channel(
                 topic, schema_name, data, message_encoding, schema_encoding=encoding
             )
@@ -638,27 +641,6 @@ class _CopyWriter:
 
     def close(self) -> None:
         self.recorder.close()
-
-
-def _schemas(recording: Recording) -> dict[int, tuple[str, str, str, bytes, str]]:
-    """``channel id -> (topic, schema name, schema encoding, schema bytes, message encoding)``."""
-    from mcap.reader import make_reader
-
-    with recording.path.open("rb") as stream:
-        summary = make_reader(stream).get_summary()
-    if summary is None:
-        raise CounterfactualError(f"{recording.path}: expected a finished recording")
-    out = {}
-    for channel_id, channel in sorted(summary.channels.items()):
-        schema = summary.schemas.get(channel.schema_id)
-        out[channel_id] = (
-            channel.topic,
-            schema.name if schema else "",
-            schema.encoding if schema else "",
-            schema.data if schema else b"",
-            channel.message_encoding,
-        )
-    return out
 
 
 def format_reestimate(result: ReestimateResult) -> str:

@@ -10,6 +10,7 @@ recovers the rest.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
 import platform
 import struct
@@ -145,10 +146,21 @@ class Recorder:
         if flush_interval_s < 0:
             raise RecordingError(f"flush_interval_s: expected >= 0, got {flush_interval_s}")
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: IO[bytes] = self.path.open("wb")
+        self.failure: RecordingError | None = None
+        self._last_time_ns: int | None = None
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file: IO[bytes] = self.path.open("wb")
+        except OSError as exc:
+            raise RecordingError(
+                f"cannot write the recording {self.path}: {exc.strerror or exc}"
+                + (
+                    f" ({exc.filename})"
+                    if exc.filename and str(exc.filename) != str(self.path)
+                    else ""
+                )
+            ) from None
         self._writer = Writer(self._file, compression=CompressionType.ZSTD, use_chunking=True)
-        self._writer.start(profile="", library="needle-twin")
         self._appender = _ChunkAppender.attach(self._writer) if fast else None
         self._flush_interval_s = flush_interval_s
         self._clock = clock
@@ -158,9 +170,14 @@ class Recorder:
         self._sequence = 0
         self._closed = False
         self._last_flush = clock()
-        if metadata is not None:
-            self.add_metadata(RUN_METADATA, metadata)
-        self.flush()
+        try:
+            self._writer.start(profile="", library="needle-twin")
+            if metadata is not None:
+                self.add_metadata(RUN_METADATA, metadata)
+            self.flush()
+        except BaseException:
+            self.close()
+            raise
 
     def add_channel(
         self,
@@ -198,10 +215,13 @@ class Recorder:
                 )
             return channel_id
         schema_id = self._schemas.get(key)
-        if schema_id is None:
-            schema_id = self._writer.register_schema(schema_name, schema_encoding, data)
-            self._schemas[key] = schema_id
-        channel_id = self._writer.register_channel(topic, message_encoding, schema_id)
+        try:
+            if schema_id is None:
+                schema_id = self._writer.register_schema(schema_name, schema_encoding, data)
+                self._schemas[key] = schema_id
+            channel_id = self._writer.register_channel(topic, message_encoding, schema_id)
+        except OSError as exc:
+            raise self._failed(exc) from None
         self._channels[topic] = (channel_id, signature)
         self._channel_ids.add(channel_id)
         return channel_id
@@ -219,16 +239,20 @@ class Recorder:
             )
         if log_time_ns < 0:
             raise RecordingError(f"{self.path}: expected log_time_ns >= 0, got {log_time_ns}")
-        if self._appender is not None:
-            self._appender.append(channel_id, log_time_ns, self._sequence, payload)
-        else:
-            self._writer.add_message(
-                channel_id,
-                log_time=log_time_ns,
-                data=payload,
-                publish_time=log_time_ns,
-                sequence=self._sequence,
-            )
+        self._last_time_ns = log_time_ns
+        try:
+            if self._appender is not None:
+                self._appender.append(channel_id, log_time_ns, self._sequence, payload)
+            else:
+                self._writer.add_message(
+                    channel_id,
+                    log_time=log_time_ns,
+                    data=payload,
+                    publish_time=log_time_ns,
+                    sequence=self._sequence,
+                )
+        except OSError as exc:  # a full chunk is written out as it closes
+            raise self._failed(exc) from None
         self._sequence = (self._sequence + 1) % _SEQUENCE_MODULUS
         if self._clock() - self._last_flush >= self._flush_interval_s:
             self.flush()
@@ -251,8 +275,11 @@ class Recorder:
                 f"{self.path}: metadata {name!r}: expected str keys and values, got "
                 + ", ".join(wrong)
             )
-        self._writer.add_metadata(name, dict(metadata))
-        self._file.flush()
+        try:
+            self._writer.add_metadata(name, dict(metadata))
+            self._file.flush()
+        except OSError as exc:
+            raise self._failed(exc) from None
 
     def flush(self) -> None:
         """Close the chunk in progress and push everything written so far to the OS.
@@ -260,7 +287,10 @@ class Recorder:
         Survives the writer process being killed, not the machine losing power (no fsync).
         """
         self._check_open()
-        self._writer.flush()
+        try:
+            self._writer.flush()
+        except OSError as exc:
+            raise self._failed(exc) from None
         self._last_flush = self._clock()
 
     def close(self) -> None:
@@ -269,10 +299,18 @@ class Recorder:
             return
         self._closed = True
         self._channel_ids = set()
+        if self.failure is not None:
+            # what the OS took is on disk; the rest cannot be written (closing retries it)
+            with contextlib.suppress(OSError):
+                self._file.close()
+            return
         try:
             self._writer.finish()
+        except OSError as exc:
+            raise self._failed(exc) from None
         finally:
-            self._file.close()
+            with contextlib.suppress(OSError):
+                self._file.close()
 
     @property
     def closed(self) -> bool:
@@ -290,8 +328,28 @@ class Recorder:
         self.close()
 
     def _check_open(self) -> None:
+        if self.failure is not None:
+            raise self.failure
         if self._closed:
             raise RecordingError(f"{self.path}: the recorder is closed")
+
+    def _failed(self, exc: OSError) -> RecordingError:
+        """Remember a write failure (disk full, device gone) as a one-line error; later calls
+        raise it again and :meth:`close` only closes the file."""
+        try:
+            kept = self.path.stat().st_size
+        except OSError:
+            kept = 0
+        at = (
+            f" at sim time {self._last_time_ns / 1e9:.3f} s"
+            if self._last_time_ns is not None
+            else ""
+        )
+        self.failure = RecordingError(
+            f"cannot write the recording {self.path}{at}: {exc.strerror or exc}; what was "
+            f"written before is kept ({kept:,} bytes, `twin info` recovers it)"
+        )
+        return self.failure
 
 
 def run_metadata(

@@ -257,6 +257,44 @@ def _from_scan(path: Path, size: int, stream: Any) -> Recording:
     )
 
 
+def channel_schemas(recording: Recording) -> dict[int, tuple[str, str, str, bytes, str]]:
+    """``channel id -> (topic, schema name, schema encoding, schema bytes, message encoding)``,
+    from the summary of a finished file or a scan of a recovered one.
+
+    Raises
+    ------
+    RecordingError
+        The file cannot be read again (it changed or vanished since it was opened).
+    """
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    try:
+        with recording.path.open("rb") as stream:
+            summary = _read_summary(stream) if recording.complete else None
+            if summary is not None:
+                schemas, channels = dict(summary.schemas), dict(summary.channels)
+            else:
+                stream.seek(0)
+                for record in _Scan(stream).records():
+                    if isinstance(record, Channel):
+                        channels[record.id] = record
+                    elif isinstance(record, Schema):
+                        schemas[record.id] = record
+    except OSError as exc:
+        raise RecordingError(f"cannot read {recording.path}: {exc.strerror or exc}") from None
+    out = {}
+    for channel_id, channel in sorted(channels.items()):
+        schema = schemas.get(channel.schema_id)
+        out[channel_id] = (
+            channel.topic,
+            schema.name if schema else "",
+            schema.encoding if schema else "",
+            bytes(schema.data) if schema else b"",
+            channel.message_encoding,
+        )
+    return out
+
+
 def _channel_info(channel: Channel, schema: Schema | None, count: int) -> ChannelInfo:
     return ChannelInfo(
         channel_id=channel.id,

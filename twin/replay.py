@@ -25,6 +25,7 @@ from typing import Any, Protocol
 from twin.messages import encode_json
 from twin.recording import MCAP_MAGIC, RecordedMessage, Recording, RecordingError
 
+_RESERVED = re.compile(r"[*$#?]")
 CLOCK_TOPIC = "@clock"
 """Key under ``twin/<run>/`` of the replay clock: ``{"t_ns": <sim time>}``."""
 
@@ -363,17 +364,26 @@ class BusPublisher:
         self._publishers: dict[str, Any] = {}
 
     def key(self, topic: str) -> str:
-        return f"twin/{self.run_id}/{topic}"
+        """``twin/<run>/<topic>``, with the topic made a valid zenoh key: empty chunks dropped
+        (``/aurora/pose``, a ROS topic, becomes ``aurora/pose``) and the characters zenoh
+        reserves (``* $ # ?``) replaced by ``_``."""
+        chunks = [_RESERVED.sub("_", c) for c in topic.split("/") if c]
+        return f"twin/{self.run_id}/{'/'.join(chunks) or '_'}"
 
     def _publisher(self, topic: str) -> Any:
         publisher = self._publishers.get(topic)
         if publisher is None:
-            publisher = self.session.declare_publisher(
-                self.key(topic),
-                encoding=self._encodings.get(topic, "application/json"),
-                congestion_control=self._zenoh.CongestionControl.BLOCK,
-                reliability=self._zenoh.Reliability.RELIABLE,
-            )
+            try:
+                publisher = self.session.declare_publisher(
+                    self.key(topic),
+                    encoding=self._encodings.get(topic, "application/json"),
+                    congestion_control=self._zenoh.CongestionControl.BLOCK,
+                    reliability=self._zenoh.Reliability.RELIABLE,
+                )
+            except self._zenoh.ZError as exc:
+                raise RecordingError(
+                    f"topic {topic!r} cannot be published as {self.key(topic)!r} ({exc})"
+                ) from None
             self._publishers[topic] = publisher
         return publisher
 

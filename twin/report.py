@@ -33,7 +33,7 @@ import numpy as np
 
 from twin.errors import TwinError
 from twin.messages import decode_json
-from twin.recording import RESULT_METADATA, RUN_METADATA, open_recording
+from twin.recording import RESULT_METADATA, RUN_METADATA, channel_schemas, open_recording
 
 POSE_FIELDS = ("x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw")
 POINT_FIELDS = ("x_mm", "y_mm", "z_mm")
@@ -76,11 +76,11 @@ class RunData:
     events: list[tuple[float, str, str]]
     duration_s: float
     pairs: list[tuple[str, str]] = field(default_factory=list)  # (estimate topic, truth topic)
+    unreadable: int = 0  # messages that do not fit their channel's schema, left out
 
 
 def load_run(path: str | Path) -> RunData:
     """Read a recording's JSON channels into arrays (one pass over the file)."""
-    from twin.counterfactual import _schemas
     from twin.replay import iter_batches
 
     recording = open_recording(path)
@@ -89,32 +89,38 @@ def load_run(path: str | Path) -> RunData:
     origin = recording.start_time_ns
     fields_of: dict[int, tuple[str, ...]] = {}
     topic_of: dict[int, str] = {}
-    for channel_id, (topic, _, encoding, data, message_encoding) in _schemas(recording).items():
+    for channel_id, (topic, _, encoding, data, message_encoding) in channel_schemas(
+        recording
+    ).items():
         topic_of[channel_id] = topic
         if message_encoding != "json" or encoding != "jsonschema":
             continue
-        schema = decode_json(data) if data else {}
-        required = tuple(f for f in schema.get("required", ()) if f != "stamp_ns")
-        if topic in ("events", "runner/phase") or (
-            required and all(schema["properties"][f].get("type") == "number" for f in required)
-        ):
-            fields_of[channel_id] = required
+        fields = _number_fields(data)
+        if topic in ("events", "runner/phase") or fields:
+            fields_of[channel_id] = fields or ()
     rows: dict[int, list[list[float]]] = {i: [] for i in fields_of}
     times: dict[int, list[float]] = {i: [] for i in fields_of}
     phases: list[tuple[float, str]] = []
     events: list[tuple[float, str, str]] = []
+    unreadable = 0
     for batch in iter_batches(recording, list(fields_of)):
         for channel_id, log_time, payload in batch:
             t = (log_time - origin) / 1e9
-            message = decode_json(payload)
             topic = topic_of[channel_id]
-            if topic == "runner/phase":
-                phases.append((t, str(message["phase"])))
-            elif topic == "events":
-                events.append((t, str(message["source"]), str(message["name"])))
-            else:
-                times[channel_id].append(t)
-                rows[channel_id].append([float(message[f]) for f in fields_of[channel_id]])
+            try:
+                message = decode_json(payload)
+                if topic == "runner/phase":
+                    phases.append((t, str(message["phase"])))
+                elif topic == "events":
+                    events.append((t, str(message["source"]), str(message["name"])))
+                else:
+                    row = [float(message[f]) for f in fields_of[channel_id]]
+                    if not all(math.isfinite(v) for v in row):
+                        raise ValueError("not finite")
+                    times[channel_id].append(t)
+                    rows[channel_id].append(row)
+            except (ValueError, TypeError, KeyError, IndexError):
+                unreadable += 1  # a foreign or damaged message that does not fit its schema
     series = {}
     for channel_id, fields in fields_of.items():
         if topic_of[channel_id] in ("events", "runner/phase") or not rows[channel_id]:
@@ -139,7 +145,31 @@ def load_run(path: str | Path) -> RunData:
         recording.duration_ns / 1e9,
     )
     data.pairs = _pairs(series)
+    data.unreadable = unreadable
     return data
+
+
+def _number_fields(schema_data: bytes) -> tuple[str, ...] | None:
+    """The required number fields of a JSON Schema (``stamp_ns`` aside), or None when the
+    schema is not an object whose required fields are all numbers."""
+    try:
+        schema = decode_json(schema_data) if schema_data else {}
+    except ValueError:
+        return None
+    if not isinstance(schema, dict):
+        return None
+    required = schema.get("required", ())
+    properties = schema.get("properties", {})
+    if not isinstance(required, list) or not isinstance(properties, dict):
+        return None
+    fields = tuple(f for f in required if f != "stamp_ns")
+    if not fields or not all(isinstance(f, str) for f in fields):
+        return None
+    for f in fields:
+        spec = properties.get(f)
+        if not isinstance(spec, dict) or spec.get("type") != "number":
+            return None
+    return fields
 
 
 def _child(topic: str) -> tuple[str, str] | None:
@@ -197,7 +227,7 @@ def metrics(run: RunData) -> dict[str, str]:
     """The report's metrics of one run, as display strings, in a stable order."""
     out: dict[str, str] = {
         "status": f"{run.result.get('status', '?')}: {run.result.get('reason', '')}",
-        "sim time (s)": f"{float(run.result.get('sim_time_s', run.duration_s)):.3f}",
+        "sim time (s)": _seconds(run.result.get("sim_time_s", str(run.duration_s))),
     }
     for key, value in run.result.items():
         if "targeting_error" in key and key.endswith("_mm"):
@@ -238,15 +268,20 @@ def metrics(run: RunData) -> dict[str, str]:
         int(float(v)) for k, v in run.result.items() if "deadline_miss" in k and _is_number(v)
     )
     out["deadline misses"] = str(misses)
+    if run.unreadable:
+        out["messages left out (not fitting their schema)"] = str(run.unreadable)
     return out
 
 
 def _is_number(value: str) -> bool:
     try:
-        float(value)
-    except ValueError:
+        return math.isfinite(float(value))
+    except (TypeError, ValueError):
         return False
-    return True
+
+
+def _seconds(value: str) -> str:
+    return f"{float(value):.3f}" if _is_number(value) else value
 
 
 def _number(value: str) -> str:
@@ -399,6 +434,8 @@ def plot_uncertainty(runs: Sequence[RunData], path: Path) -> Path:
 
 
 def _shade_phases(ax: Any, run: RunData, labels: bool = False) -> None:
+    if not run.phases:  # an imported or foreign recording has no runner/phase channel
+        return
     ends = [t for t, _ in run.phases[1:]] + [run.duration_s]
     for k, ((start, name), end) in enumerate(zip(run.phases, ends, strict=True)):
         ax.axvspan(start, end, color=f"C{k % 10}", alpha=0.08)

@@ -12,7 +12,12 @@ The mapping (docs/import.md):
   (``value``). Other types are skipped and listed in the import's result;
 - time: a message's ``header.stamp`` when it has one, else the bag's receive time; the
   recording starts at 0 at the bag's first message (the absolute start is in the
-  ``twin.import`` metadata). Messages keep the bag's order.
+  ``twin.import`` metadata). Messages keep the bag's order; a message with a NaN or infinite
+  value (a tracker's lost sample) is left out and counted;
+- a bag with nothing to convert, a ``--map`` onto a type that cannot be converted, or a damaged
+  message is an error, and no recording is left behind (the file is written under a temporary
+  name and moved into place when complete); ROS 2 bags that store no message definitions
+  (sqlite3 bags of Humble and earlier) are read with the ROS 2 Humble definitions.
 
 The recording carries the Foxglove-typed channels of :mod:`twin.foxglove` too, a ``twin.run``
 record without scenario (it cannot be re-simulated) and a ``twin.import`` record.
@@ -20,6 +25,7 @@ record without scenario (it cannot be re-simulated) and a ``twin.import`` record
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -37,6 +43,10 @@ POSE_FIELDS = ("x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw")
 POINT_FIELDS = ("x_mm", "y_mm", "z_mm")
 _SCALARS = {"Float64", "Float32", "Int32", "Int64", "UInt8", "Bool", "Int16", "UInt32"}
 _NAME = re.compile(r"[^A-Za-z0-9_]")
+CONVERTIBLE = (
+    "geometry_msgs PoseStamped, Pose, PoseWithCovarianceStamped, TransformStamped, PointStamped, "
+    "Point; std_msgs " + ", ".join(sorted(_SCALARS))
+)
 
 
 class BagImportError(TwinError):
@@ -50,6 +60,7 @@ class ImportResult:
     topics: Mapping[str, str]  # ROS topic -> twin topic
     skipped: Mapping[str, str]  # ROS topic -> its message type
     duration_ns: int
+    non_finite_dropped: int = 0  # messages with NaN or infinite values, left out
 
 
 def twin_topic(ros_topic: str) -> str:
@@ -153,6 +164,7 @@ def import_bag(
         Factor from the bag's length unit to mm (1000 for metres).
     """
     from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
 
     from twin.bus import new_run_id
     from twin.foxglove import FoxgloveView, RecordingView, ViewSink
@@ -163,7 +175,9 @@ def import_bag(
         raise BagImportError(f"bag {bag} does not exist")
     mapping = dict(mapping or {})
     try:
-        reader = AnyReader([bag])
+        # ROS 2 bags recorded to sqlite3 before Iron store no message definitions: the common
+        # messages this import converts are the same in every ROS 2 distribution
+        reader = AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
     except Exception as exc:  # rosbags raises several unrelated types for unreadable input
         raise BagImportError(f"{bag}: cannot read it as a ROS 1 or ROS 2 bag ({exc})") from None
@@ -181,6 +195,11 @@ def import_bag(
             if only_mapped and connection.topic not in mapping:
                 continue
             found = _converter(connection.msgtype, length_scale_to_mm)
+            if found is None and connection.topic in mapping:
+                raise BagImportError(
+                    f"--map {connection.topic}={mapping[connection.topic]}: its type "
+                    f"{connection.msgtype} has no twin message type (convertible: {CONVERTIBLE})"
+                )
             if found is None:
                 skipped[connection.topic] = connection.msgtype
                 continue
@@ -189,6 +208,12 @@ def import_bag(
             port = PortSpec(target.partition("/")[2], port.fields, port.msg_type)
             converters[connection.id] = (target, port, convert)
             topics[connection.topic] = target
+        if not converters:
+            found_types = ", ".join(f"{c.topic} ({c.msgtype})" for c in reader.connections)
+            raise BagImportError(
+                f"{bag}: nothing to import: no topic has a type that becomes a twin signal "
+                f"(topics: {found_types or 'none'}; convertible: {CONVERTIBLE})"
+            )
         run = run_metadata(
             scenario_name=f"import:{bag.name}",
             scenario_text="",
@@ -196,31 +221,57 @@ def import_bag(
             run_id=new_run_id(),
         )
         del run["scenario_text"]
-        recorder = Recorder(out_path, metadata=run)
+        # written under a temporary name and moved into place only when complete, so that a
+        # failed import leaves no recording that looks finished
+        out_path = Path(out_path)
+        partial = out_path.with_name(f".{out_path.name}.partial")
+        recorder = Recorder(partial, metadata=run)
         sink = ViewSink(recorder, FoxgloveView(RecordingView(recorder)))
         channels: dict[int, int] = {}
         start = None
-        count = 0
+        count = non_finite = 0
         last = 0
         total = reader.message_count
         connections = [c for c in reader.connections if c.id in converters]
+        done = False
         try:
-            for connection, receive_ns, raw in reader.messages(connections=connections):
-                target, port, convert = converters[connection.id]
-                message = reader.deserialize(raw, connection.msgtype)
-                stamp = _stamp(message) or receive_ns
+            messages = reader.messages(connections=connections)
+            while True:
+                try:
+                    item = next(messages, None)
+                    if item is None:
+                        break
+                    connection, receive_ns, raw = item
+                    message = reader.deserialize(raw, connection.msgtype)
+                    target, port, convert = converters[connection.id]
+                    value = np.asarray(convert(message), dtype=float)
+                    stamp = _stamp(message) or receive_ns
+                except TwinError:
+                    raise
+                except Exception as exc:  # a damaged bag: rosbags raises many types
+                    raise BagImportError(
+                        f"{bag}: cannot read message {count + non_finite + 1} "
+                        f"({type(exc).__name__}: {exc})"
+                    ) from None
+                if not np.all(np.isfinite(value)):
+                    non_finite += 1  # a tracker's lost samples: the twin's messages are finite
+                    continue
                 start = stamp if start is None else start
                 t_ns = max(stamp - start, 0)
                 if connection.id not in channels:
                     channels[connection.id] = sink.add_channel(
                         target, f"twin.{port.msg_type}", port_schema(port)
                     )
-                value = np.asarray(convert(message), dtype=float)
                 sink.write(channels[connection.id], t_ns, encode_value(port, t_ns, value))
                 count += 1
                 last = max(last, t_ns)
                 if progress is not None and count % 1000 == 0:
                     progress(count, total)
+            if count == 0:
+                raise BagImportError(
+                    f"{bag}: nothing to import: the topics to convert "
+                    f"({', '.join(topics)}) hold no message with finite values"
+                )
             sink.finish()
             recorder.add_metadata(
                 IMPORT_METADATA,
@@ -228,6 +279,7 @@ def import_bag(
                     "source": str(bag.resolve()),
                     "start_time_ns": str(start or 0),
                     "length_scale_to_mm": repr(length_scale_to_mm),
+                    "non_finite_messages_dropped": str(non_finite),
                     **{f"topic.{ros}": twin for ros, twin in topics.items()},
                     **{f"skipped.{ros}": kind for ros, kind in skipped.items()},
                 },
@@ -235,8 +287,16 @@ def import_bag(
             recorder.add_metadata(
                 "twin.result", {"status": "imported", "reason": f"{count} messages from {bag.name}"}
             )
+            recorder.close()
+            try:
+                os.replace(partial, out_path)
+            except OSError as exc:
+                raise BagImportError(f"cannot write {out_path}: {exc.strerror or exc}") from None
+            done = True
         finally:
             recorder.close()
+            if not done:
+                partial.unlink(missing_ok=True)
     finally:
         reader.close()
-    return ImportResult(Path(out_path), count, topics, skipped, last)
+    return ImportResult(out_path, count, topics, skipped, last, non_finite)

@@ -92,7 +92,11 @@ class RunResult:
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {key: getattr(self, key) for key in RESULT_KEYS}
-        out.update(run_id=self.run_id, real_time_factor=self.real_time_factor, steps=self.steps)
+        out.update(
+            run_id=self.run_id,
+            real_time_factor=_json_number(self.real_time_factor),
+            steps=self.steps,
+        )
         out["metrics"] = {k: _json_number(v) for k, v in self.metrics.items()}
         out["targeting_error_mm"] = _json_number(self.targeting_error_mm)
         for name in HEADLINE_METRICS:
@@ -265,23 +269,30 @@ class Runner:
                 _reap(host)
             self.hil.close()
             wall = time.perf_counter() - wall_start
-            if view_sink is not None:
-                view_sink.finish()
-            if self.live_server is not None:
-                self.live_server.close()
-            if recorder is not None:
-                recorder.add_metadata(
-                    "twin.result",
-                    result_metadata(
-                        outcome.status if outcome else "aborted",
-                        outcome.reason if outcome else "error",
-                        sim_time_s=outcome.end_ns / 1e9 if outcome else 0.0,
-                        wall_time_s=wall,
-                        targeting_error_mm=repr(_targeting_error(metrics)),
-                        **metrics,
-                    ),
-                )
-                recorder.close()
+            # a recorder that failed (disk full) keeps what it wrote; nothing more goes in
+            recording = recorder is not None and recorder.failure is None
+            try:
+                if view_sink is not None and (recorder is None or recording):
+                    view_sink.finish()
+            finally:
+                if self.live_server is not None:
+                    self.live_server.close()
+                if recorder is not None:
+                    try:
+                        if recorder.failure is None:
+                            recorder.add_metadata(
+                                "twin.result",
+                                result_metadata(
+                                    outcome.status if outcome else "aborted",
+                                    outcome.reason if outcome else "error",
+                                    sim_time_s=outcome.end_ns / 1e9 if outcome else 0.0,
+                                    wall_time_s=wall,
+                                    targeting_error_mm=repr(_targeting_error(metrics)),
+                                    **metrics,
+                                ),
+                            )
+                    finally:
+                        recorder.close()
         assert outcome is not None
         self.outcome = outcome
         return RunResult(

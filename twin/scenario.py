@@ -7,6 +7,7 @@ Paths inside a scenario resolve relative to the scenario file.
 from __future__ import annotations
 
 import re
+import string
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +31,9 @@ from twin.sources import SourceSpec, check_source
 from twin.timebase import parse_duration
 
 NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
+SCENARIO_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
+RECORD_FIELDS = ("name", "seed", "run_id")
+RECORD_SPEC_RE = re.compile(r"^0?[0-9]?d?$")
 CONNECTION_RE = re.compile(
     r"^\s*([A-Za-z_][\w]*)\.([A-Za-z_][\w]*)\s*->\s*([A-Za-z_][\w]*)\.([A-Za-z_][\w]*)\s*$"
 )
@@ -513,6 +517,12 @@ def _validate(
     if not isinstance(name, str) or not name.strip():
         problem(f"'name' must be a non-empty string, got {name!r}", "name")
         name = path.stem
+    elif not SCENARIO_NAME_RE.match(name):
+        problem(
+            f"'name' goes into file names: expected letters, digits, '.', '_' and '-' "
+            f"(starting with a letter or digit, at most 100), got {name!r}",
+            "name",
+        )
     description = data.get("description", "")
     if not isinstance(description, str):
         problem("'description' must be a string", "description")
@@ -600,6 +610,11 @@ def _validate(
                 "path",
             )
             record_path = "runs/{name}-{seed}.mcap"
+        else:
+            why = check_record_template(record_path)
+            if why:
+                problem(f"record.path {record_path!r}: {why}", "record", "path")
+                record_path = "runs/{name}-{seed}.mcap"
 
     deadline_ns = DEFAULT_DEADLINE_NS
     bus_security = None
@@ -646,6 +661,26 @@ def _validate(
         realtime=realtime,
         bus_security=bus_security,
     )
+
+
+def check_record_template(template: str) -> str | None:
+    """None when ``record.path`` uses only ``{name}``, ``{seed}`` and ``{run_id}`` (with at most
+    a short width such as ``{seed:04d}``; no attribute or index lookups), else why not."""
+    try:
+        parts = [(f, spec, conv) for _, f, spec, conv in string.Formatter().parse(template)]
+    except ValueError as exc:
+        return f"not a valid template ({exc})"
+    for field_name, spec, conv in parts:
+        if field_name is None:
+            continue
+        if field_name not in RECORD_FIELDS:
+            return (
+                "expected only the placeholders {name}, {seed} and {run_id}, "
+                f"got {{{field_name}}}"
+            )
+        if conv is not None or not RECORD_SPEC_RE.match(spec or ""):
+            return f"{{{field_name}}}: expected no conversion and at most a width such as :04d"
+    return None
 
 
 def _fits_duration(decl: ComponentDecl, duration_ns: int, section: str, problem: Any) -> bool:

@@ -40,6 +40,8 @@ import numpy as np
 
 from twin.component import convert_parameter, stream_seed
 from twin.errors import Problem, ScenarioError, TwinError
+from twin.limits import MAX_DRAWS, MAX_RUNS
+from twin.outlock import hold_out_dir
 from twin.runner import SERVICE_MODES, RunOptions
 from twin.scenario import Scenario, load_scenario, read_yaml_file
 
@@ -277,6 +279,13 @@ def load_campaign(path: str | Path) -> Campaign:
             if key in varied:
                 problem(f"{key} is both fixed and varied by {varied[key]}", "fixed", key)
 
+    n_runs = math.prod(len(values) for _, values in grid) * draws * len(seeds)
+    if n_runs > MAX_RUNS:
+        problem(
+            f"the campaign expands to {n_runs:,} runs (grid points x draws x seeds); the limit "
+            f"is {MAX_RUNS:,}"
+        )
+
     drawn: dict[str, list[Any]] = {}
     if randoms and not problems:
         for key, dist in randoms:
@@ -331,6 +340,11 @@ def _seeds(data: Mapping[str, Any], scenario: Scenario | None, problem: Any) -> 
             return (0,)
         if not _is_seed(count) or count == 0:
             problem(f"seeds.count: expected a positive integer, got {count!r}", "seeds")
+            return (0,)
+        if count > MAX_RUNS:
+            problem(
+                f"seeds.count: expected at most {MAX_RUNS:,} (the limit), got {count:,}", "seeds"
+            )
             return (0,)
         return tuple(range(start, start + count))
     if not isinstance(raw, list) or not raw:
@@ -439,7 +453,13 @@ def _random(
             problem(f"random: unknown key '{key}' (expected: {', '.join(RANDOM_KEYS)})", "random")
     given: Any = raw.get("draws")
     draws = 1
-    if _is_seed(given) and given > 0:
+    if _is_seed(given) and given > MAX_DRAWS:
+        problem(
+            f"random.draws: expected at most {MAX_DRAWS:,} (the limit), got {given:,}",
+            "random",
+            "draws",
+        )
+    elif _is_seed(given) and given > 0:
         draws = given
     else:
         problem(f"random.draws: expected a positive integer, got {given!r}", "random", "draws")
@@ -837,9 +857,28 @@ def run_campaign(
     KeyboardInterrupt
         On Ctrl-C or from ``progress``, after stopping the workers; finished runs stay in
         ``progress.jsonl`` and the next call resumes from there.
+    OutDirBusy
+        Another process runs a campaign in ``out_dir`` (each holds its lock, :mod:`twin.outlock`).
     """
-    started = time.perf_counter()
     out_dir = Path(out_dir).resolve()
+    try:
+        with hold_out_dir(out_dir):
+            return _run_locked(campaign, out_dir, jobs, progress, restart, retry_failed, scheduler)
+    except OSError as exc:  # a full disk, a folder made read-only under us
+        where = f" ({exc.filename})" if exc.filename else ""
+        raise CampaignError(f"cannot write in {out_dir}: {exc.strerror or exc}{where}") from None
+
+
+def _run_locked(
+    campaign: Campaign,
+    out_dir: Path,
+    jobs: int | None,
+    progress: Progress | None,
+    restart: bool,
+    retry_failed: bool,
+    scheduler: str | None,
+) -> CampaignResult:
+    started = time.perf_counter()
     specs = expand(campaign)
     digest = campaign_hash(campaign, specs)
     _prepare(out_dir, campaign, digest, restart)

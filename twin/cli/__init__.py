@@ -4,11 +4,14 @@ library. Library code never prints or exits; this package does both.
 
 from __future__ import annotations
 
-import argparse
-import importlib
 import sys
+from typing import TYPE_CHECKING
 
-from twin.errors import TwinError
+if TYPE_CHECKING:
+    import argparse
+
+# Nothing else is imported at module level: a Ctrl-C while the verbs' modules load must reach
+# main()'s handler, not end in a traceback from the console script's import.
 
 VERBS = (
     "run",
@@ -29,6 +32,9 @@ VERBS = (
 
 
 def build_parser() -> argparse.ArgumentParser:
+    import argparse
+    import importlib
+
     parser = argparse.ArgumentParser(
         prog="twin",
         description="needle-twin: a co-simulation digital twin of a robotic steerable-needle "
@@ -41,16 +47,34 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    # Ctrl-C may come at any moment, also while the verbs' modules are imported
     try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # `twin info x.mcap | head`: the reader went away
+        import os
+
+        # what is still buffered for stdout would fail again at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+    except OSError as exc:  # the machine, not the input: a full disk, a vanished folder
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"{type(exc).__name__}: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 1
+
+
+def _main(argv: list[str] | None) -> int:
+    from twin.errors import TwinError
+
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
         return int(args.func(args) or 0)
     except TwinError as exc:
         print(f"{type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
 
 
 if __name__ == "__main__":

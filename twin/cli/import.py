@@ -45,6 +45,8 @@ def main(args: argparse.Namespace) -> int:
         print(f"topic      {ros} -> {twin}")
     for ros, kind in result.skipped.items():
         print(f"skipped    {ros} ({kind}: no twin message type)")
+    if result.non_finite_dropped:
+        print(f"dropped    {result.non_finite_dropped} messages with NaN or infinite values")
     print(
         f"imported   {result.messages} messages over {result.duration_ns / 1e9:.3f} s "
         f"into {result.out_path}"
