@@ -80,3 +80,18 @@ class Preset(Component):
 
     def step(self, t_ns, inputs):
         return {}
+
+
+class Blowup(Component):
+    """Counts its steps, then outputs infinity from step ``after + 1`` on. Outputs: count."""
+
+    OUTPUTS = (PortSpec("count", SCALAR, "Scalar"),)
+    PARAMETERS = (ParamSpec("after", 3, kind="int"),)
+
+    def initialize(self, start_ns):
+        self.n = 0
+        return {}
+
+    def step(self, t_ns, inputs):
+        self.n += 1
+        return {"count": [self.n if self.n <= self.params["after"] else float("inf")]}

@@ -102,10 +102,15 @@ def recorded_scenario(
         )
     path = Path(run.get("scenario_path", "scenario.yaml"))
     merged = recorded_overrides(recording) if overrides is None else overrides
+    seed = run.get("seed", "")
+    if not seed.isdigit():
+        raise CounterfactualError(
+            f"{recording.path}: metadata seed: expected a non-negative integer, got {seed!r}"
+        )
     return load_scenario_text(
         run["scenario_text"] if text is None else text,
         path,
-        seed=int(run["seed"]),
+        seed=int(seed),
         overrides=merged,
     )
 
@@ -114,9 +119,12 @@ def recorded_overrides(recording: Recording) -> dict[str, dict[str, Any]]:
     raw = recording.metadata.get(RUN_METADATA, {}).get("overrides", "{}")
     try:
         value = ast.literal_eval(raw)
-    except (ValueError, SyntaxError):
+        if not isinstance(value, dict) or not all(isinstance(v, dict) for v in value.values()):
+            raise ValueError(value)
+    except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
         raise CounterfactualError(
-            f"{recording.path}: metadata overrides: expected a dict literal, got {raw!r}"
+            f"{recording.path}: metadata overrides: expected a dict literal "
+            f"{{component: {{parameter: value}}}}, got {raw[:80]!r}"
         ) from None
     return {str(k): dict(v) for k, v in value.items()}
 
@@ -428,7 +436,7 @@ def reestimate(
             if writer is not None:
                 writer.copy(topic, log_time, payload)
             if topic == PHASE_TOPIC:
-                phase = str(decode_json(payload)["phase"])
+                phase = _phase(payload, recording.path, log_time)
                 continue
             history = histories.get(topic)
             if history is not None:
@@ -484,6 +492,16 @@ def reestimate(
         swap, Path(out_path) if out_path else None, steps, differences, truth_errors, tuple(events)
     )
     return result
+
+
+def _phase(payload: bytes, path: Path, log_time: int) -> str:
+    try:
+        return str(decode_json(payload)["phase"])
+    except (ValueError, TypeError, KeyError, IndexError):
+        raise CounterfactualError(
+            f"{path}: {PHASE_TOPIC} at {log_time / 1e9:.3f} s: expected a phase message, got "
+            f"{bytes(payload[:60])!r}"
+        ) from None
 
 
 def _as_value(interface: Any, name: str, value: Any, owner: str) -> np.ndarray:

@@ -33,14 +33,17 @@ MIN_PERIOD_NS = 1_000
 
 
 def describe_ns(t_ns: int) -> str:
-    """A duration for an error message, without converting a huge integer to float."""
-    if abs(t_ns) >= 10**18:
-        digits = len(str(abs(t_ns))) - 9
-        return f"about 1e{digits} s"
+    """A duration for an error message, also for an integer too large for a float."""
+    try:
+        seconds = t_ns / NS_PER_S
+    except OverflowError:
+        return f"about 1e{len(str(abs(t_ns))) - 10} s"
+    if abs(seconds) >= 1e6:
+        return f"{seconds:.3g} s"
     if t_ns % NS_PER_S == 0:
         return f"{t_ns // NS_PER_S} s"
     if t_ns >= NS_PER_S:
-        return f"{t_ns / NS_PER_S:g} s"
+        return f"{seconds:g} s"
     if t_ns % 1_000_000 == 0:
         return f"{t_ns // 1_000_000} ms"
     if t_ns % 1_000 == 0:

@@ -8,6 +8,7 @@ the type; encoding tag ``application/json;twin.<msg_type>``.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -15,6 +16,7 @@ import msgspec
 import numpy as np
 
 from twin.component import Event, PortSpec
+from twin.errors import PortError
 
 ENCODING = "json"
 
@@ -111,9 +113,26 @@ def value_encoder(port: PortSpec) -> Callable[[int, np.ndarray], bytes]:
 
 
 def decode_value(port: PortSpec, payload: bytes) -> tuple[int, np.ndarray]:
-    """Inverse of :func:`encode_value`."""
-    message = _decoder.decode(payload)
-    return int(message["stamp_ns"]), np.array([float(message[f]) for f in port.fields])
+    """Inverse of :func:`encode_value`.
+
+    Raises
+    ------
+    PortError
+        The payload is not such a message (damaged, or of another type), or holds a value that
+        is not a finite number.
+    """
+    try:
+        message = _decoder.decode(payload)
+        stamp = message["stamp_ns"]
+        values = [float(message[f]) for f in port.fields]
+        if type(stamp) is not int or not all(math.isfinite(v) for v in values):
+            raise ValueError("expected an integer stamp_ns and finite numbers")
+    except (ValueError, TypeError, KeyError, IndexError) as exc:
+        raise PortError(
+            f"{port.name}: expected a message with stamp_ns and {', '.join(port.fields)}, got "
+            f"{bytes(payload[:60])!r}{'...' if len(payload) > 60 else ''} ({exc})"
+        ) from None
+    return stamp, np.array(values)
 
 
 def encode_event(event: Event) -> bytes:
@@ -128,8 +147,11 @@ def encode_event(event: Event) -> bytes:
 
 
 def decode_event(payload: bytes) -> Event:
-    message = _decoder.decode(payload)
-    return Event(message["stamp_ns"], message["source"], message["name"], message["data"])
+    try:
+        message = _decoder.decode(payload)
+        return Event(message["stamp_ns"], message["source"], message["name"], message["data"])
+    except (ValueError, TypeError, KeyError, IndexError) as exc:
+        raise PortError(f"expected an event message, got {bytes(payload[:60])!r} ({exc})") from None
 
 
 def encode_json(obj: Mapping[str, Any]) -> bytes:

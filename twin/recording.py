@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import zstandard
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
@@ -36,8 +37,21 @@ RESULT_METADATA = "twin.result"
 VERSION_PREFIX = "version."
 FMU_SHA256_PREFIX = "fmu_sha256."
 
-# What a damaged data section can raise while it is parsed record by record.
-_DAMAGE_ERRORS = (McapError, struct.error, ValueError, UnicodeDecodeError)
+# What a damaged data section can raise while it is parsed record by record: mcap's own errors,
+# short or wrong bytes, zstd and lz4 (RuntimeError) errors on a damaged chunk, and the
+# allocation (or the index) a damaged size field asks for.
+DAMAGE_ERRORS = (
+    McapError,
+    struct.error,
+    ValueError,
+    UnicodeDecodeError,
+    IndexError,
+    KeyError,
+    zstandard.ZstdError,
+    RuntimeError,
+    MemoryError,
+    OverflowError,
+)
 
 
 class RecordingError(TwinError):
@@ -190,7 +204,7 @@ def _read_summary(stream: Any) -> Any:
     """The summary section of a finished file, or None for a file without one."""
     try:
         return make_reader(stream).get_summary()
-    except (*_DAMAGE_ERRORS, OSError):
+    except (*DAMAGE_ERRORS, OSError):
         return None
 
 
@@ -206,7 +220,7 @@ def _from_summary(path: Path, size: int, stream: Any, summary: Any) -> Recording
     try:
         for record in make_reader(stream).iter_metadata():
             metadata[record.name] = dict(record.metadata)
-    except _DAMAGE_ERRORS as exc:
+    except DAMAGE_ERRORS as exc:
         raise RecordingError(f"{path}: damaged metadata section ({exc})") from exc
     has_messages = message_count > 0 and stats is not None
     return Recording(
@@ -320,7 +334,7 @@ class _Scan:
             yield from reader.records
         except EndOfFile:
             self.stop_note = f"truncated record at byte {self.stream.tell()}"
-        except _DAMAGE_ERRORS as exc:
+        except DAMAGE_ERRORS as exc:
             self.stop_note = f"damaged record before byte {self.stream.tell()} ({exc})"
 
 

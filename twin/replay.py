@@ -23,7 +23,13 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from twin.messages import encode_json
-from twin.recording import MCAP_MAGIC, RecordedMessage, Recording, RecordingError
+from twin.recording import (
+    DAMAGE_ERRORS,
+    MCAP_MAGIC,
+    RecordedMessage,
+    Recording,
+    RecordingError,
+)
 
 _RESERVED = re.compile(r"[*$#?]")
 CLOCK_TOPIC = "@clock"
@@ -65,9 +71,6 @@ def iter_batches(
                 batch = []
         yield batch
         return
-    import zstandard
-
-    decompress = zstandard.ZstdDecompressor().decompress
     with (
         recording.path.open("rb") as handle,
         mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ) as data,
@@ -75,29 +78,57 @@ def iter_batches(
         pos = len(MCAP_MAGIC)
         size = len(data)
         while pos + _RECORD_HEAD.size <= size:
-            opcode, length = _RECORD_HEAD.unpack_from(data, pos)
-            body = pos + _RECORD_HEAD.size
-            pos = body + length
-            if opcode == _OP_CHUNK:
-                _, _, raw_size, _, n = _CHUNK_HEAD.unpack_from(data, body)
-                at = body + _CHUNK_HEAD.size
-                compression = bytes(data[at : at + n]).decode()
-                records = data[at + n + 8 : pos]
-                if compression == "zstd":
-                    records = decompress(records, max_output_size=raw_size)
-                elif compression == "lz4":
-                    import lz4.frame
+            start = pos
+            try:
+                opcode, length = _RECORD_HEAD.unpack_from(data, pos)
+                body = pos + _RECORD_HEAD.size
+                pos = body + length
+                if pos > size:
+                    raise ValueError(f"a record of {length} bytes runs past the end of the file")
+                if opcode == _OP_CHUNK:
+                    batch = _chunk_batch(recording, data, body, pos, wanted)
+                elif opcode == _OP_MESSAGE:
+                    batch = _chunk_messages(bytes(data[start:pos]), wanted)
+                elif opcode in (_OP_DATA_END, _OP_FOOTER):
+                    return
+                else:
+                    continue
+            except DAMAGE_ERRORS as exc:
+                raise RecordingError(
+                    f"{recording.path}: damaged record at byte {start} ({type(exc).__name__}: "
+                    f"{exc}); the messages before it were read"
+                ) from None
+            yield batch
 
-                    records = lz4.frame.decompress(records)
-                elif compression:
-                    raise RecordingError(
-                        f"{recording.path}: chunk compression {compression!r} is not supported"
-                    )
-                yield _chunk_messages(bytes(records), wanted)
-            elif opcode == _OP_MESSAGE:
-                yield _chunk_messages(bytes(data[body - _RECORD_HEAD.size : pos]), wanted)
-            elif opcode in (_OP_DATA_END, _OP_FOOTER):
-                return
+
+_MAX_CHUNK_BYTES = 1 << 31
+
+
+def _chunk_batch(
+    recording: Recording, data: Any, body: int, end: int, wanted: set[int]
+) -> list[tuple[int, int, bytes]]:
+    import zstandard
+
+    _, _, raw_size, _, n = _CHUNK_HEAD.unpack_from(data, body)
+    at = body + _CHUNK_HEAD.size
+    compression = bytes(data[at : at + n]).decode()
+    records = data[at + n + 8 : end]
+    if raw_size > _MAX_CHUNK_BYTES:
+        raise ValueError(f"a chunk claims {raw_size} bytes uncompressed")
+    if compression == "zstd":
+        declared = zstandard.frame_content_size(records)
+        if declared > raw_size:
+            raise ValueError(f"the zstd frame claims {declared} bytes, the chunk {raw_size}")
+        records = zstandard.ZstdDecompressor().decompress(records, max_output_size=raw_size)
+    elif compression == "lz4":
+        import lz4.frame
+
+        records = lz4.frame.decompress(records)
+    elif compression:
+        raise RecordingError(
+            f"{recording.path}: chunk compression {compression!r} is not supported"
+        )
+    return _chunk_messages(bytes(records), wanted)
 
 
 def _chunk_messages(records: bytes, wanted: set[int]) -> list[tuple[int, int, bytes]]:
@@ -111,6 +142,8 @@ def _chunk_messages(records: bytes, wanted: set[int]) -> list[tuple[int, int, by
         opcode, length = unpack_record(records, pos)
         body = pos + 9
         pos = body + length
+        if pos > size:
+            raise ValueError(f"a record of {length} bytes runs past the end of its chunk")
         if opcode == _OP_MESSAGE:
             channel_id, _, log_time, _ = unpack_message(records, body)
             if channel_id in wanted:

@@ -222,7 +222,8 @@ class _Constructor:
         self.nodes += 1
         line = node.start_mark.line + 1
         if self.nodes > MAX_YAML_NODES:
-            raise _TooMany(line)
+            # where the expansion happens: the key being read, not the anchor's far-off line
+            raise _TooMany(self.lines.by_path.get(path[:1], line))
         self.lines.by_path.setdefault(path, line)
         if isinstance(node, yaml.ScalarNode):
             return self._scalar(node)

@@ -31,7 +31,8 @@ VERBS = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(verbs: tuple[str, ...] = VERBS) -> argparse.ArgumentParser:
+    """The parser of ``verbs`` (default: all of them)."""
     import argparse
     import importlib
 
@@ -41,9 +42,16 @@ def build_parser() -> argparse.ArgumentParser:
         "system. Run, check, record, sweep and calibrate scenarios.",
     )
     sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
-    for verb in VERBS:
+    for verb in verbs:
         importlib.import_module(f"twin.cli.{verb}").register(sub)
     return parser
+
+
+def _wanted(argv: list[str]) -> tuple[str, ...]:
+    """Only the verb asked for, when the first argument names one: the others' modules (some
+    import scipy, torch) stay unloaded, so that refusing a bad file costs little time and
+    memory; anything else (``--help``, a typo) gets every verb."""
+    return (argv[0],) if argv and argv[0] in VERBS else VERBS
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,8 +76,9 @@ def main(argv: list[str] | None = None) -> int:
 def _main(argv: list[str] | None) -> int:
     from twin.errors import TwinError
 
+    argv = sys.argv[1:] if argv is None else argv
     try:
-        parser = build_parser()
+        parser = build_parser(_wanted(argv))
         args = parser.parse_args(argv)
         return int(args.func(args) or 0)
     except TwinError as exc:
