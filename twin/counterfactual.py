@@ -733,6 +733,7 @@ class ResimulateResult:
     identical: bool
     first_difference: str
     fmu_changes: tuple[str, ...]
+    recorded_recovered: bool = False  # a killed writer's file: compared up to its end
 
 
 def resimulate(
@@ -785,7 +786,9 @@ def resimulate(
     runner.mcap_path = out.resolve()
     runner.run()
     new = open_recording(out)
-    identical, first, count_old, count_new = compare_messages(recording, new)
+    identical, first, count_old, count_new = compare_messages(
+        recording, new, prefix=recording.recovered
+    )
     old_run, new_run = recording.metadata[RUN_METADATA], new.metadata.get(RUN_METADATA, {})
     changes = tuple(
         f"{k[len(FMU_SHA256_PREFIX) :]}: recorded {v[:12]}, now {new_run.get(k, 'none')[:12]}"
@@ -803,12 +806,16 @@ def resimulate(
         identical,
         first,
         changes,
+        recording.recovered,
     )
 
 
-def compare_messages(a: Recording, b: Recording) -> tuple[bool, str, int, int]:
+def compare_messages(
+    a: Recording, b: Recording, *, prefix: bool = False
+) -> tuple[bool, str, int, int]:
     """Whether two recordings hold the same messages (topic, log time, payload) in the same
-    order; the first difference; and both message counts."""
+    order; the first difference; and both message counts. With ``prefix``, ``a`` (a recovered
+    file) need only be the beginning of ``b``."""
     from itertools import zip_longest
 
     from twin.replay import iter_messages
@@ -818,7 +825,7 @@ def compare_messages(a: Recording, b: Recording) -> tuple[bool, str, int, int]:
     for index, (x, y) in enumerate(zip_longest(iter_messages(a), iter_messages(b))):
         count_a += x is not None
         count_b += y is not None
-        if not first and x != y:
+        if not first and x != y and not (prefix and x is None):
             if x is None or y is None:
                 first = (
                     f"message {index}: only in {'the new run' if x is None else 'the recording'}"
@@ -846,8 +853,11 @@ def format_resimulate(result: ResimulateResult) -> str:
         new = _short(result.new_result.get(key, "-"))
         lines.append(f"{key:<34} {old:>18} {new:>18}")
     lines.append(f"{'messages':<34} {result.recorded_messages:>18} {result.new_messages:>18}")
+    if result.recorded_recovered:
+        lines.append("recovered recording: compared up to its end")
+    part = "of the recovered part " if result.recorded_recovered else ""
     lines.append(
-        "identical  every message (topic, time, payload) and their order"
+        f"identical  every message {part}(topic, time, payload) and their order"
         if result.identical
         else f"different  {result.first_difference}"
     )

@@ -329,7 +329,7 @@ def plot_trajectories(runs: Sequence[RunData], path: Path) -> Path:
         ax.set_xlabel("x (mm)")
         ax.set_ylabel("y (mm)")
         ax.set_zlabel("z (mm)")
-        ax.legend(fontsize=7, loc="upper left")
+        _legend(ax, loc="upper left")
     return _save(fig, path)
 
 
@@ -362,7 +362,7 @@ def plot_errors(runs: Sequence[RunData], path: Path) -> Path:
         bottom.set_xlabel("sim time (s)")
         for ax in (top, bottom):
             _shade_phases(ax, run)
-            ax.legend(fontsize=7)
+            _legend(ax)
     return _save(fig, path)
 
 
@@ -378,7 +378,7 @@ def plot_angular_histograms(runs: Sequence[RunData], path: Path) -> Path:
         ax.set_xlabel("angular error (deg)")
         ax.set_ylabel("samples")
         ax.set_title(f"{run.label}\nangular error", fontsize=10)
-        ax.legend(fontsize=7)
+        _legend(ax)
     return _save(fig, path)
 
 
@@ -429,8 +429,14 @@ def plot_uncertainty(runs: Sequence[RunData], path: Path) -> Path:
         bottom.set_ylabel("angular error (deg)")
         bottom.set_xlabel("sim time (s)")
         for ax in (top, bottom):
-            ax.legend(fontsize=7)
+            _legend(ax)
     return _save(fig, path)
+
+
+def _legend(ax: Any, loc: str = "best") -> None:
+    """A legend when something is plotted (a foreign recording may have nothing to show)."""
+    if ax.get_legend_handles_labels()[1]:
+        ax.legend(fontsize=7, loc=loc)
 
 
 def _shade_phases(ax: Any, run: RunData, labels: bool = False) -> None:
