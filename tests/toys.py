@@ -95,3 +95,13 @@ class Blowup(Component):
     def step(self, t_ns, inputs):
         self.n += 1
         return {"count": [self.n if self.n <= self.params["after"] else float("inf")]}
+
+
+class Raises(Component):
+    """A component with a bug: its first step raises ValueError. Inputs: x."""
+
+    INPUTS = (PortSpec("x", SCALAR, "Scalar"),)
+    PARAMETERS = (ParamSpec("threshold", 3.0),)
+
+    def step(self, t_ns, inputs):
+        raise ValueError(f"a bug in the component (threshold {self.params['threshold']:g})")

@@ -681,6 +681,10 @@ def check_record_template(template: str) -> str | None:
             )
         if conv is not None or not RECORD_SPEC_RE.match(spec or ""):
             return f"{{{field_name}}}: expected no conversion and at most a width such as :04d"
+    try:
+        template.format(name="name", seed=0, run_id="0" * 12)
+    except ValueError as exc:  # {name:04d}: a number's format for a name
+        return f"not a valid template ({exc})"
     return None
 
 

@@ -287,14 +287,13 @@ def test_missing_scenario_and_fixed_conflicts_are_reported(tmp_path):
 
 
 TOY_SCENARIO = """\
-name: toy-broken-record
+name: toy-broken-component
 duration: 20 ms
 components:
   counter: {class: "toys:Counter", period: 1 ms}
-  finish: {class: "toys:FinishAt", period: 1 ms}
+  finish: {class: "toys:Raises", period: 1 ms}
 connections:
   - counter.count -> finish.x
-record: {path: "runs/{name}-{missing}.mcap"}
 """
 
 
@@ -309,7 +308,7 @@ def test_a_run_that_raises_is_recorded_as_failed_and_the_campaign_goes_on(tmp_pa
     assert [r["finish.threshold"] for r in rows] == ["3.0", "5.0"]
     for row in rows:
         assert row["status"] == "failed"
-        assert row["error"].startswith("TwinError: record.path 'runs/{name}-{missing}.mcap'")
+        assert row["error"].startswith("ValueError: a bug in the component (threshold ")
         assert row["reason"] == row["error"]
         assert "\n" not in row["error"]
 
