@@ -897,7 +897,7 @@ class Pool:
             return None, "", "", timeout_s
         try:
             return self.conn.recv()
-        except EOFError:  # the worker died (a crash in C code): no traceback, but a failure
+        except (EOFError, OSError):  # the worker died (a crash in C code): no traceback
             self.proc = None
             return -9, "", "the worker process died", 0.0
 
@@ -909,7 +909,8 @@ class Pool:
 
     def close(self) -> None:
         if self.proc is not None and self.proc.is_alive():
-            self.conn.send(None)
+            with contextlib.suppress(OSError):
+                self.conn.send(None)
             self.proc.join(timeout=10)
             if self.proc.is_alive():
                 self._kill()

@@ -4,7 +4,7 @@ result, or one line saying what is missing (issue 15)."""
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 import re
 import sys
 import threading
@@ -25,13 +25,11 @@ NO_SCENARIO = (
 
 
 def _fuzz_tool():
-    """tools/fuzz.py, for its writers of bags and foreign MCAP files."""
-    if "twin_fuzz_tool" not in sys.modules:
-        spec = importlib.util.spec_from_file_location("twin_fuzz_tool", ROOT / "tools/fuzz.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules["twin_fuzz_tool"] = module  # its dataclasses look their module up
-        spec.loader.exec_module(module)
-    return sys.modules["twin_fuzz_tool"]
+    """tools/fuzz.py, importable by name (its worker processes import it again)."""
+    tools = str(ROOT / "tools")
+    if tools not in sys.path:
+        sys.path.insert(0, tools)
+    return importlib.import_module("fuzz")
 
 
 @pytest.fixture(scope="module")
