@@ -11,8 +11,9 @@ are broken at the YAML level (keys removed, values replaced by hostile ones: NaN
 ``../``, alias bombs, deep nesting...) or at the byte level (truncations at random offsets, bit
 flips, inserted bytes, foreign channels, garbage metadata). Each case goes through the verbs
 that take it (``validate``, ``run``, ``sweep``, ``info``, ``replay``, ``replay --swap``,
-``replay --resimulate``, ``report``, ``import``, ``calibrate``), in a worker process, through
-the CLI's entry point, with its stdout and stderr captured at the file-descriptor level.
+``replay --resimulate``, ``report``, ``import``, ``calibrate``; the two slow ones, ``report``
+and ``--resimulate``, on every third recording each), in a worker process, through the CLI's
+entry point, with its stdout and stderr captured at the file-descriptor level.
 
 A case counts as a **traceback** when the entry point raises, or its output holds a Python
 traceback (``Traceback (most recent call last)``, ``Exception ignored``); as a **hang** when it
@@ -716,6 +717,7 @@ def campaign_case(inputs: Inputs, seed: int, index: int) -> list[Case]:
 
 
 RECORDING_VERBS = ("info", "replay", "swap", "resimulate", "report", "calibrate")
+SLOW_VERBS = {"report": 0, "resimulate": 1}
 
 
 def recording_case(inputs: Inputs, seed: int, index: int) -> list[Case]:
@@ -775,7 +777,9 @@ def recording_case(inputs: Inputs, seed: int, index: int) -> list[Case]:
         "report": ["report", str(path), "--out", str(folder / "report")],
         "calibrate": ["calibrate", str(path)],
     }
-    return [Case("recording", index, verb, argvs[verb], [path], name) for verb in RECORDING_VERBS]
+    # report and resimulate take seconds each: every third recording goes through each
+    verbs = [v for v in RECORDING_VERBS if v not in SLOW_VERBS or SLOW_VERBS[v] == index % 3]
+    return [Case("recording", index, verb, argvs[verb], [path], name) for verb in verbs]
 
 
 def bag_case(inputs: Inputs, seed: int, index: int) -> list[Case]:
@@ -1035,7 +1039,7 @@ def fuzz(
                     what = "HANG" if outcome.hang else "TRACEBACK"
                     print(f"{what} {case.ident} {case.verb}: {' '.join(case.argv)}", file=log)
                     print(text[-3000:], file=log)
-            if seen[kind] % 50 == 0 and log is not None:
+            if seen[kind] % 25 == 0 and log is not None:
                 print(f"... {dict(seen)} inputs, {len(outcomes)} verb runs", file=log, flush=True)
     finally:
         pool.close()

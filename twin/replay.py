@@ -13,6 +13,7 @@ through :meth:`twin.recording.Recording.messages`.
 from __future__ import annotations
 
 import fnmatch
+import math
 import mmap
 import re
 import struct
@@ -32,6 +33,7 @@ from twin.recording import (
 )
 
 _RESERVED = re.compile(r"[*$#?]")
+MIN_CLOCK_PERIOD_NS = 1_000_000  # a faster sim-time clock would flood the bus
 CLOCK_TOPIC = "@clock"
 """Key under ``twin/<run>/`` of the replay clock: ``{"t_ns": <sim time>}``."""
 
@@ -206,8 +208,15 @@ class ReplayOptions:
     loops: int | None = None
 
     def __post_init__(self) -> None:
-        if self.rate < 0:
-            raise RecordingError(f"--rate: expected >= 0 (0: as fast as possible), got {self.rate}")
+        if not (math.isfinite(self.rate) and self.rate >= 0):
+            raise RecordingError(
+                f"--rate: expected a finite number >= 0 (0: as fast as possible), got {self.rate}"
+            )
+        if 0 < self.clock_period_ns < MIN_CLOCK_PERIOD_NS:
+            raise RecordingError(
+                f"--clock-period: expected at least 1 ms (or --no-clock), got "
+                f"{self.clock_period_ns} ns"
+            )
         if self.start_offset_ns < 0:
             raise RecordingError(f"--start: expected >= 0, got {self.start_offset_ns} ns")
         if self.end_ns is not None and self.end_ns <= self.start_offset_ns:

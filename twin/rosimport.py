@@ -25,6 +25,7 @@ record without scenario (it cannot be re-simulated) and a ``twin.import`` record
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from collections.abc import Callable, Mapping
@@ -173,6 +174,10 @@ def import_bag(
     bag = Path(bag)
     if not bag.exists():
         raise BagImportError(f"bag {bag} does not exist")
+    if not (math.isfinite(length_scale_to_mm) and length_scale_to_mm > 0):
+        raise BagImportError(
+            f"--length-scale-to-mm: expected a finite number > 0, got {length_scale_to_mm!r}"
+        )
     mapping = dict(mapping or {})
     try:
         # ROS 2 bags recorded to sqlite3 before Iron store no message definitions: the common

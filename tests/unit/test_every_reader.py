@@ -214,3 +214,15 @@ def test_a_damaged_complete_recording_is_one_line_for_every_reader(recordings, t
         *_, last = capsys.readouterr().err.splitlines()  # a replay first says where it goes
         assert re.match(rf"RecordingError: {path}: damaged record at byte \d+ \(ZstdError: ", last)
         assert last.endswith("; the messages before it were read")
+
+
+def test_replay_options_that_would_flood_the_bus_or_pace_by_nan_are_one_line(recordings, capsys):
+    path = str(recordings["complete"])
+    assert twin_main(["replay", path, "--rate", "nan"]) == 1
+    assert capsys.readouterr().err == (
+        "RecordingError: --rate: expected a finite number >= 0 (0: as fast as possible), got nan\n"
+    )
+    assert twin_main(["replay", path, "--clock-period", "1 ns"]) == 1
+    assert capsys.readouterr().err == (
+        "RecordingError: --clock-period: expected at least 1 ms (or --no-clock), got 1 ns\n"
+    )
