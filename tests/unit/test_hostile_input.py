@@ -4,6 +4,7 @@ never with a traceback, a runaway or a run that "completes" on nonsense (issue 1
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -345,3 +346,21 @@ def test_a_non_finite_output_never_reaches_its_consumer(tmp_path):
         "src.count: non-finite output value = inf at t = 0.012 s; it reaches no consumer and "
         "is not recorded"
     )
+
+
+def test_a_component_parameter_outside_its_declared_range_is_refused():
+    from twin.component import ParamSpec, convert_parameter
+
+    gain = ParamSpec("gain", 1.0, minimum=0.0, maximum=2.0, unit="1")
+    assert convert_parameter(gain, 2) == 2.0
+    for value, expected in [
+        (2.5, "expected a number in [0, 2] (1), got 2.5"),
+        (-1, "expected a number in [0, 2] (1), got -1"),
+        (float("nan"), "expected a finite number (1), got nan"),
+        (10**400, "expected a finite number (1), got an integer of 401 digits"),
+    ]:
+        with pytest.raises(ValueError, match=re.escape(expected)):
+            convert_parameter(gain, value)
+    offsets = ParamSpec("offsets_mm", [0.0], kind="list", maximum=5.0)
+    with pytest.raises(ValueError, match=re.escape("expected a number <= 5, got [1, 6]")):
+        convert_parameter(offsets, [1, 6])
