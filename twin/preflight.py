@@ -26,8 +26,8 @@ def initialize_fmus(scenario: Scenario) -> None:
 
     problems: list[Problem] = []
     for decl in scenario.components:
-        if decl.kind != "fmu":
-            continue
+        if decl.kind != "fmu" or decl.origin.origin != "fmu":
+            continue  # a replayed or remote FMU component does not run here
         try:
             fmu = FmuComponent(
                 decl.name,
