@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -326,11 +327,17 @@ def as_port_value(port: PortSpec, value: Sequence[float], owner: str) -> np.ndar
     return array
 
 
+CLASS_PATH_RE = re.compile(r"^[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*:[A-Za-z_]\w*$")
+
+
 def load_class(path: str) -> type[Component]:
     """Import ``package.module:Class``; raise TwinError saying what was expected."""
-    if not isinstance(path, str) or ":" not in path:
+    if not isinstance(path, str) or not CLASS_PATH_RE.match(path):
         raise TwinError(f"expected a class path 'package.module:Class', got {path!r}")
     module_name, _, attr = path.partition(":")
+    if "__main__" in module_name.split("."):
+        # importing a __main__ module runs its program (twin.__main__ would run the CLI again)
+        raise TwinError(f"'{path}': a __main__ module holds no component classes")
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:

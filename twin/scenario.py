@@ -791,7 +791,7 @@ def _component(
         else:
             kind = "fmu"
             raw = spec["fmu"]
-            if not isinstance(raw, str):
+            if not isinstance(raw, str) or not raw or "\x00" in raw:
                 raise TwinError(f"expected a path to an .fmu file, got {raw!r}")
             fmu_path = (path.parent / raw).resolve()
             source = str(fmu_path)

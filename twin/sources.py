@@ -229,7 +229,11 @@ def _check_replay(
     from twin.recording import open_recording
 
     block = spec.get("replay")
-    if not isinstance(block, dict) or not isinstance(block.get("path"), str):
+    if (
+        not isinstance(block, dict)
+        or not isinstance(block.get("path"), str)
+        or "\x00" in block["path"]
+    ):
         problem(f"{name}: source replay needs 'replay: {{path: run.mcap}}'", *at, "source")
         return None, interface
     for key in block:
