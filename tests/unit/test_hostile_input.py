@@ -364,3 +364,26 @@ def test_a_component_parameter_outside_its_declared_range_is_refused():
     offsets = ParamSpec("offsets_mm", [0.0], kind="list", maximum=5.0)
     with pytest.raises(ValueError, match=re.escape("expected a number <= 5, got [1, 6]")):
         convert_parameter(offsets, [1, 6])
+
+
+def test_class_paths_are_dotted_names_and_never_a_main_module(tmp_path):
+    for path, expected in [
+        (
+            "..relative:Import",
+            "expected a class path 'package.module:Class', got '..relative:Import'",
+        ),
+        (":Nothing", "expected a class path 'package.module:Class', got ':Nothing'"),
+        (
+            "twin.__main__:Main",
+            "'twin.__main__:Main': a __main__ module holds no component classes",
+        ),
+    ]:
+        text = GOOD.replace('"toys:AddOne"', f'"{path}"')
+        assert problems(write(tmp_path, text)) == [f"line 6: inc: {expected}"]
+
+
+def test_a_nul_in_an_fmu_path_is_a_problem(tmp_path):
+    text = GOOD.replace('class: "toys:AddOne"', 'fmu: "a\\0b.fmu"')
+    assert problems(write(tmp_path, text)) == [
+        "line 6: inc: expected a path to an .fmu file, got 'a\\x00b.fmu'"
+    ]
