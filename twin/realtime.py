@@ -40,6 +40,8 @@ import numpy as np
 from twin.errors import RunAborted
 from twin.messages import encode_json
 
+MIN_FACTOR = 1e-3
+MAX_FACTOR = 1e3
 POLICIES = ("best_effort", "hard_limit")
 REALTIME_KEYS = ("factor", "policy", "max_misses", "hard", "priority")
 STEP_SCHEMA: dict[str, Any] = {
@@ -118,8 +120,18 @@ def check_realtime(
             )
             ok = False
     factor = raw.get("factor", 1.0)
-    if isinstance(factor, bool) or not isinstance(factor, int | float) or not factor > 0:
-        problem(f"realtime.factor: expected a number > 0, got {factor!r}", "realtime", "factor")
+    if (
+        isinstance(factor, bool)
+        or not isinstance(factor, int | float)
+        or not MIN_FACTOR <= factor <= MAX_FACTOR
+    ):
+        # beyond these a run either waits for ever or is no longer paced
+        problem(
+            f"realtime.factor: expected a number in [{MIN_FACTOR:g}, {MAX_FACTOR:g}], "
+            f"got {factor!r}",
+            "realtime",
+            "factor",
+        )
         ok = False
     policy = raw.get("policy", "best_effort")
     if policy not in POLICIES:

@@ -58,7 +58,7 @@ def test_every_source_problem_is_reported_with_its_line(tmp_path):
         ),
         (7, "rep: source replay needs 'replay: {path: run.mcap}'"),
         (8, "fmu: source fmu needs 'fmu:', got 'class:'"),
-        (11, "realtime.factor: expected a number > 0, got 0"),
+        (11, "realtime.factor: expected a number in [0.001, 1000], got 0"),
         (11, "realtime.policy: expected one of best_effort, hard_limit, got 'fast'"),
     ]
 
