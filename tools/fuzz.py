@@ -363,8 +363,8 @@ class Inputs:
     def make_recordings(self) -> None:
         """A real recording (with services: --swap and --resimulate work on it), its
         truncation, an imported bag and MCAP files of another tool."""
-        from twin.recording import open_recording
-        from twin.runner import RunOptions, run_scenario
+        from twin.recording.reader import open_recording
+        from twin.runner.run import RunOptions, run_scenario
 
         text = self.scenarios["gelatin-5dof-ekf"].replace(
             f"duration: {RUN_DURATION}", f"duration: {RECORD_DURATION}"
@@ -380,7 +380,7 @@ class Inputs:
         self.recordings["truncated"] = truncated
         assert open_recording(truncated).recovered
         self.make_bags()
-        from twin.rosimport import import_bag
+        from twin.recording.ros_import import import_bag
 
         imported = self.base / "imported.mcap"
         import_bag(self.bags["ros2"], imported)
@@ -567,8 +567,8 @@ def mutate_recording_metadata(src: Path, dst: Path, rng: random.Random) -> None:
     """A copy of a recording with foreign channels and garbage metadata added."""
     from mcap.writer import Writer
 
-    from twin.recording import RUN_METADATA, channel_schemas, open_recording
-    from twin.replay import iter_messages
+    from twin.recording.reader import RUN_METADATA, channel_schemas, open_recording
+    from twin.replay.bus_replay import iter_messages
 
     recording = open_recording(src)
     run = dict(recording.metadata.get(RUN_METADATA, {}))

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from twin.cli import main as twin_main
-from twin.recording import open_recording
+from twin.recording.reader import open_recording
 
 ROOT = Path(__file__).resolve().parents[2]
 KINDS = ("complete", "truncated", "imported", "foreign")
@@ -36,8 +36,8 @@ def _fuzz_tool():
 def recordings(built_fmus, tmp_path_factory) -> dict[str, Path]:
     """A run of the 5DOF EKF scenario (estimators behind the bus), its first two thirds as a
     killed writer leaves them, an imported ROS 2 bag and an MCAP file of another tool."""
-    from twin.rosimport import import_bag
-    from twin.runner import RunOptions, run_scenario
+    from twin.recording.ros_import import import_bag
+    from twin.runner.run import RunOptions, run_scenario
 
     fuzz = _fuzz_tool()
     folder = tmp_path_factory.mktemp("recordings")
@@ -72,7 +72,7 @@ def test_replay_publishes_every_kind_on_valid_keys(recordings, kind):
     """On the bus, with a subscriber: topics that start with ``/`` (ROS) are keys too."""
     import zenoh
 
-    from twin.replay import BusPublisher, ReplayOptions, replay
+    from twin.replay.bus_replay import BusPublisher, ReplayOptions, replay
 
     recording = open_recording(recordings[kind])
     received: list[str] = []

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from twin.cli import main as twin_main
-from twin.recording import RESULT_METADATA, open_recording
+from twin.recording.reader import RESULT_METADATA, open_recording
 
 ROOT = Path(__file__).resolve().parents[2]
 TESTS = ROOT / "tests"
@@ -189,7 +189,8 @@ def test_two_sweeps_on_one_out_folder_one_waits_its_turn(tmp_path, capsys):
         [
             sys.executable,
             "-c",
-            "import sys; from pathlib import Path; from twin.outlock import hold_out_dir\n"
+            "import sys; from pathlib import Path\n"
+            "from twin.campaigns.outlock import hold_out_dir\n"
             f"with hold_out_dir(Path({str(out)!r})):\n"
             "    print('held', flush=True); sys.stdin.read()",
         ],

@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 
+from twin.campaigns.campaign import load_campaign
 from twin.cli import main as twin_main
-from twin.errors import ScenarioError
-from twin.limits import MAX_FILE_BYTES, MAX_YAML_DEPTH, MAX_YAML_NODES
-from twin.scenario import load_scenario, parse_overrides
-from twin.sweep import load_campaign
+from twin.core.errors import ScenarioError
+from twin.core.limits import MAX_FILE_BYTES, MAX_YAML_DEPTH, MAX_YAML_NODES
+from twin.scenario.load import load_scenario, parse_overrides
 
 ROOT = Path(__file__).resolve().parents[2]
 TESTS = ROOT / "tests"
@@ -312,8 +312,8 @@ def test_twin_validate_refuses_radius_0_minus_100_and_nan(
 
 @pytest.mark.parametrize("record", [False, True])
 def test_tracker_noise_of_1e308_aborts_naming_the_port_and_the_time(built_fmus, tmp_path, record):
-    from twin.recording import RESULT_METADATA, open_recording
-    from twin.runner import RunOptions, run_scenario
+    from twin.recording.reader import RESULT_METADATA, open_recording
+    from twin.runner.run import RunOptions, run_scenario
 
     options = RunOptions(
         overrides=parse_overrides(["tracker.noise_std_mm=1.0e+308"]),
@@ -334,7 +334,7 @@ def test_tracker_noise_of_1e308_aborts_naming_the_port_and_the_time(built_fmus, 
 
 
 def test_a_non_finite_output_never_reaches_its_consumer(tmp_path):
-    from twin.runner import RunOptions, run_scenario
+    from twin.runner.run import RunOptions, run_scenario
 
     text = GOOD.replace(
         '"toys:Counter", period: 4 ms, parameters: {start: 0.0}',
@@ -349,7 +349,7 @@ def test_a_non_finite_output_never_reaches_its_consumer(tmp_path):
 
 
 def test_a_component_parameter_outside_its_declared_range_is_refused():
-    from twin.component import ParamSpec, convert_parameter
+    from twin.core.component import ParamSpec, convert_parameter
 
     gain = ParamSpec("gain", 1.0, minimum=0.0, maximum=2.0, unit="1")
     assert convert_parameter(gain, 2) == 2.0

@@ -9,8 +9,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from twin.preflight import initialize_fmus
-from twin.scenario import load_scenario
+from twin.scenario.load import load_scenario
+from twin.scenario.preflight import initialize_fmus
 
 
 def register(sub: Any) -> None:

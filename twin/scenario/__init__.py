@@ -1,0 +1,4 @@
+"""Scenario files: YAML in, a validated scenario out or one error listing every problem
+(:mod:`.load`), the scenario as data (:mod:`.model`), its connection graph (:mod:`.graph`), the
+checks that need the real FMUs (:mod:`.preflight`).
+"""
