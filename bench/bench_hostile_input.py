@@ -34,23 +34,35 @@ random:
 """
 
 
+PEAK = """
+import atexit, runpy, sys
+
+def peak():  # the process's own high-water mark (VmHWM), not the forking parent's
+    line = next(l for l in open("/proc/self/status") if l.startswith("VmHWM:"))
+    print("peak-rss-kb", line.split()[1], file=sys.stderr)
+
+atexit.register(peak)
+sys.argv = ["twin", *sys.argv[1:]]
+runpy.run_module("twin", run_name="__main__")
+"""
+
+
 def measure(argv: list[str]) -> tuple[float, float, float, int]:
     """Wall s, CPU s, peak RSS MB and the exit code of ``python -m twin ARGV``."""
     started = time.perf_counter()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "twin", *argv],
+        [sys.executable, "-c", PEAK, *argv],
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
         cwd=ROOT,
+        text=True,
     )
+    err = proc.stderr.read()
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - started
-    return (
-        wall,
-        usage.ru_utime + usage.ru_stime,
-        usage.ru_maxrss / 1024,
-        os.waitstatus_to_exitcode(status),
-    )
+    peak_kb = int(err.splitlines()[-1].split()[1])
+    cpu = usage.ru_utime + usage.ru_stime
+    return wall, cpu, peak_kb / 1024, os.waitstatus_to_exitcode(status)
 
 
 def main() -> None:

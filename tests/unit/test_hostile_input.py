@@ -57,20 +57,31 @@ def problems(path: Path, **kw) -> list[str]:
     return [p.render() for p in info.value.problems]
 
 
+PEAK = """
+import atexit, runpy, sys
+
+def peak():  # the process's own high-water mark (VmHWM), not the forking parent's
+    line = next(l for l in open("/proc/self/status") if l.startswith("VmHWM:"))
+    print("peak-rss-kb", line.split()[1], file=sys.stderr)
+
+atexit.register(peak)
+sys.argv = ["twin", *sys.argv[1:]]
+runpy.run_module("twin", run_name="__main__")
+"""
+
+
 def twin_subprocess(*args: str, env_path: str = "") -> tuple[int, str, int]:
-    """``twin ARGS`` in a fresh interpreter: exit code, stderr and its peak RSS (kB)."""
+    """``twin ARGS`` in a fresh interpreter: exit code, stderr (without the measurement) and the
+    peak resident memory of that interpreter (kB)."""
+    if not Path("/proc/self/status").exists():
+        pytest.skip("needs /proc to measure the peak memory")
     env = {**os.environ, "PYTHONPATH": env_path} if env_path else None
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "twin", *args],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        env=env,
-        cwd=ROOT,
+    done = subprocess.run(
+        [sys.executable, "-c", PEAK, *args], capture_output=True, text=True, env=env, cwd=ROOT
     )
-    err = proc.stderr.read().decode()
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    return proc.returncode, err, usage.ru_maxrss
+    *lines, last = done.stderr.splitlines()
+    assert last.startswith("peak-rss-kb "), done.stderr
+    return done.returncode, "".join(f"{line}\n" for line in lines), int(last.split()[1])
 
 
 def test_an_alias_bomb_is_refused_in_one_line_within_100_mb(tmp_path):

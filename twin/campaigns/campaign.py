@@ -34,7 +34,7 @@ from twin.core.errors import Problem, ScenarioError, TwinError
 from twin.core.limits import MAX_DRAWS, MAX_RUNS
 from twin.core.yamlfile import read_yaml_file
 from twin.runner.run import SERVICE_MODES
-from twin.scenario.load import load_scenario
+from twin.scenario.load import load_scenario, scenario_loader
 from twin.scenario.model import Scenario
 
 CAMPAIGN_KEYS = (
@@ -503,8 +503,9 @@ def _check_points(
     draws: int,
     problem: Any,
 ) -> None:
-    """Load the scenario with every grid value and every draw (the other parameters at their
-    first value), so the components' own cross-checks see each value once (about 5 ms a load)."""
+    """Check the scenario with every grid value and every draw (the other parameters at their
+    first value), so the components' own cross-checks see each value once (the file is parsed
+    once; each check costs about 3 ms)."""
     base = {k: values[0] for k, values in grid}
     base.update({k: values[0] for k, values in drawn.items()})
     trials: list[tuple[dict[str, Any], str, tuple[Any, ...]]] = []
@@ -522,9 +523,10 @@ def _check_points(
         point = {**base, **{k: values[d] for k, values in drawn.items()}}
         trials.append((point, f"draw {d}", ("random", "parameters", next(iter(drawn)))))
     seen: set[str] = set()
+    load = scenario_loader(scenario_path)
     for point, label, at in trials:
         try:
-            load_scenario(scenario_path, overrides=_overrides(fixed, point))
+            load(_overrides(fixed, point))
         except ScenarioError as exc:
             for p in exc.problems:
                 if p.message not in seen:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import re
 import string
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -121,6 +121,19 @@ def load_scenario(
     path = Path(path)
     text, data, lines = read_yaml_file(path, "scenario")
     return _validate(path, text, data, lines, seed=seed, overrides=overrides or {})
+
+
+def scenario_loader(path: str | Path) -> Callable[[Mapping[str, Mapping[str, Any]]], Scenario]:
+    """Read and parse a scenario file once; the function returned validates it with the
+    overrides it is given, as :func:`load_scenario` would (a campaign checks each of its points
+    so, at a quarter of the cost of a load: most of a load is parsing the YAML)."""
+    path = Path(path)
+    text, data, lines = read_yaml_file(path, "scenario")
+
+    def load(overrides: Mapping[str, Mapping[str, Any]]) -> Scenario:
+        return _validate(path, text, data, lines, seed=None, overrides=overrides)
+
+    return load
 
 
 def load_scenario_text(
