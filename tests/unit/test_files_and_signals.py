@@ -115,18 +115,33 @@ def test_a_write_refused_by_the_kernel_is_one_line_and_keeps_what_was_written(tm
     assert_kept_and_readable(path)
 
 
+@contextlib.contextmanager
+def read_only_folder(path: Path):
+    """A folder nobody may write: a read-only tmpfs as root (who ignores permissions), else a
+    folder without write permission; with the error text each gives."""
+    if os.geteuid() == 0:
+        with tmpfs(path, "64k", "ro") as folder:
+            yield folder, "Read-only file system"
+        return
+    path.mkdir()
+    path.chmod(0o555)
+    try:
+        yield path, "Permission denied"
+    finally:
+        path.chmod(0o755)
+
+
 def test_a_read_only_output_folder_is_one_line(tmp_path, capsys):
     scenario = write(tmp_path, TOY, "toy.yaml")
-    with tmpfs(tmp_path / "ro", "64k", "ro") as folder:
+    with read_only_folder(tmp_path / "ro") as (folder, why):
         assert twin_main(["run", str(scenario), "--out", str(folder)]) == 1
         assert capsys.readouterr().err == (
-            f"RecordingError: cannot write the recording {folder}/toy-0.mcap: "
-            "Read-only file system\n"
+            f"RecordingError: cannot write the recording {folder}/toy-0.mcap: {why}\n"
         )
         campaign = write(tmp_path, "scenario: toy.yaml\n", "c.yaml")
         assert twin_main(["sweep", str(campaign), "--out", str(folder / "sweep")]) == 1
         assert capsys.readouterr().err == (
-            f"TwinError: cannot use {folder}/sweep for output: Read-only file system\n"
+            f"TwinError: cannot use {folder}/sweep for output: {why}\n"
         )
 
 
