@@ -647,10 +647,34 @@ def scenario_case(inputs: Inputs, seed: int, index: int) -> list[Case]:
         param = rng.choice(("tracker.noise_std_mm", "needle.radius_mm", "controller.x", "a.b"))
         overrides = ["--set", f"{param}={value}"]
     record = ["--no-record"] if rng.random() < 0.5 else ["--out", str(folder / "runs")]
+    run_path = _short_run(path)
     cases.append(
-        Case("scenario", index, "run", ["run", str(path), *overrides, *record], [path], name)
+        Case("scenario", index, "run", ["run", str(run_path), *overrides, *record], [path], name)
     )
     return cases
+
+
+def _short_run(path: Path) -> Path:
+    """The scenario to run: ``path`` itself, or a copy cut to RUN_DURATION when the mutation
+    left a valid but long duration (``10000 min`` with its stop condition gone is a legitimate
+    week-long simulation, not a hang; ``validate`` has seen the duration itself)."""
+    from twin.core.timebase import parse_duration
+
+    raw = path.read_bytes()
+    match = re.search(rb"(?m)^duration: *(.+)$", raw)
+    if match is None:
+        return path
+    try:
+        duration_ns = parse_duration(match.group(1).decode("utf-8").strip().strip("'\""))
+    except (ValueError, UnicodeDecodeError):
+        return path
+    if duration_ns <= parse_duration(RUN_DURATION):
+        return path
+    short = path.with_name("run.yaml")
+    short.write_bytes(
+        raw[: match.start()] + f"duration: {RUN_DURATION}".encode() + raw[match.end() :]
+    )
+    return short
 
 
 def campaign_case(inputs: Inputs, seed: int, index: int) -> list[Case]:
