@@ -18,8 +18,9 @@ entry point, with its stdout and stderr captured at the file-descriptor level.
 A case counts as a **traceback** when the entry point raises, or its output holds a Python
 traceback (``Traceback (most recent call last)``, ``Exception ignored``); as a **hang** when it
 runs past ``--timeout-s`` (the worker is killed and replaced). Every case is generated from
-``(seed, kind, index)`` alone, so ``--only KIND:INDEX`` reruns one; the failing cases' files
-stay in ``--work``. The exit status is 1 when any case tracebacks or hangs.
+``(seed, kind, index)`` and the base files, which stay in ``--work`` (the base recording
+carries a run id of its own): ``--only KIND:INDEX --work SAME`` reruns one, and the failing
+cases' files stay there too. The exit status is 1 when any case tracebacks or hangs.
 """
 
 from __future__ import annotations
@@ -371,8 +372,12 @@ class Inputs:
         )
         scenario = self.base / "recorded.yaml"
         scenario.write_text(text, encoding="utf-8")
-        result = run_scenario(scenario, RunOptions(out_dir=self.base / "runs"))
-        complete = Path(result.mcap or "")
+        # kept in --work: a recording carries a fresh run id, so the byte-level mutations of
+        # ``--only`` repeat only on the same base recording
+        complete = self.base / "runs" / "gelatin-5dof-ekf-1.mcap"
+        if not complete.exists():
+            result = run_scenario(scenario, RunOptions(out_dir=self.base / "runs"))
+            assert Path(result.mcap or "") == complete, result.mcap
         self.recordings["complete"] = complete
         data = complete.read_bytes()
         truncated = self.base / "truncated.mcap"

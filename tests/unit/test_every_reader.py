@@ -226,3 +226,85 @@ def test_replay_options_that_would_flood_the_bus_or_pace_by_nan_are_one_line(rec
     assert capsys.readouterr().err == (
         "RecordingError: --clock-period: expected at least 1 ms (or --no-clock), got 1 ns\n"
     )
+
+
+def _copy(src: Path, dst: Path, *, run: dict | None = None, payload=None) -> None:
+    """A copy of a recording with its ``twin.run`` record replaced and each payload passed
+    through ``payload(topic, data)``."""
+    from mcap.writer import Writer
+
+    from twin.recording.reader import RUN_METADATA, channel_schemas
+    from twin.replay.bus_replay import iter_messages
+
+    recording = open_recording(src)
+    with dst.open("wb") as f:
+        writer = Writer(f)
+        writer.start()
+        ids = {}
+        for topic, name, encoding, data, message_encoding in channel_schemas(recording).values():
+            schema = writer.register_schema(name, encoding, data) if name else 0
+            ids[topic] = writer.register_channel(topic, message_encoding, schema)
+        for message in iter_messages(recording):
+            data = message.payload if payload is None else payload(message.topic, message.payload)
+            writer.add_message(ids[message.topic], message.log_time_ns, data, message.log_time_ns)
+        writer.add_metadata(RUN_METADATA, run or recording.metadata[RUN_METADATA])
+        writer.finish()
+
+
+def test_a_recorded_seed_that_is_no_integer_is_one_line(recordings, tmp_path, capsys):
+    from twin.recording.reader import RUN_METADATA
+
+    path = tmp_path / "seed.mcap"
+    run = {**open_recording(recordings["complete"]).metadata[RUN_METADATA], "seed": "nan"}
+    _copy(recordings["complete"], path, run=run)
+    assert twin_main(["replay", str(path), "--resimulate", "--out", str(tmp_path / "r.mcap")]) == 1
+    assert capsys.readouterr().err == (
+        f"CounterfactualError: {path}: metadata seed: expected a non-negative integer, got 'nan'\n"
+    )
+
+
+def test_a_payload_that_is_not_its_channels_message_is_one_line(recordings, tmp_path, capsys):
+    path = tmp_path / "payload.mcap"
+
+    def damage(topic: str, data: bytes) -> bytes:
+        return (
+            data.replace(b'"x_mm":', b'"x_mm":null,"was":')
+            if topic == "tracker/measured_tip2em"
+            else data
+        )
+
+    _copy(recordings["complete"], path, payload=damage)
+    out = tmp_path / "s.mcap"
+    assert twin_main(["replay", str(path), "--swap", "estimator=TipEKF", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(
+        "PortError: measured_tip2em: expected a message with stamp_ns and x_mm, y_mm, z_mm, qx, "
+        "qy, qz, qw, got b'{"
+    )
+    assert len(err.splitlines()) == 1
+
+
+def test_a_record_whose_length_field_lies_is_read_up_to_it(recordings, tmp_path, capsys):
+    import struct
+
+    data = bytearray(recordings["complete"].read_bytes())
+    pos = 8  # after the magic: walk the records, note the chunks
+    chunks = []
+    while pos + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        if opcode == 0x06:
+            chunks.append(pos)
+        if opcode == 0x0F:  # data end: the summary follows
+            break
+        pos += 9 + length
+    assert len(chunks) >= 2
+    data[chunks[-1] + 1 : chunks[-1] + 9] = struct.pack("<Q", 2**63)
+    del data[pos:]  # no summary: the file is read by a scan, as a killed writer's
+    path = tmp_path / "lies.mcap"
+    path.write_bytes(bytes(data))
+    assert twin_main(["info", str(path), "--json"]) == 0
+    out = capsys.readouterr().out
+    assert '"recovered": true' in out
+    assert re.search(r'"recovery_note": "damaged record before byte \d+ \(', out), out
+    assert twin_main(["report", str(path), "--out", str(tmp_path / "report")]) == 0
+    assert (tmp_path / "report" / "report.html").exists()
