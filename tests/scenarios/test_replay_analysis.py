@@ -378,7 +378,7 @@ def test_replay_options_and_filters_name_what_was_expected(recorded):
     from twin.recording.reader import RecordingError
 
     path, _ = recorded
-    with pytest.raises(RecordingError, match="--rate: expected >= 0"):
+    with pytest.raises(RecordingError, match="--rate: expected a finite number >= 0"):
         ReplayOptions(rate=-1)
     with pytest.raises(RecordingError, match=r"--end: expected after --start \(2 s\), got 1 s"):
         ReplayOptions(start_offset_ns=2_000_000_000, end_ns=1_000_000_000)
