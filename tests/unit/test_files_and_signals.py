@@ -196,6 +196,21 @@ def test_ctrl_c_at_any_moment_of_a_run_is_no_traceback(built_fmus, tmp_path, del
         assert recording.metadata[RESULT_METADATA]["reason"] == "interrupted (Ctrl-C)"
 
 
+def test_a_ctrl_c_that_a_c_extension_swallowed_still_stops_the_run(tmp_path, capsys, monkeypatch):
+    """lxml's module initialisation swallows the KeyboardInterrupt of a Ctrl-C that lands while
+    fmpy imports it; the run must stop all the same, at its first step."""
+    import twin.cli
+
+    monkeypatch.setattr(twin.cli, "_interrupted", False)
+    with contextlib.suppress(KeyboardInterrupt):  # what the C extension does with it
+        twin.cli._latch_interrupt(signal.SIGINT, None)
+    scenario = write(tmp_path, TOY, "toy.yaml")
+    assert twin_main(["run", str(scenario), "--out", str(tmp_path)]) == 2
+    out = capsys.readouterr().out
+    assert "status     aborted: interrupted (Ctrl-C)" in out
+    assert open_recording(tmp_path / "toy-0.mcap").complete
+
+
 def test_two_sweeps_on_one_out_folder_one_waits_its_turn(tmp_path, capsys):
     write(tmp_path, TOY.replace("20 s", "50 ms"), "toy.yaml")
     campaign = write(tmp_path, "scenario: toy.yaml\nseeds: [1, 2]\nrecord: false\n", "c.yaml")

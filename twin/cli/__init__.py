@@ -14,6 +14,7 @@ the other verbs work, and the broken verb itself exits 1 with that line.
 
 from __future__ import annotations
 
+import signal
 import sys
 from typing import TYPE_CHECKING, Any
 
@@ -37,6 +38,24 @@ VERBS = (
     "emulate",
 )
 VERB_GROUP = "twin.verbs"
+
+_interrupted = False
+
+
+def _latch_interrupt(signum: int, frame: Any) -> None:
+    global _interrupted
+    _interrupted = True
+    raise KeyboardInterrupt
+
+
+def interrupt_pending() -> bool:
+    """Whether Ctrl-C has been pressed since the command started.
+
+    The KeyboardInterrupt that Ctrl-C raises can be swallowed by a C extension (lxml's module
+    initialisation does, when Ctrl-C lands while fmpy imports it), so the handler also leaves
+    this flag, and the long verbs check it between steps.
+    """
+    return _interrupted
 
 
 def plugin_verbs() -> list[importlib.metadata.EntryPoint]:
@@ -121,6 +140,8 @@ def _warn(line: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     # Ctrl-C may come at any moment, also while the verbs' modules are imported
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _latch_interrupt)
     try:
         return _main(sys.argv[1:] if argv is None else argv)
     except KeyboardInterrupt:

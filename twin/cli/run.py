@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from twin.cli import interrupt_pending
 from twin.core.errors import TwinError
 from twin.runner.run import SERVICE_MODES, Runner, RunOptions, RunResult
 from twin.scenario.load import load_scenario, parse_overrides
@@ -147,8 +148,13 @@ def main(args: argparse.Namespace) -> int:
                 )
             progress(t_ns, runner)
 
+    def checked_hook(t_ns: int, runner: Runner) -> None:
+        if interrupt_pending():
+            raise KeyboardInterrupt  # a Ctrl-C that a C extension swallowed: stop now
+        hook(t_ns, runner)
+
     try:
-        result = Runner(scenario, options, on_progress=hook).run()
+        result = Runner(scenario, options, on_progress=checked_hook).run()
     except TwinError:
         raise
     finally:
