@@ -280,29 +280,35 @@ def test_the_fmu_reports_an_error_naming_the_hinge_angle_instead_of_clamping(bui
     ), message
 
 
-def test_the_model_descriptions_min_and_max_bound_parameters_before_the_fmu_runs(built_fmus):
+def test_the_fmu_checks_the_flexure_and_kinked_parameters(built_fmus):
+    # within the modelDescription's min/max: the FMU's own checks at initialization
     for params, expected in [
-        ({"model": "flexure", "c_p": 1.2}, "needle.c_p: expected a number <= 1, got 1.2"),
+        ({"model": "flexure", "b": 0.0}, "[Error] b: expected > 0, got 0"),
+        ({"model": "flexure", "theta_max_rad": 0.0}, "theta_max_rad: expected a value in"),
+        ({"model": "kinked", "kinked_radius_mm": 0.0}, "kinked_radius_mm: expected > 0, got 0"),
+    ]:
+        fmu = make(built_fmus["needle"].path, **params)
+        try:
+            with pytest.raises(FmuError, match=re.escape(expected)):
+                fmu.initialize(0)
+        finally:
+            fmu.terminate()
+
+
+def test_parameters_outside_the_model_description_min_max_are_refused_before_loading(
+    built_fmus,
+):
+    for params, expected in [
+        ({"model": "flexure", "c_p": 1.2}, "needle.c_p: expected a number in [0, 1] (1), got 1.2"),
+        ({"theta_max_rad": 2.0}, "needle.theta_max_rad: expected a number in [0, 1.5708] (rad)"),
         (
-            {"model": "flexure", "theta_max_rad": 2.0},
-            "needle.theta_max_rad: expected a number <= 1.5708 (rad), got 2.0",
+            {"kinked_radius_mm": -5.0},
+            "needle.kinked_radius_mm: expected a number >= 0 (mm), got -5",
         ),
-        (
-            {"model": "kinked", "kinked_radius_mm": -5.0},
-            "needle.kinked_radius_mm: expected a number >= 0 (mm), got -5.0",
-        ),
+        ({"radius_mm": float("nan")}, "needle.radius_mm: expected a finite number (mm), got nan"),
     ]:
         with pytest.raises(FmuError, match=re.escape(expected)):
             make(built_fmus["needle"].path, **params)
-
-
-def test_the_fmu_checks_what_its_model_description_does_not_bound(built_fmus):
-    fmu = make(built_fmus["needle"].path, model="flexure", b=0.0)
-    try:
-        with pytest.raises(FmuError, match=re.escape("[Error] b: expected > 0, got 0")):
-            fmu.initialize(0)
-    finally:
-        fmu.terminate()
 
 
 def test_outputs_describe_the_end_of_the_step(built_fmus):

@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,9 +32,10 @@ import numpy as np
 from twin.campaigns.swaps import check_fork, check_forked_parameters, check_swaps
 from twin.core.component import convert_parameter, stream_seed
 from twin.core.errors import Problem, ScenarioError, TwinError
+from twin.core.limits import MAX_DRAWS, MAX_RUNS
 from twin.core.yamlfile import read_yaml_file
 from twin.runner.run import SERVICE_MODES
-from twin.scenario.load import load_scenario
+from twin.scenario.load import load_scenario, scenario_loader
 from twin.scenario.model import Scenario
 
 CAMPAIGN_KEYS = (
@@ -250,6 +252,13 @@ def load_campaign(path: str | Path) -> Campaign:
             if key in varied:
                 problem(f"{key} is both fixed and varied by {varied[key]}", "fixed", key)
 
+    n_runs = math.prod(len(values) for _, values in grid) * draws * len(seeds)
+    if n_runs > MAX_RUNS:
+        problem(
+            f"the campaign expands to {n_runs:,} runs (grid points x draws x seeds); the limit "
+            f"is {MAX_RUNS:,}"
+        )
+
     drawn: dict[str, list[Any]] = {}
     if randoms and not problems:
         for key, dist in randoms:
@@ -306,6 +315,11 @@ def _seeds(data: Mapping[str, Any], scenario: Scenario | None, problem: Any) -> 
             return (0,)
         if not _is_seed(count) or count == 0:
             problem(f"seeds.count: expected a positive integer, got {count!r}", "seeds")
+            return (0,)
+        if count > MAX_RUNS:
+            problem(
+                f"seeds.count: expected at most {MAX_RUNS:,} (the limit), got {count:,}", "seeds"
+            )
             return (0,)
         return tuple(range(start, start + count))
     if not isinstance(raw, list) or not raw:
@@ -414,7 +428,13 @@ def _random(
             problem(f"random: unknown key '{key}' (expected: {', '.join(RANDOM_KEYS)})", "random")
     given: Any = raw.get("draws")
     draws = 1
-    if _is_seed(given) and given > 0:
+    if _is_seed(given) and given > MAX_DRAWS:
+        problem(
+            f"random.draws: expected at most {MAX_DRAWS:,} (the limit), got {given:,}",
+            "random",
+            "draws",
+        )
+    elif _is_seed(given) and given > 0:
         draws = given
     else:
         problem(f"random.draws: expected a positive integer, got {given!r}", "random", "draws")
@@ -498,8 +518,9 @@ def _check_points(
     draws: int,
     problem: Any,
 ) -> None:
-    """Load the scenario with every grid value and every draw (the other parameters at their
-    first value), so the components' own cross-checks see each value once (about 5 ms a load)."""
+    """Check the scenario with every grid value and every draw (the other parameters at their
+    first value), so the components' own cross-checks see each value once (the file is parsed
+    once; each check costs about 3 ms)."""
     base = {k: values[0] for k, values in grid}
     base.update({k: values[0] for k, values in drawn.items()})
     trials: list[tuple[dict[str, Any], str, tuple[Any, ...]]] = []
@@ -517,9 +538,10 @@ def _check_points(
         point = {**base, **{k: values[d] for k, values in drawn.items()}}
         trials.append((point, f"draw {d}", ("random", "parameters", next(iter(drawn)))))
     seen: set[str] = set()
+    load = scenario_loader(scenario_path)
     for point, label, at in trials:
         try:
-            load_scenario(scenario_path, overrides=_overrides(fixed, point))
+            load(_overrides(fixed, point))
         except ScenarioError as exc:
             for p in exc.problems:
                 if p.message not in seen:

@@ -14,13 +14,16 @@ the other verbs work, and the broken verb itself exits 1 with that line.
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import importlib.metadata
+import signal
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from twin.core.errors import TwinError
+if TYPE_CHECKING:
+    import argparse
+    import importlib.metadata
+
+# Nothing else is imported at module level: a Ctrl-C while the verbs' modules load must reach
+# main()'s handler, not end in a traceback from the console script's import.
 
 VERBS = (
     "run",
@@ -38,9 +41,29 @@ VERBS = (
 )
 VERB_GROUP = "twin.verbs"
 
+_interrupted = False
+
+
+def _latch_interrupt(signum: int, frame: Any) -> None:
+    global _interrupted
+    _interrupted = True
+    raise KeyboardInterrupt
+
+
+def interrupt_pending() -> bool:
+    """Whether Ctrl-C has been pressed since the command started.
+
+    The KeyboardInterrupt that Ctrl-C raises can be swallowed by a C extension (lxml's module
+    initialisation does, when Ctrl-C lands while fmpy imports it), so the handler also leaves
+    this flag, and the long verbs check it between steps.
+    """
+    return _interrupted
+
 
 def plugin_verbs() -> list[importlib.metadata.EntryPoint]:
     """The entry points of :data:`VERB_GROUP` of every installed distribution, by name."""
+    import importlib.metadata
+
     return sorted(importlib.metadata.entry_points(group=VERB_GROUP), key=lambda ep: ep.name)
 
 
@@ -84,11 +107,16 @@ def _register_plugin(sub: Any, ep: importlib.metadata.EntryPoint) -> str | None:
     return None
 
 
-def build_parser(warn: Any = None) -> argparse.ArgumentParser:
-    """The parser of every framework verb and every plug-in verb that loads.
+def build_parser(warn: Any = None, only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every framework verb and every plug-in verb that loads; with ``only``, of
+    that one verb alone (the others' modules, some of which import scipy or torch, stay
+    unloaded: refusing a bad file then costs little time and memory).
 
     ``warn(line)`` gets one line per plug-in that cannot be used (default: print on stderr).
     """
+    import argparse
+    import importlib
+
     parser = argparse.ArgumentParser(
         prog="twin",
         description="A co-simulation digital twin: run, check, record, replay and sweep "
@@ -96,11 +124,15 @@ def build_parser(warn: Any = None) -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
     for verb in VERBS:
-        importlib.import_module(f"twin.cli.{verb}").register(sub)
-    for ep in plugin_verbs():
-        problem = _register_plugin(sub, ep)
-        if problem is not None:
-            (warn or _warn)(problem)
+        if only is None or verb == only:
+            importlib.import_module(f"twin.cli.{verb}").register(sub)
+    if only is None or only not in VERBS:
+        for ep in plugin_verbs():
+            if only is not None and ep.name != only:
+                continue
+            problem = _register_plugin(sub, ep)
+            if problem is not None:
+                (warn or _warn)(problem)
     return parser
 
 
@@ -109,9 +141,34 @@ def _warn(line: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
+    # Ctrl-C may come at any moment, also while the verbs' modules are imported
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _latch_interrupt)
+    try:
+        return _main(sys.argv[1:] if argv is None else argv)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # `twin info x.mcap | head`: the reader went away
+        import os
+
+        # what is still buffered for stdout would fail again at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+    except OSError as exc:  # the machine, not the input: a full disk, a vanished folder
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"{type(exc).__name__}: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 1
+
+
+def _main(argv: list[str]) -> int:
+    from twin.core.errors import TwinError
+
+    # a verb named first is the only one loaded; anything else (--help, a typo) loads them all
+    first = argv[0] if argv and not argv[0].startswith("-") else None
+    known = first in VERBS or any(ep.name == first for ep in plugin_verbs())
     problems: list[str] = []
-    parser = build_parser(warn=problems.append)
+    parser = build_parser(warn=problems.append, only=first if known else None)
     # a broken verb that is invoked says its line itself, once
     invoked = next((a for a in argv if not a.startswith("-")), None)
     for line in problems:
@@ -123,9 +180,6 @@ def main(argv: list[str] | None = None) -> int:
     except TwinError as exc:
         print(f"{type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
 
 
 if __name__ == "__main__":

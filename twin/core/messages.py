@@ -8,6 +8,7 @@ the type; encoding tag ``application/json;twin.<msg_type>``.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -159,14 +160,44 @@ def value_encoder(port: PortSpec) -> Callable[[int, np.ndarray], bytes]:
 
 
 def decode_value(port: PortSpec, payload: bytes) -> tuple[int, np.ndarray]:
-    """Inverse of :func:`encode_value` (an object array for a port with string fields)."""
-    message = _decoder.decode(payload)
-    if port.has_strings:
-        value = np.empty(port.size, dtype=object)
-        for i, (name, kind) in enumerate(zip(port.fields, port.field_kinds, strict=True)):
-            value[i] = str(message[name]) if kind == "string" else float(message[name])
-        return int(message["stamp_ns"]), value
-    return int(message["stamp_ns"]), np.array([float(message[f]) for f in port.fields])
+    """Inverse of :func:`encode_value` (an object array for a port with string fields).
+
+    Raises
+    ------
+    PortError
+        The payload is not such a message (damaged, or of another type), or holds a value that
+        is not a finite number (or, in a string field, not a string).
+    """
+    try:
+        message = _decoder.decode(payload)
+        stamp = message["stamp_ns"]
+        if type(stamp) is not int:
+            raise ValueError("expected an integer stamp_ns")
+        if port.has_strings:
+            value = np.empty(port.size, dtype=object)
+            for i, (name, kind) in enumerate(zip(port.fields, port.field_kinds, strict=True)):
+                x = message[name]
+                if kind == "string":
+                    if not isinstance(x, str):
+                        raise ValueError(f"expected a string in {name}")
+                    value[i] = x
+                else:
+                    value[i] = _finite(x)
+            return stamp, value
+        values = [_finite(message[f]) for f in port.fields]
+    except (ValueError, TypeError, KeyError, IndexError) as exc:
+        raise PortError(
+            f"{port.name}: expected a message with stamp_ns and {', '.join(port.fields)}, got "
+            f"{bytes(payload[:60])!r}{'...' if len(payload) > 60 else ''} ({exc})"
+        ) from None
+    return stamp, np.array(values)
+
+
+def _finite(x: Any) -> float:
+    value = float(x)
+    if not math.isfinite(value):
+        raise ValueError("expected finite numbers")
+    return value
 
 
 def encode_event(event: Event) -> bytes:
@@ -181,8 +212,11 @@ def encode_event(event: Event) -> bytes:
 
 
 def decode_event(payload: bytes) -> Event:
-    message = _decoder.decode(payload)
-    return Event(message["stamp_ns"], message["source"], message["name"], message["data"])
+    try:
+        message = _decoder.decode(payload)
+        return Event(message["stamp_ns"], message["source"], message["name"], message["data"])
+    except (ValueError, TypeError, KeyError, IndexError) as exc:
+        raise PortError(f"expected an event message, got {bytes(payload[:60])!r} ({exc})") from None
 
 
 def encode_json(obj: Mapping[str, Any]) -> bytes:

@@ -88,6 +88,18 @@ _KINDS = {
     "String": "string",
     "Enumeration": "enumeration",
 }
+_INTEGER_RANGE = {
+    "Integer": (-(2.0**31), 2.0**31 - 1),  # FMI 2.0's Integer is 32-bit
+    "Int8": (-(2.0**7), 2.0**7 - 1),
+    "UInt8": (0.0, 2.0**8 - 1),
+    "Int16": (-(2.0**15), 2.0**15 - 1),
+    "UInt16": (0.0, 2.0**16 - 1),
+    "Int32": (-(2.0**31), 2.0**31 - 1),
+    "UInt32": (0.0, 2.0**32 - 1),
+    "Int64": (-(2.0**63), 2.0**63 - 1),
+    "UInt64": (0.0, 2.0**64 - 1),
+}
+"""The range of each FMI integer type (a parameter's bounds when its variable declares none)."""
 _PARAM_KINDS = {"real": "float", "integer": "int", "boolean": "bool", "string": "str"}
 # The accessor an FMI type is read and written with (FMI 2.0 Enumerations go through Integer).
 _ACCESSOR_FMI2 = {
@@ -282,6 +294,10 @@ def _parameter(var: Any, source: str) -> _Param:
     else:
         default = str(start)
     numeric = param_kind in ("float", "int")
+    if param_kind == "int":  # without bounds of its own, the integer type's
+        type_low, type_high = _INTEGER_RANGE.get(var.type, (None, None))
+        low = type_low if low is None else low
+        high = type_high if high is None else high
     spec = ParamSpec(
         var.name,
         default,

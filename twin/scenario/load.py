@@ -7,17 +7,17 @@ Paths inside a scenario resolve relative to the scenario file.
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+import string
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
-
-import yaml
 
 from twin.bus.security import BUS_KEYS, check_bus_block
 from twin.core.component import Interface, load_class, resolve_parameters
 from twin.core.errors import Problem, ScenarioError, TwinError
+from twin.core.limits import MAX_DURATION_NS, MIN_PERIOD_NS, describe_ns
 from twin.core.timebase import parse_duration
-from twin.core.yamlfile import _Lines, parse_yaml, read_yaml_file
+from twin.core.yamlfile import _Lines, decode_text, parse_yaml, read_yaml_file
 from twin.fmu.wrapper import FmuComponent, check_runnable
 from twin.hardware.realtime import check_realtime
 from twin.hardware.sources import check_source
@@ -26,6 +26,9 @@ from twin.scenario.graph import bus_problem, find_loop, ports_compatible, topolo
 from twin.scenario.model import ComponentDecl, Connection, PhaseDecl, Scenario, SignalCondition
 
 NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
+SCENARIO_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
+RECORD_FIELDS = ("name", "seed", "run_id")
+RECORD_SPEC_RE = re.compile(r"^0?[0-9]?d?$")
 CONNECTION_RE = re.compile(
     r"^\s*([A-Za-z_][\w]*)\.([A-Za-z_][\w]*)\s*->\s*([A-Za-z_][\w]*)\.([A-Za-z_][\w]*)\s*$"
 )
@@ -75,10 +78,13 @@ def _describe_fmu(path: Path) -> Interface:
 
 
 def _parse_value(text: str) -> Any:
+    """A ``--set`` value read as YAML (``1e-3`` is a number, as in scenario files); what does
+    not parse stays the string it is."""
     try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError:
+        data, _ = parse_yaml(text, "--set")
+    except ScenarioError:
         return text
+    return data
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
@@ -120,6 +126,19 @@ def load_scenario(
     return _validate(path, text, data, lines, seed=seed, overrides=overrides or {})
 
 
+def scenario_loader(path: str | Path) -> Callable[[Mapping[str, Mapping[str, Any]]], Scenario]:
+    """Read and parse a scenario file once; the function returned validates it with the
+    overrides it is given, as :func:`load_scenario` would (a campaign checks each of its points
+    so, at a quarter of the cost of a load: most of a load is parsing the YAML)."""
+    path = Path(path)
+    text, data, lines = read_yaml_file(path, "scenario")
+
+    def load(overrides: Mapping[str, Mapping[str, Any]]) -> Scenario:
+        return _validate(path, text, data, lines, seed=None, overrides=overrides)
+
+    return load
+
+
 def load_scenario_text(
     text: str,
     path: str | Path,
@@ -130,6 +149,7 @@ def load_scenario_text(
     """Like :func:`load_scenario` for scenario text that is not (or no longer) in ``path``,
     e.g. the one a recording carries; its paths resolve relative to ``path``."""
     path = Path(path)
+    text = decode_text(text.encode("utf-8", "surrogatepass"), str(path), "scenario")
     data, lines = parse_yaml(text, str(path))
     return _validate(path, text, data, lines, seed=seed, overrides=overrides or {})
 
@@ -162,6 +182,12 @@ def _validate(
     if not isinstance(name, str) or not name.strip():
         problem(f"'name' must be a non-empty string, got {name!r}", "name")
         name = path.stem
+    elif not SCENARIO_NAME_RE.match(name):
+        problem(
+            f"'name' goes into file names: expected letters, digits, '.', '_' and '-' "
+            f"(starting with a letter or digit, at most 100), got {name!r}",
+            "name",
+        )
     description = data.get("description", "")
     if not isinstance(description, str):
         problem("'description' must be a string", "description")
@@ -175,6 +201,13 @@ def _validate(
             duration_ns = parse_duration(data["duration"])
             if duration_ns <= 0:
                 problem("'duration' must be positive", "duration")
+            elif duration_ns > MAX_DURATION_NS:
+                problem(
+                    f"'duration' must be at most {describe_ns(MAX_DURATION_NS)}, got "
+                    f"{describe_ns(duration_ns)}",
+                    "duration",
+                )
+                duration_ns = 0
         except ValueError as exc:
             problem(f"duration: {exc}", "duration")
 
@@ -197,6 +230,8 @@ def _validate(
         for comp_name, spec in block.items():
             declared.add(str(comp_name))
             decl = _component(path, section, host, comp_name, spec, overrides, problem)
+            if decl is not None and not _fits_duration(decl, duration_ns, section, problem):
+                decl = None
             if decl is not None:
                 if any(d.name == decl.name for d in decls):
                     problem(f"component '{comp_name}' is declared twice", section, comp_name)
@@ -222,7 +257,7 @@ def _validate(
             )
         )
 
-    phases = _phases(data.get("phases"), known, problem)
+    phases = _phases(data.get("phases"), known, declared, problem)
 
     record = data.get("record", {}) or {}
     record_path = "runs/{name}-{seed}.mcap"
@@ -240,6 +275,11 @@ def _validate(
                 "path",
             )
             record_path = "runs/{name}-{seed}.mcap"
+        else:
+            why = check_record_template(record_path)
+            if why:
+                problem(f"record.path {record_path!r}: {why}", "record", "path")
+                record_path = "runs/{name}-{seed}.mcap"
 
     deadline_ns = DEFAULT_DEADLINE_NS
     bus_security = None
@@ -254,6 +294,14 @@ def _validate(
         if "deadline" in bus:
             try:
                 deadline_ns = parse_duration(bus["deadline"])
+                if not 0 < deadline_ns <= MAX_DURATION_NS:
+                    problem(
+                        f"bus.deadline: expected more than 0 s and at most "
+                        f"{describe_ns(MAX_DURATION_NS)}, got {describe_ns(deadline_ns)}",
+                        "bus",
+                        "deadline",
+                    )
+                    deadline_ns = DEFAULT_DEADLINE_NS
             except ValueError as exc:
                 problem(f"bus.deadline: {exc}", "bus", "deadline")
 
@@ -280,6 +328,64 @@ def _validate(
         bus_security=bus_security,
         checkpoints=checkpoints,
     )
+
+
+def check_record_template(template: str) -> str | None:
+    """None when ``record.path`` uses only ``{name}``, ``{seed}`` and ``{run_id}`` (with at most
+    a short width such as ``{seed:04d}``; no attribute or index lookups), else why not."""
+    try:
+        parts = [(f, spec, conv) for _, f, spec, conv in string.Formatter().parse(template)]
+    except ValueError as exc:
+        return f"not a valid template ({exc})"
+    for field_name, spec, conv in parts:
+        if field_name is None:
+            continue
+        if field_name not in RECORD_FIELDS:
+            return (
+                "expected only the placeholders {name}, {seed} and {run_id}, "
+                f"got {{{field_name}}}"
+            )
+        if conv is not None or not RECORD_SPEC_RE.match(spec or ""):
+            return f"{{{field_name}}}: expected no conversion and at most a width such as :04d"
+    try:
+        template.format(name="name", seed=0, run_id="0" * 12)
+    except ValueError as exc:  # {name:04d}: a number's format for a name
+        return f"not a valid template ({exc})"
+    return None
+
+
+def _fits_duration(decl: ComponentDecl, duration_ns: int, section: str, problem: Any) -> bool:
+    """A period of at least :data:`~twin.limits.MIN_PERIOD_NS` and at most the duration, and an
+    offset before the end: else the component would step for ever, or never."""
+    at = (section, decl.name)
+    ok = True
+    if decl.period_ns < MIN_PERIOD_NS:
+        problem(
+            f"{decl.name}.period must be at least {describe_ns(MIN_PERIOD_NS)}, got "
+            f"{describe_ns(decl.period_ns)}",
+            *at,
+            "period",
+        )
+        ok = False
+    if duration_ns <= 0:
+        return ok
+    if decl.period_ns > duration_ns:
+        problem(
+            f"{decl.name}.period ({describe_ns(decl.period_ns)}) must not exceed the duration "
+            f"({describe_ns(duration_ns)})",
+            *at,
+            "period",
+        )
+        ok = False
+    if decl.offset_ns >= duration_ns:
+        problem(
+            f"{decl.name}.offset ({describe_ns(decl.offset_ns)}) must lie before the end of the "
+            f"run ({describe_ns(duration_ns)}): the component would never step",
+            *at,
+            "offset",
+        )
+        ok = False
+    return ok
 
 
 def _component(
@@ -351,7 +457,7 @@ def _component(
         else:
             kind = "fmu"
             raw = spec["fmu"]
-            if not isinstance(raw, str):
+            if not isinstance(raw, str) or not raw or "\x00" in raw:
                 raise TwinError(f"expected a path to an .fmu file, got {raw!r}")
             fmu_path = (path.parent / raw).resolve()
             source = str(fmu_path)
@@ -430,6 +536,13 @@ def _connections(
                 delay_ns = parse_duration(options["delay"])
             except ValueError as exc:
                 problem(f"'{text}': delay: {exc}", *at)
+            if delay_ns > MAX_DURATION_NS:
+                problem(
+                    f"'{text}': delay must be at most {describe_ns(MAX_DURATION_NS)}, got "
+                    f"{describe_ns(delay_ns)}",
+                    *at,
+                )
+                delay_ns = 0
         line_ok = True
         out_spec = in_spec = None
         for comp, port, direction in ((src, src_port, "output"), (dst, dst_port, "input")):
@@ -482,7 +595,10 @@ def _connections(
     return out
 
 
-def _phases(raw: Any, known: Mapping[str, ComponentDecl], problem: Any) -> tuple[PhaseDecl, ...]:
+def _phases(
+    raw: Any, known: Mapping[str, ComponentDecl], declared: set[str], problem: Any
+) -> tuple[PhaseDecl, ...]:
+    """Parse and check phases; a component that failed its own checks is not re-reported."""
     if raw is None:
         return (PhaseDecl("run"),)
     if not isinstance(raw, list) or not raw:
@@ -509,7 +625,9 @@ def _phases(raw: Any, known: Mapping[str, ComponentDecl], problem: Any) -> tuple
                 comp, port, op, number = match.groups()
                 decl = known.get(comp)
                 spec = decl.interface.output(port) if decl else None
-                if decl is None:
+                if decl is None and comp in declared:
+                    pass
+                elif decl is None:
                     problem(f"phase until: unknown component '{comp}'", *at, "until", where=text)
                 elif spec is None:
                     names = ", ".join(p.name for p in decl.interface.outputs) or "none"
@@ -533,7 +651,7 @@ def _phases(raw: Any, known: Mapping[str, ComponentDecl], problem: Any) -> tuple
                         *at,
                         "until",
                     )
-                elif comp not in known:
+                elif comp not in known and comp not in declared:
                     problem(f"phase until: unknown component '{comp}'", *at, "until", where=text)
                 else:
                     parsed = (comp, event)
