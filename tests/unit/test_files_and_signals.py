@@ -171,9 +171,13 @@ def wait_for_twin_code(pid: int, timeout_s: float = 60.0) -> None:
 @pytest.mark.parametrize("delay_s", [0.0, 0.3, 1.0, 2.0])
 def test_ctrl_c_at_any_moment_of_a_run_is_no_traceback(built_fmus, tmp_path, delay_s):
     """A real SIGINT to a real ``twin run`` while it imports the verbs, loads the scenario,
-    builds and loads the FMUs, or steps."""
+    builds and loads the FMUs, or steps. The run is paced to real time (13.7 s simulated), so
+    that a fast machine is still stepping when the latest of the signals lands."""
+    paced = SCENARIO.read_text(encoding="utf-8").replace("../fmus/", f"{ROOT}/fmus/")
+    scenario = tmp_path / "gelatin-6dof-smc.yaml"
+    scenario.write_text(paced + "realtime: {factor: 1.0}\n", encoding="utf-8")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "twin", "run", str(SCENARIO), "--out", str(tmp_path)],
+        [sys.executable, "-m", "twin", "run", str(scenario), "--out", str(tmp_path)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

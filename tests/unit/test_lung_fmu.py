@@ -141,7 +141,9 @@ def test_peep_accepts_only_0_5_or_10(built_fmus):
     ("params", "message"),
     [
         ({"tidal_volume_ml": 0.0}, r"tidal_volume_ml: expected > 0, got 0"),
-        ({"rate_bpm": -1.0}, r"rate_bpm: expected > 0, got -1"),
+        ({"rate_bpm": 0.0}, r"rate_bpm: expected > 0, got 0"),
+        # Below the declared minimum the wrapper refuses it before the FMU sees it.
+        ({"rate_bpm": -1.0}, r"lung.rate_bpm: expected a number >= 0 \(1/min\), got -1"),
         ({"leak_time_constant_s": 0.0}, r"leak_time_constant_s: expected > 0, got 0"),
         ({"breath_volume_std_ml": 200.0}, r"breath_volume_std_ml: expected at most .*got 200"),
     ],

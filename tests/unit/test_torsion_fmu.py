@@ -288,7 +288,10 @@ def test_stick_slip_defaults_in_c_match_the_model_description(built_fmus):
 
 
 def test_stick_slip_refuses_a_kinetic_friction_above_the_static(built_fmus):
-    with pytest.raises(FmuError, match=r"stick_slip.kinetic_ratio: expected <= 1, got 1.5"):
+    # The declared maximum (1) stops it before the FMU's own check.
+    with pytest.raises(
+        FmuError, match=r"torsion.stick_slip.kinetic_ratio: expected a number in \[0, 1\].*got 1.5"
+    ):
         run_torsion(
             built_fmus["torsion"].path,
             [0.0],
