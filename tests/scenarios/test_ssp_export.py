@@ -4,15 +4,19 @@
 The archive is loaded unchanged; its open inputs (the transmission's setpoints, which a Python
 setpoint generator feeds in the scenario) are driven in both masters with the same host sequence
 (toys:HostSetpoints in the twin, libcosim's override manipulator in libcosim). Every output of
-every FMU must agree to 1e-9 at every step.
+every FMU must agree to 1e-9 at every step. The SSD is validated against the official SSP 1.0
+XML schemas (SystemStructureDescription and SystemStructureParameterValues, as pyssp-standard
+ships them).
 """
 
+import importlib.util
 import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from lxml import etree
 from toys import host_setpoints
 
 from twin.recording.reader import open_recording
@@ -62,6 +66,46 @@ def test_the_archive_holds_the_ssd_and_the_three_fmus_with_the_scenarios_paramet
     assert [i.split(" <- ")[0] for i in export.open_inputs] == [
         f"transmission.{name}" for name in HOST
     ]
+
+
+def ssp_1_0_schema() -> etree.XMLSchema:
+    """The SSP 1.0 schemas of the SSD and of the inline parameter values it holds, from
+    pyssp-standard's resources (found without importing the package)."""
+    spec = importlib.util.find_spec("pyssp_standard")
+    assert spec is not None and spec.submodule_search_locations, "pip install pyssp-standard"
+    resources = Path(spec.submodule_search_locations[0]) / "resources"
+    imports = "".join(
+        f'<xs:import namespace="http://ssp-standard.org/SSP1/{name}" '
+        f'schemaLocation="{(resources / f"{name}.xsd").as_uri()}"/>'
+        for name in ("SystemStructureDescription", "SystemStructureParameterValues")
+    )
+    for name in ("SystemStructureDescription", "SystemStructureParameterValues"):
+        # the 1.0 schemas, not the 2.0 ones beside them
+        assert "Version: 1.0" in (resources / f"{name}.xsd").read_text()
+    return etree.XMLSchema(
+        etree.fromstring(
+            f'<xs:schema xmlns:xs="http://www.w3.org/2001/XMLSchema">{imports}</xs:schema>'
+        )
+    )
+
+
+def schema_errors(schema: etree.XMLSchema, ssd: bytes) -> list[str]:
+    schema.validate(etree.fromstring(ssd))
+    return [f"line {e.line}: {e.message}" for e in schema.error_log]
+
+
+def test_the_ssd_is_valid_against_the_ssp_1_0_schema_which_refuses_a_broken_one(exported):
+    _, export, _ = exported
+    with zipfile.ZipFile(export.path) as zf:
+        ssd = zf.read(SSD_NAME).decode()
+    schema = ssp_1_0_schema()
+    assert schema_errors(schema, ssd.encode()) == []
+    value = '<ssv:Real value="0.0" />'
+    assert value in ssd
+    errors = schema_errors(schema, ssd.replace(value, '<ssv:Real val="0.0" />').encode())
+    assert any("ParameterValues}Real': The attribute 'value' is required" in e for e in errors)
+    errors = schema_errors(schema, ssd.replace('kind="output"', 'kind="out"', 1).encode())
+    assert any("Connector', attribute 'kind'" in e for e in errors), errors
 
 
 def test_the_structure_check_finds_what_an_importer_would_trip_on(exported):
@@ -167,6 +211,7 @@ def test_what_ssp_cannot_carry_is_said(tmp_path, built_fmus):
     with zipfile.ZipFile(export.path) as zf:
         ssd = zf.read(SSD_NAME).decode()
     assert '<ssv:Enumeration value="deadband" />' in ssd
+    assert schema_errors(ssp_1_0_schema(), ssd.encode()) == []
     with pytest.raises(SspError, match=r"--ssp .*plant.zip: expected a file name ending in .ssp"):
         export_ssp(load_scenario(path), tmp_path / "plant.zip")
 

@@ -357,8 +357,9 @@ def plant_scenario_text(scenario: Scenario) -> str:
 def check_ssd(xml: bytes) -> list[str]:
     """Structural problems of an SSD as :func:`export_ssp` writes it (empty: none).
 
-    Not the SSP schema itself (which is not shipped here): the rules of SSP 1.0 that this
-    subset relies on, checked by hand: the root element and its ``name`` and ``version="1.0"``,
+    Not the SSP schema itself (the tests validate against the official SSP 1.0 XSDs, which the
+    twin does not ship): the rules of SSP 1.0 that this subset relies on and what the schema
+    cannot say, checked by hand: the root element and its ``name`` and ``version="1.0"``,
     the order of the root's and the components' children, each connector's ``kind`` and its one
     type element, connections naming existing elements and connectors, parameter sets with
     ``version`` and one typed value per parameter.
