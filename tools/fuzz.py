@@ -11,9 +11,9 @@ are broken at the YAML level (keys removed, values replaced by hostile ones: NaN
 ``../``, alias bombs, deep nesting...) or at the byte level (truncations at random offsets, bit
 flips, inserted bytes, foreign channels, garbage metadata). Each case goes through the verbs
 that take it (``validate``, ``run``, ``sweep``, ``info``, ``replay``, ``replay --swap``,
-``replay --resimulate``, ``report``, ``import``, ``calibrate``; the two slow ones, ``report``
-and ``--resimulate``, on every third recording each), in a worker process, through the CLI's
-entry point, with its stdout and stderr captured at the file-descriptor level.
+``replay --resimulate``, ``report``, ``import``, ``calibrate``, ``fork``; the three slow ones,
+``report``, ``--resimulate`` and ``fork``, on every third recording each), in a worker process,
+through the CLI's entry point, with its stdout and stderr captured at the file-descriptor level.
 
 A case counts as a **traceback** when the entry point raises, or its output holds a Python
 traceback (``Traceback (most recent call last)``, ``Exception ignored``); as a **hang** when it
@@ -748,8 +748,8 @@ def campaign_case(inputs: Inputs, seed: int, index: int) -> list[Case]:
     ]
 
 
-RECORDING_VERBS = ("info", "replay", "swap", "resimulate", "report", "calibrate")
-SLOW_VERBS = {"report": 0, "resimulate": 1}
+RECORDING_VERBS = ("info", "replay", "swap", "resimulate", "report", "calibrate", "fork")
+SLOW_VERBS = {"report": 0, "resimulate": 1, "fork": 2}
 
 
 def recording_case(inputs: Inputs, seed: int, index: int) -> list[Case]:
@@ -808,8 +808,17 @@ def recording_case(inputs: Inputs, seed: int, index: int) -> list[Case]:
         "resimulate": ["replay", str(path), "--resimulate", "--out", str(folder / "resim.mcap")],
         "report": ["report", str(path), "--out", str(folder / "report")],
         "calibrate": ["calibrate", str(path)],
+        "fork": [
+            "fork",
+            str(path),
+            "--at",
+            rng.choice(("1 s", "0.5 s", "steer", "homing", "ekf.nothing#2", "-1 s", "1e400 s")),
+            *(["--swap", "estimator=TipEKF"] if rng.random() < 0.3 else []),
+            "--out",
+            str(folder / "fork"),
+        ],
     }
-    # report and resimulate take seconds each: every third recording goes through each
+    # report, resimulate and fork take seconds each: every third recording goes through each
     verbs = [v for v in RECORDING_VERBS if v not in SLOW_VERBS or SLOW_VERBS[v] == index % 3]
     return [Case("recording", index, verb, argvs[verb], [path], name) for verb in verbs]
 

@@ -136,6 +136,31 @@ def test_resimulate_reruns_or_says_what_is_missing(recordings, tmp_path, capsys,
         assert "identical  every message of the recovered part" in captured.out
 
 
+@pytest.mark.parametrize("kind", KINDS)
+def test_fork_continues_every_kind_or_says_what_is_missing(recordings, tmp_path, capsys, kind):
+    path = recordings[kind]
+    at = "0.5 s" if kind == "truncated" else "1 s"  # the truncated file ends before 1 s
+    rc = twin_main(["fork", str(path), "--at", at, "--out", str(tmp_path)])
+    captured = capsys.readouterr()
+    if kind == "imported":
+        assert (rc, captured.err) == (1, NO_SCENARIO.format(path=path))
+        return
+    if kind == "foreign":
+        assert (rc, captured.err) == (
+            1,
+            f"ForkError: {path}: expected a recording written by `twin run`\n",
+        )
+        return
+    assert rc == 0, captured.err
+    assert "identical  every message of the parent" in captured.out
+    if kind == "truncated":
+        assert "recovered  the parent recording was recovered: compared up to its end" in (
+            captured.out
+        )
+        assert twin_main(["fork", str(path), "--at", "1 s", "--out", str(tmp_path)]) == 1
+        assert capsys.readouterr().err.startswith("ForkError: --at '1 s': the recording ends at ")
+
+
 def test_report_takes_every_kind_side_by_side(recordings, tmp_path, capsys):
     paths = [str(recordings[k]) for k in KINDS]
     assert twin_main(["report", *paths, "--out", str(tmp_path / "report")]) == 0

@@ -155,27 +155,3 @@ def read_checkpoints(path: str | Path) -> list[Checkpoint]:
         out.append(checkpoint)
     out.sort(key=lambda c: c.t_ns)
     return out
-
-
-def channel_schemas(path: str | Path) -> list[tuple[str, str, str, bytes, str]]:
-    """A finished recording's channels in id order: ``(topic, schema name, schema encoding,
-    schema bytes, message encoding)``."""
-    from mcap.reader import make_reader
-
-    with Path(path).open("rb") as stream:
-        summary = make_reader(stream).get_summary()
-    if summary is None:
-        raise CheckpointError(f"{path}: expected a finished recording")
-    out = []
-    for _, channel in sorted(summary.channels.items()):
-        schema = summary.schemas.get(channel.schema_id)
-        out.append(
-            (
-                channel.topic,
-                schema.name if schema else "",
-                schema.encoding if schema else "",
-                schema.data if schema else b"",
-                channel.message_encoding,
-            )
-        )
-    return out

@@ -70,6 +70,7 @@ class ForkResult:
     notes: tuple[str, ...] = ()  # connections dropped for a swapped-in class without the port
     messages: int = 0  # nothing changed: the parent's messages compared (0: not compared)
     after_fork: int = 0  # of those, the ones after the fork instant (the fork's own)
+    parent_recovered: bool = False  # the parent is a recovered file: compared up to its end
 
     def to_json(self) -> dict[str, Any]:
         out = self.result.to_json()
@@ -78,6 +79,7 @@ class ForkResult:
             "run_id": self.parent_run_id,
             "status": self.parent_result.get("status"),
             "targeting_error_mm": _number(self.parent_result.get("targeting_error_mm")),
+            "recovered": self.parent_recovered,
         }
         out["fork"] = {
             "at": self.point.label,
@@ -191,7 +193,10 @@ def fork(
     first = ""
     messages = 0
     if compare and not swapped and not overrides:
-        identical, first, messages, _ = compare_messages(recording, open_recording(out))
+        # a recovered parent (its writer killed) holds the beginning of the run only
+        identical, first, messages, _ = compare_messages(
+            recording, open_recording(out), prefix=recording.recovered
+        )
     return ForkResult(
         result=done.result,
         parent=recording.path,
@@ -207,6 +212,7 @@ def fork(
         notes=tuple(notes),
         messages=messages,
         after_fork=max(0, messages - done.prefix_messages) if messages else 0,
+        parent_recovered=recording.recovered,
     )
 
 
@@ -247,8 +253,11 @@ def format_fork(result: ForkResult) -> str:
     ]
     lines += [f"note       {note}" for note in result.notes]
     if result.identical is not None:
+        if result.parent_recovered:
+            lines.append("recovered  the parent recording was recovered: compared up to its end")
+        part = "of the parent's recovered part" if result.parent_recovered else "of the parent"
         lines.append(
-            f"identical  every message of the parent, in order: {result.messages:,}, "
+            f"identical  every message {part}, in order: {result.messages:,}, "
             f"{result.after_fork:,} after the fork instant (nothing changed)"
             if result.identical
             else f"different  {result.first_difference}"

@@ -39,11 +39,10 @@ from twin.master.checkpoints import restore_master, save_master
 from twin.recording.checkpoints import (
     FORMAT,
     Checkpoint,
-    channel_schemas,
     scenario_digest,
     write_checkpoint,
 )
-from twin.recording.reader import open_recording
+from twin.recording.reader import channel_schemas, open_recording
 from twin.scenario.checkpoints import CheckpointPolicy
 
 
@@ -312,7 +311,9 @@ class Resume:
             return
         recording = open_recording(self.parent)
         channels = {}
-        for topic, schema_name, encoding, data, message_encoding in channel_schemas(self.parent):
+        # a recovered (truncated) recording's channels come from a scan, not its summary
+        schemas = channel_schemas(recording).values()
+        for topic, schema_name, encoding, data, message_encoding in schemas:
             channels[topic] = recorder.add_channel(
                 topic, schema_name, data, message_encoding, schema_encoding=encoding
             )
