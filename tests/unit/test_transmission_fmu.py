@@ -392,7 +392,6 @@ def test_a_small_step_matches_the_python_control_linear_model(fmu_path, sim_fact
             {"start_offset_needle_roll": 2.0 * math.pi},
             r"start_offset_needle_roll: expected 0 <= angle < 2 pi rad, got 6.28",
         ),
-
         (
             {"hard_min_sheath_insertion": 1.0},
             r"hard_min_sheath_insertion, hard_max_sheath_insertion: expected min < 0 < max",
@@ -416,7 +415,8 @@ def test_bad_parameters_fail_initialization_with_the_reason(fmu_path, params, me
 
 def test_a_parameter_outside_its_declared_range_is_refused_before_the_fmu_loads(fmu_path):
     with pytest.raises(
-        FmuError, match=r"transmission.start_offset_needle_roll: expected a number in \[0, 6.28319\]"
+        FmuError,
+        match=r"transmission.start_offset_needle_roll: expected a number in \[0, 6.28319\]",
     ):
         FmuComponent(
             "transmission",
