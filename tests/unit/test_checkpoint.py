@@ -124,6 +124,15 @@ def test_a_run_stores_its_phase_and_periodic_checkpoints(toy_recording):
     assert toy_recording.metadata["twin.checkpoints"]["count"] == "3"
 
 
+def test_checkpoints_are_found_in_a_file_with_bytes_after_its_end(toy_recording, tmp_path):
+    # garbage after the footer: mcap's summary reader fails there, the scan does not
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(toy_recording.path.read_bytes() + bytes(range(185)))
+    assert [(c.t_ns, c.label) for c in read_checkpoints(damaged)] == [
+        (c.t_ns, c.label) for c in read_checkpoints(toy_recording.path)
+    ]
+
+
 @pytest.mark.parametrize("services", ["inprocess", "thread", "process"])
 def test_resuming_from_each_checkpoint_records_every_message_again(toy_recording, services):
     scenario = recorded_scenario(toy_recording)

@@ -127,10 +127,16 @@ def read_checkpoints(path: str | Path) -> list[Checkpoint]:
     recording = open_recording(path)
     found: list[tuple[str, str, bytes]] = []
     with recording.path.open("rb") as stream:
+        summary_read = False
         if recording.complete:
-            for attachment in make_reader(stream).iter_attachments():
-                found.append((attachment.name, attachment.media_type, bytes(attachment.data)))
-        else:
+            try:
+                for attachment in make_reader(stream).iter_attachments():
+                    found.append((attachment.name, attachment.media_type, bytes(attachment.data)))
+                summary_read = True
+            except Exception:  # noqa: BLE001 - a damaged summary or index: scan the file instead
+                found = []
+        if not summary_read:
+            stream.seek(0)
             try:
                 for record in StreamReader(stream).records:
                     if isinstance(record, Attachment):
