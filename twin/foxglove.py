@@ -30,6 +30,14 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from twin.foxglove_wire import (
+    FrameTransformMessage,
+    SceneUpdateMessage,
+    frame_ids,
+    lines_entity,
+    sdk_type,
+    sphere_entity,
+)
 from twin.messages import decode_json
 
 TOPIC_PREFIX = "foxglove/"
@@ -85,9 +93,14 @@ class _PoseSignal:
     next_path_ns: int = 0
     pieces: int = 0
 
+    def __post_init__(self) -> None:
+        self.view_topic = TOPIC_PREFIX + self.topic
+        self.frames = frame_ids(self.parent, self.child)
+
 
 Emit = Callable[[str, Any, int], None]
-"""``emit(topic, foxglove message, log_time_ns)``."""
+"""``emit(topic, foxglove message, log_time_ns)``: a message of :mod:`twin.foxglove_wire` (its
+``encode()`` gives the SDK's bytes, its ``to_sdk()`` the SDK's object)."""
 
 
 class FoxgloveView:
@@ -96,7 +109,9 @@ class FoxgloveView:
     Parameters
     ----------
     emit : callable
-        ``emit(topic, message, log_time_ns)``; the message is a ``foxglove.messages`` object.
+        ``emit(topic, message, log_time_ns)``; the message is a :mod:`twin.foxglove_wire`
+        message (``encode()``: the bytes of the ``foxglove.messages`` object, ``to_sdk()``:
+        that object).
     path_period_ns : int
         Sim time between path updates.
     """
@@ -142,28 +157,37 @@ class FoxgloveView:
 
     def on_value(self, topic: str, t_ns: int, payload: bytes) -> None:
         """A recorded port value (the twin's JSON payload) of a declared signal."""
+        message = decode_json(payload)
+        fields = POSE_FIELDS if topic in self._poses else POINT_FIELDS
+        self.on_floats(topic, t_ns, [float(message[f]) for f in fields])
+
+    def on_floats(self, topic: str, t_ns: int, values: list[float]) -> None:
+        """A port value of a declared signal as floats in its fields' order (what
+        :meth:`on_value` decodes from the payload; the master passes them as they are)."""
         pose = self._poses.get(topic)
-        self._last_ns = max(self._last_ns, t_ns)
+        if t_ns > self._last_ns:
+            self._last_ns = t_ns
         if pose is not None:
-            message = decode_json(payload)
-            values = [float(message[f]) for f in POSE_FIELDS]
-            self._emit(self.topic_for(topic), frame_transform(pose, values, t_ns), t_ns)
-            pose.path.append((values[0] * MM, values[1] * MM, values[2] * MM))
+            x, y, z = values[0] * MM, values[1] * MM, values[2] * MM
+            message = FrameTransformMessage(
+                t_ns, pose.parent, pose.child, (x, y, z), values[3:7], pose.frames
+            )
+            self._emit(pose.view_topic, message, t_ns)
+            pose.path.append((x, y, z))
             if t_ns >= pose.next_path_ns:
                 self._flush_path(pose, t_ns)
             return
         if topic in self._points:
-            message = decode_json(payload)
-            point = [float(message[f]) for f in POINT_FIELDS]
+            point = values[:3]
             if self._last_point.get(topic) == point:
                 return
             self._last_point[topic] = point
             shape = Sphere(self._points[topic], self.scene_frame, point, 2.0)
-            self._emit(self.topic_for(topic), scene_update([shape], t_ns), t_ns)
+            self._emit(self.topic_for(topic), scene_update_message([shape], t_ns), t_ns)
 
     def add_shapes(self, shapes: Sequence[Shape], t_ns: int) -> None:
         if shapes:
-            self._emit(SCENE_TOPIC, scene_update(shapes, t_ns), t_ns)
+            self._emit(SCENE_TOPIC, scene_update_message(shapes, t_ns), t_ns)
 
     def finish(self) -> None:
         """Write the paths' last pieces."""
@@ -180,7 +204,7 @@ class FoxgloveView:
                 (*pose.color, 1.0),
                 0.2,
             )
-            self._emit(f"{self.topic_for(pose.topic)}/path", scene_update([shape], t_ns), t_ns)
+            self._emit(f"{pose.view_topic}/path", scene_update_message([shape], t_ns), t_ns)
             pose.pieces += 1
             pose.path = pose.path[-1:]
         pose.next_path_ns = t_ns + self._path_period_ns
@@ -192,20 +216,28 @@ def _timestamp(t_ns: int) -> Any:
     return Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
 
 
-def frame_transform(pose: _PoseSignal, values: Sequence[float], t_ns: int) -> Any:
-    from foxglove.messages import FrameTransform, Quaternion, Vector3
-
-    return FrameTransform(
-        timestamp=_timestamp(t_ns),
-        parent_frame_id=pose.parent,
-        child_frame_id=pose.child,
-        translation=Vector3(x=values[0] * MM, y=values[1] * MM, z=values[2] * MM),
-        rotation=Quaternion(x=values[3], y=values[4], z=values[5], w=values[6]),
-    )
+def scene_update_message(shapes: Sequence[Shape], t_ns: int) -> SceneUpdateMessage:
+    """:func:`scene_update` as :mod:`twin.foxglove_wire` packs it (the same bytes)."""
+    entities = []
+    for shape in shapes:
+        if isinstance(shape, Lines):
+            points = [(p[0] * MM, p[1] * MM, p[2] * MM) for p in shape.points_mm]
+            entity = lines_entity(
+                t_ns, shape.frame, shape.name, points, shape.color, shape.width_mm * MM, shape.loop
+            )
+        else:
+            c = shape.center_mm
+            center = (c[0] * MM, c[1] * MM, c[2] * MM)
+            d = shape.diameter_mm * MM
+            entity = sphere_entity(t_ns, shape.frame, shape.name, center, d, shape.color)
+        entities.append(entity)
+    shapes = list(shapes)
+    return SceneUpdateMessage(entities, lambda: scene_update(shapes, t_ns))
 
 
 def scene_update(shapes: Sequence[Shape], t_ns: int) -> Any:
-    """One SceneUpdate with an entity per shape (its id the shape's name)."""
+    """One SceneUpdate with an entity per shape (its id the shape's name), as the SDK's
+    object."""
     from foxglove.messages import (
         Color,
         LinePrimitive,
@@ -263,7 +295,7 @@ def scene_update(shapes: Sequence[Shape], t_ns: int) -> Any:
 
 
 def _schema_of(message: Any) -> Any:
-    return type(message).get_schema()
+    return sdk_type(message).get_schema()
 
 
 class RecordingView:
@@ -309,10 +341,11 @@ class LiveServer:
         if channel is None:
             import foxglove.channels as channels
 
-            kind = getattr(channels, f"{type(message).__name__}Channel")
+            kind = getattr(channels, f"{sdk_type(message).__name__}Channel")
             channel = kind(topic, context=self.context)
             self._channels[topic] = channel
-        channel.log(message, log_time=t_ns)
+        to_sdk = getattr(message, "to_sdk", None)
+        channel.log(to_sdk() if to_sdk is not None else message, log_time=t_ns)
 
     def close(self) -> None:
         for channel in self._channels.values():
@@ -347,6 +380,40 @@ class ViewSink:
             self._drawn.add(channel)
         return channel
 
+    def port_writer(
+        self, channel_id: int, encode: Callable[[int, Any], bytes]
+    ) -> Callable[[int, Any], None]:
+        """What records one value of a port channel (``twin.master.Sink``): the payload to the
+        inner sink, the numbers themselves (not decoded again) to the view when it draws them."""
+        inner = self.inner
+        record_inner: Callable[[int, Any], None] | None = None
+        if inner is not None:
+            make = getattr(inner, "port_writer", None)
+            if make is not None:
+                record_inner = make(channel_id, encode)
+            else:
+                write = inner.write
+
+                def record_inner(stamp_ns: int, value: Any) -> None:
+                    write(channel_id, stamp_ns, encode(stamp_ns, value))
+
+        if channel_id not in self._drawn:
+            return record_inner or _ignore
+        topic, on_floats = self._topics[channel_id], self.view.on_floats
+        if record_inner is None:
+
+            def record(stamp_ns: int, value: Any) -> None:
+                on_floats(topic, stamp_ns, value.tolist())
+
+            return record
+        record_payload = record_inner
+
+        def record_drawn(stamp_ns: int, value: Any) -> None:
+            record_payload(stamp_ns, value)
+            on_floats(topic, stamp_ns, value.tolist())
+
+        return record_drawn
+
     def write(self, channel_id: int, log_time_ns: int, payload: bytes) -> None:
         if self.inner is not None:
             self.inner.write(channel_id, log_time_ns, payload)
@@ -368,6 +435,10 @@ class ViewSink:
         are drawn again after each event such a component raises."""
         self._components = dict(components)
         self.view.add_shapes(component_shapes(components, self.view.scene_frame), 0)
+
+
+def _ignore(stamp_ns: int, value: Any) -> None:
+    """The port writer of a channel that goes nowhere (a live view that does not draw it)."""
 
 
 def start_views(

@@ -29,7 +29,6 @@ from twin.messages import (
     PHASE_SCHEMA,
     encode_event,
     encode_json,
-    encode_value,
     port_schema,
     value_encoder,
 )
@@ -41,11 +40,37 @@ _FLOAT64 = np.dtype(np.float64)
 
 
 class Sink(Protocol):
-    """Where the master sends what it records (the MCAP recorder, or a list in tests)."""
+    """Where the master sends what it records (the MCAP recorder, or a list in tests).
+
+    A sink may also offer ``port_writer(channel_id, encode)``, returning a callable
+    ``(stamp_ns, value)`` that records one port value (``encode(stamp_ns, value)`` is its
+    payload): the master then calls it for every value of that channel, so that a sink that
+    needs the numbers (the Foxglove view) does not decode the payload again, and the path per
+    message is one call (:func:`port_writer`).
+    """
 
     def add_channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> int: ...
 
     def write(self, channel_id: int, log_time_ns: int, payload: bytes) -> None: ...
+
+
+PortWriter = Callable[[int, np.ndarray], None]
+"""Records one value of a port: ``writer(stamp_ns, value)``."""
+
+
+def port_writer(
+    sink: Any, channel_id: int, encode: Callable[[int, np.ndarray], bytes]
+) -> PortWriter:
+    """The sink's own ``port_writer`` for a channel, or one made of ``sink.write``."""
+    make = getattr(sink, "port_writer", None)
+    if make is not None:
+        return make(channel_id, encode)
+    write = sink.write
+
+    def record(stamp_ns: int, value: np.ndarray) -> None:
+        write(channel_id, stamp_ns, encode(stamp_ns, value))
+
+    return record
 
 
 class Bus(Protocol):
@@ -81,15 +106,15 @@ class Signal:
     def __post_init__(self) -> None:
         # what as_port_value passes through unchanged (the master checks this inline)
         self.shape = (len(self.port.fields),)
-        # the recorded message (twin.messages.value_encoder, set when there is a sink)
-        self.encode: Callable[[int, np.ndarray], bytes] = self._encode
-
-    def _encode(self, stamp_ns: int, value: np.ndarray) -> bytes:
-        return encode_value(self.port, stamp_ns, value)
+        # records a value (port_writer, set when there is a sink)
+        self.record: PortWriter | None = None
 
     def at(self, t_ns: int) -> tuple[int | None, np.ndarray]:
         """The value published at or before ``t_ns`` and its stamp (None: the port's initial)."""
-        i = bisect_right(self.stamps, t_ns) - 1
+        stamps = self.stamps
+        if stamps and stamps[-1] <= t_ns:  # the newest value, the common case
+            return stamps[-1], self.values[-1]
+        i = bisect_right(stamps, t_ns) - 1
         if i < 0:
             return None, self.port.initial_value()
         return self.stamps[i], self.values[i]
@@ -155,11 +180,14 @@ class LocalNode(Node):
         self.ctx = ctx
         self._inputs: dict[str, np.ndarray] = {}
         # A component with ``step_flat`` (FmuComponent) returns all outputs as one vector: the
-        # master slices out the signals that are read or recorded (``flat_published``) and
-        # holds the vector for the others (``flat_held``), filled in when the run ends.
+        # master slices out the signals that are read (``flat_read``: their history, and the
+        # bus for those a service reads) and the values it records (``flat_recorded``, every
+        # output when there is a sink), and holds the vector for the signals nobody reads
+        # (``flat_held``), filled in when the run ends.
         self.step_flat: Callable[[int, Mapping[str, np.ndarray]], np.ndarray] | None = None
         self.flat_plan: tuple[tuple[Signal, slice], ...] = ()  # every output, in order
-        self.flat_published: tuple[tuple[Signal, slice], ...] = ()
+        self.flat_read: tuple[tuple[Signal, slice], ...] = ()
+        self.flat_recorded: tuple[tuple[PortWriter, slice], ...] = ()
         self.flat_held: tuple[tuple[Signal, slice], ...] = ()
         self.flat_stamp: int | None = None  # the stamp of the last flat publish
         self.held: tuple[int, np.ndarray] | None = None  # not yet filled into flat_held
@@ -232,12 +260,12 @@ class Master:
         if sink is not None:
             for node in self.nodes.values():
                 for signal in node.outputs.values():
-                    signal.encode = value_encoder(signal.port)
                     signal.channel = sink.add_channel(
                         f"{signal.component}/{signal.port.name}",
                         f"twin.{signal.port.msg_type}",
                         port_schema(signal.port),
                     )
+                    signal.record = port_writer(sink, signal.channel, value_encoder(signal.port))
             self._event_channel = sink.add_channel(EVENTS_TOPIC, "twin.Event", EVENT_SCHEMA)
             self._phase_channel = sink.add_channel(PHASE_TOPIC, "twin.Phase", PHASE_SCHEMA)
         for node in self.nodes.values():
@@ -292,11 +320,11 @@ class Master:
         if len(plan) != len(node.outputs):
             return
         # the sink records every output; signals nobody reads need only their newest value
-        keep = self.sink is not None
         node.step_flat = step_flat
         node.flat_plan = tuple(plan)
-        node.flat_published = tuple((sig, s) for sig, s in plan if keep or sig.history)
-        node.flat_held = tuple((sig, s) for sig, s in plan if not (keep or sig.history))
+        node.flat_read = tuple((sig, s) for sig, s in plan if sig.history)
+        node.flat_recorded = tuple((sig.record, s) for sig, s in plan if sig.record is not None)
+        node.flat_held = tuple((sig, s) for sig, s in plan if not sig.history)
 
     def _fill_held(self, node: LocalNode) -> None:
         """Give the signals nobody reads their newest value (``values[-1]``)."""
@@ -319,21 +347,20 @@ class Master:
             self._publish(node, stamp_ns, {sig.port.name: values[s] for sig, s in node.flat_plan})
             return
         node.flat_stamp = stamp_ns
-        sink = self.sink
         bus = self.bus
-        for signal, s in node.flat_published:
+        for signal, s in node.flat_read:
             value = values[s]
             signal.append(stamp_ns, value)
-            if sink is not None:
-                sink.write(signal.channel, stamp_ns, signal.encode(stamp_ns, value))
             if signal.to_bus and bus is not None:
                 bus.publish(node.name, signal.port, stamp_ns, value)
+        # recorded in the ports' order, as the generic path records them
+        for record, s in node.flat_recorded:
+            record(stamp_ns, values[s])
         if node.flat_held:
             node.held = (stamp_ns, values)
 
     def _publish(self, node: Node, stamp_ns: int, outputs: Mapping[str, Any]) -> None:
         signals = node.outputs
-        sink = self.sink
         bus = None
         if isinstance(node, LocalNode):
             bus = self.bus
@@ -351,8 +378,8 @@ class Master:
             else:
                 value = as_port_value(signal.port, raw, node.name)
             signal.append(stamp_ns, value)
-            if sink is not None:
-                sink.write(signal.channel, stamp_ns, signal.encode(stamp_ns, value))
+            if signal.record is not None:
+                signal.record(stamp_ns, value)
             if signal.to_bus and bus is not None:
                 bus.publish(node.name, signal.port, stamp_ns, value)
 

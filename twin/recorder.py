@@ -15,11 +15,11 @@ import platform
 import struct
 import time
 from collections.abc import Callable, Mapping
-from itertools import chain
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
+import numpy as np
 from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
@@ -35,22 +35,36 @@ from twin.recording import (
 SCHEMA_ENCODING = "jsonschema"
 RECORDED_PACKAGES = ("needle-twin", "mcap", "fmpy", "casadi", "eclipse-zenoh", "numpy", "scipy")
 _SEQUENCE_MODULUS = 2**32  # MCAP's message sequence field is a uint32
-_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, 2 times
 _MESSAGE_OPCODE = 0x05
 _MESSAGE_FIXED_BYTES = 2 + 4 + 8 + 8
+_MESSAGE_RECORD_BYTES = 1 + 8 + _MESSAGE_FIXED_BYTES  # opcode, length, then the fixed fields
 _INDEX_HEAD = struct.Struct("<HI")  # channel, byte length of the (time, offset) records
+_MESSAGE_HEAD_DTYPE = np.dtype(
+    {
+        "names": ["opcode", "length", "channel", "sequence", "log_time", "publish_time"],
+        "formats": ["u1", "<u8", "<u2", "<u4", "<u8", "<u8"],
+        "offsets": [0, 1, 9, 11, 15, 23],
+        "itemsize": _MESSAGE_RECORD_BYTES,
+    }
+)
+"""A Message record's head (opcode, record length, channel, sequence, log and publish time),
+as one row of a numpy array."""
 
 
 class _MessageIndex(MessageIndex):
-    """A chunk's message index that packs its records in one ``struct.pack``: mcap's
-    ``MessageIndex.write`` makes two calls per message (a tenth of a recorded run's time),
-    for the same bytes."""
+    """A chunk's message index kept as blocks of ``(log time, offset)`` rows (uint64 arrays,
+    :class:`_ChunkAppender` adds one per commit) and written in one piece: the bytes of mcap's
+    ``MessageIndex.write``, which packs each record with two calls."""
+
+    def __init__(self, channel_id: int):
+        super().__init__(channel_id, [])
+        self.blocks: list[np.ndarray] = []
 
     def write(self, stream: Any) -> None:
-        records = self.records
+        data = np.concatenate(self.blocks).astype("<u8").tobytes() if self.blocks else b""
         stream.start_record(Opcode.MESSAGE_INDEX)
-        stream.write(_INDEX_HEAD.pack(self.channel_id, len(records) * 16))
-        stream.write(struct.pack(f"<{2 * len(records)}Q", *chain.from_iterable(records)))
+        stream.write(_INDEX_HEAD.pack(self.channel_id, len(data)))
+        stream.write(data)
         stream.finish_record()
 
 
@@ -58,20 +72,31 @@ class _ChunkAppender:
     """Appends Message records to the chunk of an mcap ``Writer`` without its per-message objects.
 
     ``Writer.add_message`` builds a record object and packs its fields one by one (about 18 us a
-    message here, more than the rest of a 250 Hz tick); this does the same bookkeeping (file
-    statistics, the chunk's time range and message index) with one ``struct.pack``, so the file
-    is byte-identical (``tests/unit/test_recorder.py`` compares both). It reads the writer's
-    private state, so it is only used when that state looks as expected (mcap 1.x); otherwise
-    the recorder uses ``add_message``.
+    message here, more than the rest of a 250 Hz tick). This keeps each message's channel, time
+    and payload in lists, counts the chunk's bytes, and writes the pending messages into the
+    chunk at once (:meth:`commit`: headers, message index, statistics and the chunk's time range
+    computed with numpy, one buffer write) when the chunk fills up, before anything else goes
+    into the chunk (a channel), and at a flush. The chunks close where ``add_message`` closes
+    them and each message gets the sequence number it would have had, so the file is
+    byte-identical (``tests/unit/test_recorder.py`` compares both). It reads the writer's private
+    state, so it is only used when that state looks as expected (mcap 1.x); otherwise the
+    recorder uses ``add_message``.
     """
 
     def __init__(self, writer: Writer):
         self._stats = writer._Writer__statistics  # type: ignore[attr-defined]
         self._chunk = writer._Writer__chunk_builder  # type: ignore[attr-defined]
-        self._chunk_size = int(writer._Writer__chunk_size)  # type: ignore[attr-defined]
+        self.chunk_size = int(writer._Writer__chunk_size)  # type: ignore[attr-defined]
         self._finalize = writer._Writer__finalize_chunk  # type: ignore[attr-defined]
         if self._chunk is None or not hasattr(self._chunk.record_writer, "_buffer"):
             raise AttributeError("the writer has no chunk builder with a buffer")
+        # the pending messages; the lists are kept (cleared in place), callers hold them
+        self.channels: list[int] = []
+        self.times: list[int] = []
+        self.payloads: list[bytes] = []
+        self.sequence = 0  # the first pending message's
+        self.size = 0  # the chunk's bytes, the pending records' included
+        self.sync()
 
     @classmethod
     def attach(cls, writer: Writer) -> _ChunkAppender | None:
@@ -80,38 +105,84 @@ class _ChunkAppender:
         except AttributeError:
             return None
 
-    def append(self, channel_id: int, time_ns: int, sequence: int, data: bytes) -> None:
-        stats = self._stats
-        if stats.message_count == 0 or time_ns < stats.message_start_time:
-            stats.message_start_time = time_ns
-        if time_ns > stats.message_end_time:
-            stats.message_end_time = time_ns
-        stats.channel_message_counts[channel_id] += 1
-        stats.message_count += 1
-        chunk = self._chunk
-        if chunk.num_messages == 0 or time_ns < chunk.message_start_time:
-            chunk.message_start_time = time_ns
-        if time_ns > chunk.message_end_time:
-            chunk.message_end_time = time_ns
-        index = chunk.message_indices.get(channel_id)
-        if index is None:
-            index = chunk.message_indices[channel_id] = _MessageIndex(channel_id, [])
-        buffer = chunk.record_writer._buffer
-        index.records.append((time_ns, buffer.tell()))
-        chunk.num_messages += 1
-        buffer.write(
-            _MESSAGE_HEAD.pack(
-                _MESSAGE_OPCODE,
-                _MESSAGE_FIXED_BYTES + len(data),
-                channel_id,
-                sequence,
-                time_ns,
-                time_ns,
-            )
+    def sync(self) -> None:
+        """Take the chunk's byte count again after the writer wrote into it (a channel)."""
+        self.size = self._chunk.record_writer._buffer.tell() + sum(
+            _MESSAGE_RECORD_BYTES + len(p) for p in self.payloads
         )
-        buffer.write(data)
-        if buffer.tell() > self._chunk_size:
-            self._finalize()
+
+    def append(self, channel_id: int, time_ns: int, data: bytes) -> None:
+        self.channels.append(channel_id)
+        self.times.append(time_ns)
+        self.payloads.append(data)
+        self.size += _MESSAGE_RECORD_BYTES + len(data)
+        if self.size > self.chunk_size:
+            self.close_chunk()
+
+    def close_chunk(self) -> None:
+        """The chunk is full: write the pending messages into it and close it."""
+        self.commit()
+        self._finalize()
+        self.size = self._chunk.record_writer._buffer.tell()
+
+    def commit(self) -> None:
+        """Write the pending messages into the chunk, as ``add_message`` would have one by one."""
+        payloads = self.payloads
+        n = len(payloads)
+        if n == 0:
+            return
+        chunk = self._chunk
+        buffer = chunk.record_writer._buffer
+        channels = np.array(self.channels, dtype=np.int64)
+        times = np.array(self.times, dtype=np.int64)
+        lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
+        ends = np.cumsum(lengths + _MESSAGE_RECORD_BYTES)
+        offsets = buffer.tell() + ends - (lengths + _MESSAGE_RECORD_BYTES)
+        heads = np.empty(n, _MESSAGE_HEAD_DTYPE)
+        heads["opcode"] = _MESSAGE_OPCODE
+        heads["length"] = lengths + _MESSAGE_FIXED_BYTES
+        heads["channel"] = channels
+        heads["sequence"] = (self.sequence + np.arange(n, dtype=np.int64)) % _SEQUENCE_MODULUS
+        heads["log_time"] = times
+        heads["publish_time"] = times
+        parts: list[Any] = [None] * (2 * n)
+        parts[0::2] = heads.view(f"V{_MESSAGE_RECORD_BYTES}").tolist()
+        parts[1::2] = payloads
+        buffer.write(b"".join(parts))
+        # the message index of each channel, channels in the order they first appear
+        order = np.argsort(channels, kind="stable")
+        ordered = channels[order]
+        starts = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]])
+        bounds = np.r_[starts, n]
+        indices = chunk.message_indices
+        counts = self._stats.channel_message_counts
+        for g in np.argsort(order[starts], kind="stable").tolist():
+            rows = order[bounds[g] : bounds[g + 1]]
+            channel_id = int(ordered[bounds[g]])
+            index = indices.get(channel_id)
+            if index is None:
+                index = indices[channel_id] = _MessageIndex(channel_id)
+            block = np.empty((len(rows), 2), dtype=np.int64)
+            block[:, 0] = times[rows]
+            block[:, 1] = offsets[rows]
+            index.blocks.append(block)
+            counts[channel_id] += len(rows)
+        first, last = int(times.min()), int(times.max())
+        stats = self._stats
+        if stats.message_count == 0 or first < stats.message_start_time:
+            stats.message_start_time = first
+        if last > stats.message_end_time:
+            stats.message_end_time = last
+        if chunk.num_messages == 0 or first < chunk.message_start_time:
+            chunk.message_start_time = first
+        if last > chunk.message_end_time:
+            chunk.message_end_time = last
+        stats.message_count += n
+        chunk.num_messages += n
+        self.sequence = (self.sequence + n) % _SEQUENCE_MODULUS
+        self.channels.clear()
+        self.times.clear()
+        payloads.clear()
 
 
 class Recorder:
@@ -197,11 +268,15 @@ class Recorder:
                     f"({schema_encoding}, {message_encoding}) with different content"
                 )
             return channel_id
+        if self._appender is not None:
+            self._appender.commit()  # the messages so far come before the channel record
         schema_id = self._schemas.get(key)
         if schema_id is None:
             schema_id = self._writer.register_schema(schema_name, schema_encoding, data)
             self._schemas[key] = schema_id
         channel_id = self._writer.register_channel(topic, message_encoding, schema_id)
+        if self._appender is not None:
+            self._appender.sync()
         self._channels[topic] = (channel_id, signature)
         self._channel_ids.add(channel_id)
         return channel_id
@@ -220,7 +295,7 @@ class Recorder:
         if log_time_ns < 0:
             raise RecordingError(f"{self.path}: expected log_time_ns >= 0, got {log_time_ns}")
         if self._appender is not None:
-            self._appender.append(channel_id, log_time_ns, self._sequence, payload)
+            self._appender.append(channel_id, log_time_ns, payload)
         else:
             self._writer.add_message(
                 channel_id,
@@ -229,9 +304,43 @@ class Recorder:
                 publish_time=log_time_ns,
                 sequence=self._sequence,
             )
-        self._sequence = (self._sequence + 1) % _SEQUENCE_MODULUS
+            self._sequence = (self._sequence + 1) % _SEQUENCE_MODULUS
         if self._clock() - self._last_flush >= self._flush_interval_s:
             self.flush()
+
+    def port_writer(
+        self, channel_id: int, encode: Callable[[int, Any], bytes]
+    ) -> Callable[[int, Any], None]:
+        """``writer(stamp_ns, value)``: :meth:`write` of ``encode(stamp_ns, value)`` on a channel
+        (the master's port writer, ``twin.master.Sink``)."""
+        if channel_id not in self._channel_ids:
+            self.write(channel_id, 0, b"")  # raises, saying what was expected
+        appender = self._appender
+        write = self.write
+        if appender is None:
+
+            def record_plain(stamp_ns: int, value: Any) -> None:
+                write(channel_id, stamp_ns, encode(stamp_ns, value))
+
+            return record_plain
+        # write() without its calls, for the master's hot path: the same checks and steps
+        channels, times, payloads = appender.channels, appender.times, appender.payloads
+        clock, interval = self._clock, self._flush_interval_s
+
+        def record(stamp_ns: int, value: Any) -> None:
+            if stamp_ns < 0 or self._closed:
+                write(channel_id, stamp_ns, b"")  # raises, saying what was expected
+            payload = encode(stamp_ns, value)
+            channels.append(channel_id)
+            times.append(stamp_ns)
+            payloads.append(payload)
+            appender.size += _MESSAGE_RECORD_BYTES + len(payload)
+            if appender.size > appender.chunk_size:
+                appender.close_chunk()
+            if clock() - self._last_flush >= interval:
+                self.flush()
+
+        return record
 
     def add_metadata(self, name: str, metadata: Mapping[str, str]) -> None:
         """Write a metadata record at once (``twin.run``, ``twin.result``...).
@@ -260,7 +369,11 @@ class Recorder:
         Survives the writer process being killed, not the machine losing power (no fsync).
         """
         self._check_open()
+        if self._appender is not None:
+            self._appender.commit()
         self._writer.flush()
+        if self._appender is not None:
+            self._appender.sync()  # the chunk was closed
         self._last_flush = self._clock()
 
     def close(self) -> None:
@@ -270,6 +383,8 @@ class Recorder:
         self._closed = True
         self._channel_ids = set()
         try:
+            if self._appender is not None:
+                self._appender.commit()
             self._writer.finish()
         finally:
             self._file.close()

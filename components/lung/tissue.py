@@ -46,7 +46,6 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from components.lung.field import FIELD_PARAMETERS, LungFieldError, field_params_from
 from components.rotations import (
@@ -54,6 +53,7 @@ from components.rotations import (
     POSE_FIELDS,
     POSE_IDENTITY,
     join_pose,
+    quat_from_matrix,
     quat_multiply,
     quat_normalize,
     rotate_vector,
@@ -95,9 +95,13 @@ def polar_rotation(deformation_gradient: np.ndarray) -> np.ndarray:
     rotation; the nearest proper one is returned).
     """
     u, _, vt = np.linalg.svd(deformation_gradient)
-    if np.linalg.det(u @ vt) < 0.0:
+    rotation = u @ vt
+    # an orthogonal matrix has determinant +-1: its sign from Python floats (faster than LAPACK)
+    (a, b, c), (d, e, f), (g, h, i) = rotation.tolist()
+    if a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) < 0.0:
         u[:, -1] = -u[:, -1]
-    return u @ vt
+        rotation = u @ vt
+    return rotation
 
 
 def _transform(pose: np.ndarray, point: np.ndarray) -> np.ndarray:
@@ -264,33 +268,38 @@ class TissueCoupling(Component):
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
         outputs = self.couple(inputs)
         self.largest_slide_mm = max(self.largest_slide_mm, abs(outputs["tissue_slide_mm"][0]))
-        self.largest_tip_displacement_mm = max(
-            self.largest_tip_displacement_mm, float(np.linalg.norm(outputs["tip_displacement_mm"]))
-        )
+        d = outputs["tip_displacement_mm"]
+        # np.linalg.norm of a vector is sqrt(v . v)
+        distance = math.sqrt(float(d.dot(d)))
+        self.largest_tip_displacement_mm = max(self.largest_tip_displacement_mm, distance)
         return outputs
 
     def couple(self, inputs: Mapping[str, np.ndarray]) -> dict[str, Any]:
         """The outputs for one set of inputs (a pure function of them and the parameters)."""
         position_t, quat_t = split_pose(np.asarray(inputs["needle_tip2tissue"], dtype=float))
-        if not np.linalg.norm(quat_t) > 0.0:
+        if not float(quat_t @ quat_t) > 0.0:  # |q| > 0, without the norm's overhead
             # an FMU output not yet published holds zeros: read the identity orientation
             quat_t = np.asarray(POSE_IDENTITY[3:])
         volume = float(inputs["volume_ml"][0])
         insertion = float(inputs["insertion_mm"][0])
         target_tissue = np.asarray(inputs.get("target_tissue", ()), dtype=float)
-        if target_tissue.shape == (3,) and np.all(np.isfinite(target_tissue)):
+        if target_tissue.shape == (3,) and all(map(math.isfinite, target_tissue.tolist())):
             self.target_ct = _transform(self.tissue2ct, target_tissue)
         tip_ct = _transform(self.tissue2ct, position_t)
-        points = np.vstack([tip_ct, self.target_ct, self.entry_ct, tip_ct + self._offsets])
+        points = np.empty((9, 3))
+        points[0] = tip_ct
+        points[1] = self.target_ct
+        points[2] = self.entry_ct
+        np.add(tip_ct, self._offsets, out=points[3:])
         displacement = np.asarray(self.field(points, volume, self.field_params), dtype=float)
-        if displacement.shape != points.shape or not np.all(np.isfinite(displacement)):
+        if displacement.shape != points.shape or not np.isfinite(displacement).all():
             raise LungFieldError(
                 f"{self.name}: expected a finite field of shape {points.shape}, got "
                 f"{displacement.shape} (finite: {bool(np.all(np.isfinite(displacement)))})"
             )
         step = self.params["jacobian_step_mm"]
         jacobian = (displacement[3:6] - displacement[6:9]).T / (2.0 * step)
-        turn = Rotation.from_matrix(polar_rotation(np.eye(3) + jacobian)).as_quat()
+        turn = quat_from_matrix(polar_rotation(np.eye(3) + jacobian))
         quat_tip2ct = quat_multiply(turn, quat_multiply(self.tissue2ct[3:], quat_t))
         quat_ct2em = self.ct2em[3:]
         tip2em = join_pose(

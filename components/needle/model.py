@@ -287,6 +287,21 @@ def step_functions(kind: str) -> StepFunctions:
     )
 
 
+@cache
+def step_jacobians_function(kind: str) -> ca.Function:
+    """``needle_<kind>_step_jac(z) -> [x_next; vec(A); vec(B)]`` with ``z = [x; u; h; p]``
+    and ``vec`` column-major: the step, jac_x and jac_u of :func:`step_functions` in one call,
+    built from their expressions (the same values). One vector in and one out: converting
+    each argument between numpy and CasADi costs more than the evaluation."""
+    f = step_functions(kind)
+    x = ca.SX.sym("x", STATE_SIZES[kind])
+    u = ca.SX.sym("u", INPUT_SIZE)
+    h = ca.SX.sym("h")
+    p = ca.SX.sym("p", len(PARAM_NAMES[kind]))
+    y = ca.vertcat(f.step(x, u, h, p), ca.vec(f.jac_x(x, u, h, p)), ca.vec(f.jac_u(x, u, h, p)))
+    return ca.Function(f"needle_{kind}_step_jac", [ca.vertcat(x, u, h, p)], [y], ["z"], ["y"])
+
+
 def substep_count(h_s: float, max_step_s: float) -> int:
     """Number of equal RK4 sub-steps of at most ``max_step_s`` that cover ``h_s``.
 
@@ -353,6 +368,7 @@ class NeedleModel:
         self.param_vector = np.array([self.params[n] for n in names])
         self.state_size = STATE_SIZES[kind]
         self._f = step_functions(kind)
+        self._step_jac: ca.Function | None = None  # built on first use
 
     @property
     def radius_mm(self) -> float:
@@ -388,6 +404,20 @@ class NeedleModel:
         a = np.asarray(self._f.jac_x(x, u, h_s, self.param_vector))
         b = np.asarray(self._f.jac_u(x, u, h_s, self.param_vector))
         return a, b
+
+    def step_and_jacobians(
+        self, x: np.ndarray, u: np.ndarray, h_s: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`step` and :meth:`jacobians` (``x_next``, ``A``, ``B``) in one CasADi call:
+        the same values, a few times faster."""
+        n = self.state_size
+        if self._step_jac is None:
+            self._step_jac = step_jacobians_function(self.kind)
+        z = np.concatenate([np.asarray(x, dtype=float), np.asarray(u, dtype=float), [h_s]])
+        y = np.asarray(self._step_jac(np.concatenate([z, self.param_vector]))).reshape(-1)
+        a = np.ascontiguousarray(y[n : n + n * n].reshape((n, n), order="F"))
+        b = np.ascontiguousarray(y[n + n * n :].reshape((n, INPUT_SIZE), order="F"))
+        return y[:n].copy(), a, b
 
     def param_jacobian(self, x: np.ndarray, u: np.ndarray, h_s: float) -> np.ndarray:
         """``dx_next/dp`` of :meth:`step`, shape (n, n_params), columns in ``param_names``."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -114,15 +115,16 @@ class SetpointGenerator(Component):
         enable = inputs.get("enable")
         if (active and self.ctx.phase not in active) or (enable is not None and enable[0] < 0.5):
             return self._setpoints()
-        speed, rate = np.asarray(inputs["command"], dtype=float)
-        if not (np.isfinite(speed) and np.isfinite(rate)):
+        # Python floats: the same IEEE operations as numpy's scalars, without their overhead
+        speed, rate = np.asarray(inputs["command"], dtype=float).tolist()
+        if not (math.isfinite(speed) and math.isfinite(rate)):
             self.ctx.abort(f"{self.name}: expected a finite command, got ({speed}, {rate})")
             return {}
         v_max = self.params["max_insertion_speed_mm_per_s"]
         omega_max = self.params["max_rotation_speed_rad_per_s"]
         max_insertion = self.params["max_insertion_mm"]
-        speed = float(np.clip(speed, -v_max, v_max))
-        rate = float(np.clip(rate, -omega_max, omega_max))
+        speed = min(max(speed, -v_max), v_max)  # np.clip
+        rate = min(max(rate, -omega_max), omega_max)
         self.insertion_mm = min(max(self.insertion_mm + speed * self.dt_s, 0.0), max_insertion)
         self.roll_rad += rate * self.dt_s
         if not self.reached_max and self.insertion_mm >= max_insertion:

@@ -25,6 +25,7 @@ from components.registration.fiducials import (
 )
 from components.registration.icp import icp
 from components.registration.transforms import (
+    as_transform,
     invert_transform,
     make_transform,
     transform_points,
@@ -346,6 +347,8 @@ class RegisteredTarget(Component):
         self._initial_placement: np.ndarray = np.full(3, np.nan)
         self._register_at_start = True
         self.registered = False
+        self._error_checked: np.ndarray | None = None
+        self._error_rot_t = self._error_shift = np.zeros(0)
 
     def set_initial_inputs(self, inputs: Mapping[str, np.ndarray]) -> None:
         if "target_placement" in inputs:
@@ -416,14 +419,25 @@ class RegisteredTarget(Component):
         if not self.registered and float(inputs["register"][0]) >= 0.5:
             self._register()
         self.target_true_mm = np.asarray(inputs["target_true"], dtype=float).copy()
-        self.target_registered_mm = transform_points(self.error_em, self.target_true_mm)
+        self.target_registered_mm = self._apply_error(self.target_true_mm)
         if not self.registered:
             return self._outputs()
-        offset = float(np.linalg.norm(self.target_registered_mm - self.target_true_mm))
+        offset_mm = self.target_registered_mm - self.target_true_mm
+        offset = math.sqrt(float(offset_mm.dot(offset_mm)))  # np.linalg.norm of a vector
         self._offset_sum_mm += offset
         self._offset_max_mm = max(self._offset_max_mm, offset)
         self._n_steps += 1
         return self._outputs()
+
+    def _apply_error(self, point_mm: np.ndarray) -> np.ndarray:
+        """``transform_points(self.error_em, point_mm)``, the same bits, with the transform
+        checked once per registration instead of at every 4 ms step."""
+        if self._error_checked is not self.error_em:
+            matrix = as_transform(self.error_em)
+            self._error_checked = self.error_em
+            self._error_rot_t = matrix[:3, :3].T
+            self._error_shift = matrix[:3, 3]
+        return point_mm @ self._error_rot_t + self._error_shift
 
     def metrics(self) -> dict[str, float]:
         """FRE, ICP RMS, TRE at the placed target, and the registered-true offset over the run."""

@@ -419,3 +419,20 @@ def test_state_input_and_parameter_jacobians_match_finite_differences(kind, para
     np.testing.assert_allclose(jac_p, fd_p, rtol=1e-5, atol=1e-9)
     if kind == "flexure":
         assert np.all(np.any(np.abs(jac_p[:, :6]) > 1e-8, axis=0))  # every pi of eq 4.26 acts
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_step_and_jacobians_in_one_call_give_the_separate_calls_bits(kind):
+    model = NeedleModel(kind, 80.0, 3.0) if kind in ("unicycle", "bicycle") else NeedleModel(kind)
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        x = model.initial_state(
+            rng.normal(size=3) * 10, Rotation.random(random_state=rng).as_quat()
+        )
+        u = rng.normal(size=2) * [5.0, 3.0]
+        h = float(rng.uniform(0.001, 0.05))
+        x_next, a, b = model.step_and_jacobians(x, u, h)
+        a_ref, b_ref = model.jacobians(x, u, h)
+        for got, ref in ((x_next, model.step(x, u, h)), (a, a_ref), (b, b_ref)):
+            assert got.shape == ref.shape and got.flags.c_contiguous
+            assert got.tobytes() == ref.tobytes()

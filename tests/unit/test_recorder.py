@@ -13,13 +13,14 @@ import textwrap
 from pathlib import Path
 
 import mcap.writer
+import numpy as np
 import pytest
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
 from twin.cli import info
 from twin.component import PortSpec
-from twin.messages import EVENT_SCHEMA, PHASE_SCHEMA, encode_json, port_schema
+from twin.messages import EVENT_SCHEMA, PHASE_SCHEMA, encode_json, port_schema, value_encoder
 from twin.recorder import Recorder, package_versions, result_metadata, run_metadata
 from twin.recording import RESULT_METADATA, RUN_METADATA, RecordingError, open_recording
 
@@ -118,6 +119,55 @@ def test_fast_append_writes_the_bytes_of_add_message(tmp_path):
     assert files[True] == files[False]
     assert len(files[True]) > 100_000
     assert open_recording(tmp_path / "big-True.mcap").message_count == 30_000
+
+
+def _write_ports(path: Path, mode: str) -> None:
+    """Port values through ``port_writer`` (or ``write``, or mcap's ``add_message``), channels
+    added mid-chunk, events between them, past the chunk size, with interval flushes."""
+    encode = value_encoder(TIP)
+    clock = FakeClock()
+    fast = mode != "plain"
+    with Recorder(path, flush_interval_s=1.0, clock=clock, fast=fast) as rec:
+        channels = [rec.add_channel("needle/tip2em", "twin.Position", port_schema(TIP))]
+        writers = [rec.port_writer(channels[0], encode)]
+        event = rec.add_channel("events", "twin.Event", EVENT_SCHEMA)
+        for n in range(40_000):
+            t_ns = (n ^ 3) * 4_000_000
+            if n % 9_000 == 0:  # a new channel in the chunk in progress
+                channels.append(rec.add_channel(f"c{n}/tip2em", "twin.Position", port_schema(TIP)))
+                writers.append(rec.port_writer(channels[-1], encode))
+            k = n % len(channels)
+            value = np.array([n * 0.1, 1e-300, -n])
+            if mode == "ports":
+                writers[k](t_ns, value)
+            else:
+                rec.write(channels[k], t_ns, encode(t_ns, value))
+            if n % 13 == 0:
+                rec.write(event, t_ns, encode_json({"stamp_ns": t_ns, "n": n}))
+            if n % 5_000 == 4_999:
+                clock.now += 1.0
+
+
+def test_port_writers_write_the_bytes_of_add_message(tmp_path):
+    files = {}
+    for mode in ("ports", "write", "plain"):
+        _write_ports(tmp_path / f"{mode}.mcap", mode)
+        files[mode] = (tmp_path / f"{mode}.mcap").read_bytes()
+    assert files["ports"] == files["write"] == files["plain"]
+    assert open_recording(tmp_path / "ports.mcap").message_count == 40_000 + 3_077
+
+
+def test_port_writer_refuses_unknown_channels_and_writes_after_close(tmp_path):
+    rec = Recorder(tmp_path / "run.mcap")
+    tip = rec.add_channel("needle/tip2em", "twin.Position", port_schema(TIP))
+    writer = rec.port_writer(tip, value_encoder(TIP))
+    with pytest.raises(RecordingError, match="expected a channel id from add_channel"):
+        rec.port_writer(tip + 7, value_encoder(TIP))
+    with pytest.raises(RecordingError, match="expected log_time_ns >= 0, got -1"):
+        writer(-1, np.zeros(3))
+    rec.close()
+    with pytest.raises(RecordingError, match="the recorder is closed"):
+        writer(0, np.zeros(3))
 
 
 def test_messages_carry_publish_time_and_increasing_sequence(tmp_path):

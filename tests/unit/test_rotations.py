@@ -145,3 +145,60 @@ def test_from_z_axis_handles_the_antipode():
         assert quat_angle_between(quat_from_z_axis(axis), expected) < 1e-6
     with pytest.raises(ValueError, match="non-zero length"):
         quat_from_z_axis(np.zeros(3))
+
+
+# --- single vectors: the fast paths give the stack path's bits ------------------------------
+
+
+def _awkward_values(rng, n, width):
+    """Random vectors of every magnitude, with zeros of both signs, huge and tiny entries."""
+    values = rng.normal(size=(n, width)) * np.exp(rng.uniform(-30, 30, size=(n, 1)))
+    values[rng.random((n, width)) < 0.05] = 0.0
+    values[rng.random((n, width)) < 0.05] = -0.0
+    values[rng.random((n, width)) < 0.01] = 1e300
+    values[rng.random((n, width)) < 0.01] = 5e-324
+    return values
+
+
+def _same_bits(single, stacked):
+    single, stacked = np.asarray(single), np.asarray(stacked)
+    assert single.shape == stacked.shape and single.dtype == stacked.dtype
+    assert single.tobytes() == stacked.tobytes(), (single, stacked)
+
+
+def test_single_vectors_give_the_bits_of_the_stack_path():
+    rng = np.random.default_rng(RNG_SEED)
+    quats = _awkward_values(rng, 3000, 4)
+    quats[:1000] = Rotation.random(1000, random_state=rng).as_quat()
+    others = _awkward_values(rng, 3000, 4)
+    vectors = _awkward_values(rng, 3000, 3)
+    with np.errstate(all="ignore"):
+        for a, b, v in zip(quats, others, vectors, strict=True):
+            _same_bits(quat_multiply(a, b), quat_multiply(a[None], b[None])[0])
+            _same_bits(rotate_vector(a, v), rotate_vector(a[None], v[None])[0])
+            _same_bits(quat_conjugate(a), quat_conjugate(a[None])[0])
+            _same_bits(join_pose(v, a), join_pose(v[None], a[None])[0])
+            _same_bits(quat_canonical(a), quat_canonical(a[None])[0])
+            _same_bits(quat_to_matrix(a), quat_to_matrix(a[None])[0])
+            _same_bits(quat_z_axis(a), quat_z_axis(a[None])[0])
+            _same_bits(quat_from_rotvec(v), quat_from_rotvec(v[None])[0])
+            _same_bits(quat_from_rotvec(v * 1e-7), quat_from_rotvec(v[None] * 1e-7)[0])
+            _same_bits(quat_about_z(v[0]), quat_about_z(v[None, 0])[0])
+            _same_bits(quat_angle_between(a, b), quat_angle_between(a[None], b[None])[0])
+            pose_a, pose_b = join_pose(v, a), join_pose(b[:3], b)
+            for got, want in zip(
+                pose_error(pose_a, pose_b), pose_error(pose_a[None], pose_b[None]), strict=True
+            ):
+                _same_bits(got, np.asarray(want)[0])
+            for function, arg in ((quat_normalize, a), (quat_from_z_axis, v)):
+                try:
+                    expected = function(arg[None])[0]
+                except ValueError:
+                    with pytest.raises(ValueError, match="finite non-zero"):
+                        function(arg)
+                else:
+                    _same_bits(function(arg), expected)
+    for axis in ([0.0, 0.0, -1.0], [0.0, -0.0, -2.0], [1e-300, 0.0, -1.0], [0.0, 0.0, 3.0]):
+        _same_bits(quat_from_z_axis(axis), quat_from_z_axis(np.array([axis]))[0])
+    # lists and tuples take the same path as arrays
+    _same_bits(quat_multiply(list(quats[0]), tuple(others[0])), quat_multiply(quats[0], others[0]))
