@@ -17,7 +17,13 @@ Sections (``--only rtf,plant,...``; all by default):
   reader on the same file;
 - ``sweep``: a campaign with 1 and 2 workers, local processes and a local Dask cluster;
 - ``memory``: peak RSS of a ``twin run`` process and of a campaign's worker processes, beside a
-  process that only imports the twin.
+  process that only imports the twin;
+- ``speed`` (issue 17): invivo-lung-breathhold and gelatin-6dof-smc recorded in the default
+  mode, and Fig 3.6's campaign on two workers, beside the code issue 17 started from (a
+  ``git archive`` of it, run interleaved in the same invocation; ``bench_speed.py``), with
+  their recorded messages and campaign tables compared;
+- ``suite`` (only when named in ``--only``: it runs the whole test suite twice): the README's
+  test command beside the baseline's, wall and CPU seconds.
 
 Prints one table (``--json``: the rows as one JSON line at the end)::
 
@@ -53,7 +59,9 @@ from twin.runner import Runner, RunOptions, run_scenario  # noqa: E402
 from twin.scenario import load_scenario  # noqa: E402
 
 GELATIN = ROOT / "scenarios" / "gelatin-6dof-smc.yaml"
-SECTIONS = ("rtf", "plant", "bus", "lockstep", "recorder", "replay", "sweep", "memory")
+SECTIONS = ("rtf", "plant", "bus", "lockstep", "recorder", "replay", "sweep", "memory", "speed")
+ON_REQUEST = ("suite",)
+"""Sections run only when ``--only`` names them."""
 
 
 @dataclass
@@ -606,6 +614,16 @@ def bench_memory(out: Path) -> list[Row]:
     ]
 
 
+# ----------------------------------------------------------------------------- speed
+
+
+def bench_speed_rows(sections: tuple[str, ...], repeat: int, baseline: str | None) -> list[Row]:
+    import bench_speed
+
+    found = bench_speed.run_sections(sections, repeat, baseline or bench_speed.BASELINE)
+    return [Row(**row) for row in found]
+
+
 # ----------------------------------------------------------------------------- main
 
 
@@ -639,10 +657,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--sweep-runs", type=int, default=20, help="runs of the scaling campaign (amortizes spawn)"
     )
+    parser.add_argument(
+        "--baseline", default=None, help="git revision the speed section compares with"
+    )
     parser.add_argument("--json", action="store_true", help="print the rows as JSON at the end")
     args = parser.parse_args(argv)
     only = [s.strip() for s in args.only.split(",") if s.strip()]
-    unknown = sorted(set(only) - set(SECTIONS))
+    unknown = sorted(set(only) - set(SECTIONS) - set(ON_REQUEST))
     if unknown:
         parser.error(f"--only: unknown section(s) {', '.join(unknown)} (known: {SECTIONS})")
     print(machine())
@@ -659,9 +680,11 @@ def main(argv: list[str] | None = None) -> int:
             "replay": lambda: bench_replay(out),
             "sweep": lambda: bench_sweep(args.sweep_runs, min(args.repeat, 2), out),
             "memory": lambda: bench_memory(out),
+            "speed": lambda: bench_speed_rows(("rtf", "campaign"), args.repeat, args.baseline),
+            "suite": lambda: bench_speed_rows(("suite",), args.repeat, args.baseline),
         }
         failed: list[str] = []
-        for name in SECTIONS:
+        for name in (*SECTIONS, *ON_REQUEST):
             if name in only:
                 _log(f"{name} ({time.perf_counter() - started:.0f} s)")
                 try:

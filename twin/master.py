@@ -119,6 +119,16 @@ class Signal:
             return None, self.port.initial_value()
         return self.stamps[i], self.values[i]
 
+    def value_at(self, t_ns: int) -> np.ndarray:
+        """``at(t_ns)[1]``: the value alone."""
+        stamps = self.stamps
+        if stamps and stamps[-1] <= t_ns:
+            return self.values[-1]
+        i = bisect_right(stamps, t_ns) - 1
+        if i < 0:
+            return self.port.initial_value()
+        return self.values[i]
+
     def append(self, stamp_ns: int, value: np.ndarray) -> None:
         stamps = self.stamps
         if not stamps:
@@ -171,6 +181,11 @@ class Node:
         self.bindings: list[Binding] = []
         self.outputs: dict[str, Signal] = {}
         self.stamp_offset_ns = decl.interface.output_delay_periods * decl.period_ns
+        self.period_ns = decl.period_ns
+        self.offset_ns = decl.offset_ns
+        self.count = 0  # the instant n of offset + n * period it steps next (Master.run)
+        # (input port, signal, delay) of each binding, for the step loop
+        self.reads: tuple[tuple[str, Signal, int], ...] = ()
 
 
 class LocalNode(Node):
@@ -297,6 +312,8 @@ class Master:
             signal.history = True
             if isinstance(consumer, RemoteNode):
                 signal.to_bus = True
+        for node in self.nodes.values():
+            node.reads = tuple((b.port, b.signal, b.delay_ns) for b in node.bindings)
         for phase in self.scenario.phases:
             if phase.until_signal is not None:
                 # read at each instant, possibly before the producer's newest stamp (FMUs)
@@ -446,8 +463,8 @@ class Master:
 
     def _step_local(self, node: LocalNode, t_ns: int) -> list[tuple[str, dict[str, Any]]]:
         inputs = node._inputs
-        for b in node.bindings:
-            inputs[b.port] = b.signal.at(t_ns - b.delay_ns)[1]
+        for port, signal, delay_ns in node.reads:
+            inputs[port] = signal.value_at(t_ns - delay_ns)
         step_flat = node.step_flat
         try:
             if step_flat is not None:
@@ -509,14 +526,15 @@ class Master:
         """Step every node until the duration, the last phase's event, or an abort."""
         end_ns = start_ns + self.scenario.duration_ns
         heap: list[tuple[int, int, str]] = []
-        counters: dict[str, int] = {}
         for node in self.nodes.values():
-            first = node.decl.offset_ns
+            first = node.offset_ns
             n = 0
-            while first + n * node.decl.period_ns < start_ns:
+            while first + n * node.period_ns < start_ns:
                 n += 1
-            counters[node.name] = n
-            heapq.heappush(heap, (first + n * node.decl.period_ns, node.index, node.name))
+            node.count = n
+            heapq.heappush(heap, (first + n * node.period_ns, node.index, node.name))
+        nodes = self.nodes
+        heappop, heappush = heapq.heappop, heapq.heappush
         steps = 0
         next_progress = start_ns
         t_ns = start_ns
@@ -528,12 +546,13 @@ class Master:
                 if pacer is not None:  # real-time mode (twin.realtime)
                     pacer.wait_until(t_ns)
                 while heap and heap[0][0] == t_ns:
-                    _, _, name = heapq.heappop(heap)
-                    node = self.nodes[name]
-                    group = [node]
-                    if isinstance(node, RemoteNode):
+                    node = nodes[heappop(heap)[2]]
+                    if isinstance(node, LocalNode):
+                        group: tuple[Node, ...] | list[Node] = (node,)
+                    else:
+                        group = [node]
                         while heap and heap[0][0] == t_ns and self._joins(group, heap[0][2]):
-                            group.append(self.nodes[heapq.heappop(heap)[2]])
+                            group.append(nodes[heappop(heap)[2]])
                         self._tick_remote(group, t_ns)
                     for node in group:
                         if isinstance(node, LocalNode):
@@ -545,10 +564,9 @@ class Master:
                         steps += 1
                         if raised:
                             stop = self._handle_events(node, t_ns, raised) or stop
-                        counters[node.name] += 1
-                        decl = node.decl
-                        nxt = decl.offset_ns + counters[node.name] * decl.period_ns
-                        heapq.heappush(heap, (nxt, node.index, node.name))
+                        node.count += 1
+                        nxt = node.offset_ns + node.count * node.period_ns
+                        heappush(heap, (nxt, node.index, node.name))
                 stop = self._check_signal_phase(t_ns) or stop
                 if progress is not None and t_ns >= next_progress:
                     progress(t_ns)

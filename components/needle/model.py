@@ -90,10 +90,11 @@ Python API (stable; the calibration code uses it)
 
 from __future__ import annotations
 
+import ctypes
 import math
 from collections.abc import Callable, Sequence
 from functools import cache
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -302,6 +303,13 @@ def step_jacobians_function(kind: str) -> ca.Function:
     return ca.Function(f"needle_{kind}_step_jac", [ca.vertcat(x, u, h, p)], [y], ["z"], ["y"])
 
 
+@cache
+def _compiled_step_jacobians(kind: str) -> ctypes.CDLL | None:
+    from components.needle.native import compiled_library
+
+    return compiled_library(step_jacobians_function(kind))
+
+
 def substep_count(h_s: float, max_step_s: float) -> int:
     """Number of equal RK4 sub-steps of at most ``max_step_s`` that cover ``h_s``.
 
@@ -368,7 +376,7 @@ class NeedleModel:
         self.param_vector = np.array([self.params[n] for n in names])
         self.state_size = STATE_SIZES[kind]
         self._f = step_functions(kind)
-        self._step_jac: ca.Function | None = None  # built on first use
+        self._step_jac: Callable[[np.ndarray], Any] | None = None  # made on first use
 
     @property
     def radius_mm(self) -> float:
@@ -408,11 +416,16 @@ class NeedleModel:
     def step_and_jacobians(
         self, x: np.ndarray, u: np.ndarray, h_s: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`step` and :meth:`jacobians` (``x_next``, ``A``, ``B``) in one CasADi call:
-        the same values, a few times faster."""
+        """:meth:`step` and :meth:`jacobians` (``x_next``, ``A``, ``B``) in one call of
+        :func:`step_jacobians_function`, through its compiled C when gcc is there
+        (:mod:`components.needle.native`): the same values, many times faster."""
         n = self.state_size
         if self._step_jac is None:
-            self._step_jac = step_jacobians_function(self.kind)
+            from components.needle.native import NativeFunction
+
+            function = step_jacobians_function(self.kind)
+            library = _compiled_step_jacobians(self.kind)
+            self._step_jac = function if library is None else NativeFunction(function, library)
         z = np.concatenate([np.asarray(x, dtype=float), np.asarray(u, dtype=float), [h_s]])
         y = np.asarray(self._step_jac(np.concatenate([z, self.param_vector]))).reshape(-1)
         a = np.ascontiguousarray(y[n : n + n * n].reshape((n, n), order="F"))

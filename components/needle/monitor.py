@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -11,6 +12,7 @@ from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY, rotat
 from twin.component import Component, ComponentContext, ParamSpec, PortSpec
 
 REASON_PLANE = "target reached plane"
+_E_Z = np.array([0.0, 0.0, 1.0])  # the tip's axis in its own frame (read only)
 REASON_MAX_INSERTION = "maximum insertion"
 
 
@@ -95,8 +97,8 @@ class SteerMonitor(Component):
         target = np.asarray(inputs["target"], dtype=float)
         insertion = float(np.asarray(inputs["insertion_mm"], dtype=float).reshape(-1)[0])
         offset = target - position
-        distance = float(np.linalg.norm(offset))
-        depth = float(offset @ rotate_vector(quat, np.array([0.0, 0.0, 1.0])))
+        distance = math.sqrt(float(offset.dot(offset)))  # np.linalg.norm of a vector
+        depth = float(offset @ rotate_vector(quat, _E_Z))
         if not self.finished:
             self.insertion_mm = insertion
             self.tip_mm = position.copy()

@@ -4,6 +4,7 @@ eqs 4.9-4.25) and their generated C."""
 import importlib.util
 import math
 import re
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from components.needle.model import (
     HingeLimitError,
     simulate,
 )
+from components.needle.native import NativeFunction
 from twin.errors import TwinError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -436,3 +438,5 @@ def test_step_and_jacobians_in_one_call_give_the_separate_calls_bits(kind):
         for got, ref in ((x_next, model.step(x, u, h)), (a, a_ref), (b, b_ref)):
             assert got.shape == ref.shape and got.flags.c_contiguous
             assert got.tobytes() == ref.tobytes()
+    # with gcc (the FMUs need it too) the call goes through the compiled C
+    assert isinstance(model._step_jac, NativeFunction) == (shutil.which("gcc") is not None)
