@@ -69,6 +69,9 @@ class Lines:
     loop: bool = False
 
 
+SPHERE_COLOR = (0.84, 0.15, 0.16, 1.0)
+
+
 @dataclass(frozen=True)
 class Sphere:
     """A sphere in ``frame``: centre in mm, diameter in mm, RGBA colour."""
@@ -77,7 +80,7 @@ class Sphere:
     frame: str
     center_mm: Sequence[float]
     diameter_mm: float
-    color: tuple[float, float, float, float] = (0.84, 0.15, 0.16, 1.0)
+    color: tuple[float, float, float, float] = SPHERE_COLOR
 
 
 Shape = Lines | Sphere
@@ -124,6 +127,7 @@ class FoxgloveView:
         self._last_point: dict[str, list[float]] = {}
         self._children: set[str] = set()
         self._parents: Counter[str] = Counter()
+        self._scene_frame: str | None = None  # scene_frame, until a signal is added
         self._last_ns = 0
 
     @staticmethod
@@ -142,6 +146,7 @@ class FoxgloveView:
             frame = child if child not in self._children else f"{child}.{component}"
             self._children.add(child)
             self._parents[parent] += 1
+            self._scene_frame = None
             color = _PALETTE[len(self._poses) % len(_PALETTE)]
             self._poses[topic] = _PoseSignal(topic, parent, frame, color)
             return True
@@ -153,7 +158,9 @@ class FoxgloveView:
     @property
     def scene_frame(self) -> str:
         """The frame points and scene shapes default to: the most common parent frame."""
-        return self._parents.most_common(1)[0][0] if self._parents else "world"
+        if self._scene_frame is None:
+            self._scene_frame = self._parents.most_common(1)[0][0] if self._parents else "world"
+        return self._scene_frame
 
     def on_value(self, topic: str, t_ns: int, payload: bytes) -> None:
         """A recorded port value (the twin's JSON payload) of a declared signal."""
@@ -177,13 +184,21 @@ class FoxgloveView:
             if t_ns >= pose.next_path_ns:
                 self._flush_path(pose, t_ns)
             return
-        if topic in self._points:
+        name = self._points.get(topic)
+        if name is not None:
             point = values[:3]
             if self._last_point.get(topic) == point:
                 return
             self._last_point[topic] = point
-            shape = Sphere(self._points[topic], self.scene_frame, point, 2.0)
-            self._emit(self.topic_for(topic), scene_update_message([shape], t_ns), t_ns)
+            frame = self.scene_frame
+
+            def sdk() -> Any:
+                return scene_update([Sphere(name, frame, point, 2.0)], t_ns)
+
+            # what scene_update_message([Sphere(name, frame, point, 2.0)]) packs
+            center = (point[0] * MM, point[1] * MM, point[2] * MM)
+            entity = sphere_entity(t_ns, frame, name, center, 2.0 * MM, SPHERE_COLOR)
+            self._emit(TOPIC_PREFIX + topic, SceneUpdateMessage((entity,), sdk), t_ns)
 
     def add_shapes(self, shapes: Sequence[Shape], t_ns: int) -> None:
         if shapes:
@@ -456,6 +471,9 @@ def start_views(
 
 
 def fan_out(*emits: Emit) -> Emit:
+    if len(emits) == 1:
+        return emits[0]
+
     def emit(topic: str, message: Any, t_ns: int) -> None:
         for each in emits:
             each(topic, message, t_ns)

@@ -5,7 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from twin.foxglove import Lines, Sphere, scene_update, scene_update_message
+from twin.foxglove import (
+    POINT_FIELDS,
+    POSE_FIELDS,
+    FoxgloveView,
+    Lines,
+    Sphere,
+    scene_update,
+    scene_update_message,
+)
 from twin.foxglove_wire import FrameTransformMessage, sdk_type, varint
 
 
@@ -57,3 +65,19 @@ def test_scene_updates_pack_the_sdks_bytes(seed):
         assert message.encode() == scene_update(shapes, t_ns).encode()
         assert message.to_sdk().encode() == message.encode()
         assert sdk_type(message).__name__ == "SceneUpdate"
+
+
+def test_the_views_messages_pack_the_sdks_bytes():
+    emitted = []
+    view = FoxgloveView(lambda topic, message, t_ns: emitted.append((topic, message, t_ns)))
+    assert view.add_signal("needle/tip2em", POSE_FIELDS)
+    assert view.add_signal("target/target", POINT_FIELDS)
+    view.on_floats("needle/tip2em", 4_000_000, [1.0, -0.0, 2.5, 0.0, 0.0, 0.6, 0.8])
+    view.on_floats("target/target", 4_000_000, [1.5, -0.0, 60.25])
+    view.on_floats("target/target", 8_000_000, [1.5, -0.0, 60.25])  # unchanged: not drawn again
+    topics = [topic for topic, _, _ in emitted]
+    assert topics == ["foxglove/needle/tip2em", "foxglove/target/target"]
+    for _, message, _ in emitted:
+        assert message.to_sdk().encode() == message.encode()
+    sphere = Sphere("target", "em", [1.5, -0.0, 60.25], 2.0)
+    assert emitted[1][1].encode() == scene_update([sphere], 4_000_000).encode()
