@@ -280,6 +280,7 @@ class FmuComponent:
         self.params = self._check_params(params)
         self._log: deque[str] = deque(maxlen=20)
         self._component: int | None = None
+        self._component_p = ctypes.c_void_p()  # the same, for the raw calls of step_flat
         self._slave: Any = None
         self._initialized = False
         self._failed = False
@@ -373,6 +374,12 @@ class FmuComponent:
             ),
             "fmi2DoStep": fn("fmi2DoStep", [c_void_p, c_double, c_double, c_int]),
         }
+        # The step loop's three calls without argtypes, given ctypes objects made once
+        # (initialize): converting the arguments of a call with argtypes costs several times
+        # the call itself. The same values reach the FMU.
+        self._set_real, self._do_step, self._get_real = (
+            fn(name, None) for name in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+        )
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -404,7 +411,11 @@ class FmuComponent:
         for port in self._desc.inputs:
             self._in_np[self._in_slices[port.spec.name]] = port.spec.initial_value()
         self._out_items = tuple(self._out_slices.items())
+        # ports of one value, by index into the input buffer (step_flat's fast path)
+        self._in_scalars = {n: s.start for n, s in self._in_slices.items() if s.stop - s.start == 1}
+        self._n_in_c, self._n_out_c = ctypes.c_size_t(self._n_in), ctypes.c_size_t(self._n_out)
         self._h_s = self.period_ns / 1e9
+        self._h_c = ctypes.c_double(self._h_s)
         self._in_names = ", ".join(self._in_slices) or "none"
 
     def _fail(self, call: str, status: int, t_ns: int | None = None) -> FmuError:
@@ -450,6 +461,7 @@ class FmuComponent:
             log = "".join(f"\n  {line}" for line in self._log)
             raise FmuError(f"{self.name}: fmi2Instantiate failed for {self.fmu_path}{log}")
         self._component = component
+        self._component_p = ctypes.c_void_p(component)
         self._call("fmi2SetupExperiment", 0, 0.0, start_ns / 1e9, 0, 0.0)
         self._set_parameters()
         self._call("fmi2EnterInitializationMode")
@@ -479,9 +491,7 @@ class FmuComponent:
 
     def _read_flat(self, t_ns: int) -> np.ndarray:
         if self._n_out:
-            status = self._fmi["fmi2GetReal"](
-                self._component, self._out_vr, self._n_out, self._out_buf
-            )
+            status = self._get_real(self._component_p, self._out_vr, self._n_out_c, self._out_buf)
             if status != 0:
                 raise self._fail("fmi2GetReal", status, t_ns)
         return self._out_np.copy()
@@ -498,19 +508,23 @@ class FmuComponent:
     def step_flat(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> np.ndarray:
         """:meth:`step`, with every output in one fresh vector (sliced as
         :attr:`output_slices` says): a caller that needs a few ports makes only their views."""
-        buf = self._in_np
-        slices = self._in_slices
+        buf, in_buf = self._in_np, self._in_buf
+        scalars, slices = self._in_scalars, self._in_slices
         for port, value in inputs.items():
+            i = scalars.get(port)
+            if i is not None and type(value) is np.ndarray and value.shape == (1,):
+                in_buf[i] = value.item()  # a one-value port: what buf[s] = value stores
+                continue
             s = slices.get(port)
             if s is None:
                 raise FmuError(f"{self.name} has no input '{port}' (inputs: {self._in_names})")
             buf[s] = value
-        fmi = self._fmi
+        component = self._component_p
         if self._n_in:
-            status = fmi["fmi2SetReal"](self._component, self._in_vr, self._n_in, self._in_buf)
+            status = self._set_real(component, self._in_vr, self._n_in_c, in_buf)
             if status != 0:
                 raise self._fail("fmi2SetReal", status, t_ns)
-        status = fmi["fmi2DoStep"](self._component, t_ns / 1e9, self._h_s, 1)
+        status = self._do_step(component, ctypes.c_double(t_ns / 1e9), self._h_c, 1)
         if status != 0:
             raise self._fail("fmi2DoStep", status, t_ns)
         return self._read_flat(t_ns)

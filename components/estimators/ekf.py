@@ -82,7 +82,7 @@ SCALAR = ("insertion_mm",)
 
 def tangent_map(q: np.ndarray) -> np.ndarray:
     """``M(q)`` (4, 3): ``q (x) [v, 0] = M(q) v``; ``M^T M = I`` for a unit ``q``."""
-    x, y, z, w = q
+    x, y, z, w = np.asarray(q, dtype=float).tolist()  # Python floats: numpy scalars are slow
     return np.array(
         [
             [w, -z, y],
