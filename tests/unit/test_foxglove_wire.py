@@ -1,11 +1,11 @@
-"""twin.foxglove_wire packs the bytes the foxglove SDK encodes, for the messages the view writes."""
+"""twin.recording.foxglove_wire packs the bytes that the foxglove SDK encodes."""
 
 import math
 
 import numpy as np
 import pytest
 
-from twin.foxglove import (
+from twin.recording.foxglove import (
     POINT_FIELDS,
     POSE_FIELDS,
     FoxgloveView,
@@ -14,7 +14,7 @@ from twin.foxglove import (
     scene_update,
     scene_update_message,
 )
-from twin.foxglove_wire import FrameTransformMessage, sdk_type, varint
+from twin.recording.foxglove_wire import FrameTransformMessage, sdk_type, varint
 
 
 def _awkward(rng, n):

@@ -20,7 +20,7 @@ from components.needle.model import (
     simulate,
 )
 from components.needle.native import NativeFunction
-from twin.errors import TwinError
+from twin.core.errors import TwinError
 
 ROOT = Path(__file__).resolve().parents[2]
 
