@@ -21,7 +21,13 @@ from mcap.stream_reader import StreamReader
 from twin.cli import info
 from twin.core.component import PortSpec
 from twin.core.messages import EVENT_SCHEMA, PHASE_SCHEMA, encode_json, port_schema, value_encoder
-from twin.recording.reader import RESULT_METADATA, RUN_METADATA, RecordingError, open_recording
+from twin.recording.reader import (
+    RESULT_METADATA,
+    RUN_METADATA,
+    RecordingError,
+    _scanned_messages,
+    open_recording,
+)
 from twin.recording.recorder import Recorder, package_versions, result_metadata, run_metadata
 
 TIP = PortSpec("tip2em", ("x_mm", "y_mm", "z_mm"), "Position")
@@ -155,6 +161,32 @@ def test_port_writers_write_the_bytes_of_add_message(tmp_path):
         files[mode] = (tmp_path / f"{mode}.mcap").read_bytes()
     assert files["ports"] == files["write"] == files["plain"]
     assert open_recording(tmp_path / "ports.mcap").message_count == 40_000 + 3_077
+
+
+def test_messages_read_from_the_chunks_are_the_stream_readers(tmp_path):
+    path = tmp_path / "ports.mcap"
+    _write_ports(path, "ports")
+    rec = open_recording(path)
+    topic_of = {c.channel_id: c.topic for c in rec.channels}
+    for topics in (None, ["events"], ["needle/tip2em", "c9000/tip2em"], ["c36000/tip2em"]):
+        wanted = None if topics is None else {rec.channel(t).channel_id for t in topics}
+        fast = list(rec.messages(topics))
+        scanned = list(_scanned_messages(path, wanted, topic_of, tolerate_truncation=False))
+        assert fast == scanned and fast
+    # a chunk without the wanted channel is skipped, one with it read
+    assert len(list(rec.messages(["c36000/tip2em"]))) == rec.channel("c36000/tip2em").message_count
+
+
+def test_a_finished_file_damaged_in_its_data_says_so(tmp_path):
+    path = tmp_path / "ports.mcap"
+    _write_ports(path, "ports")
+    data = bytearray(path.read_bytes())
+    data[5000:5016] = b"\xff" * 16  # inside the first chunk's compressed records
+    path.write_bytes(bytes(data))
+    rec = open_recording(path)
+    assert rec.complete
+    with pytest.raises(RecordingError, match="damaged record before byte .* has a summary"):
+        list(rec.messages())
 
 
 def test_port_writer_refuses_unknown_channels_and_writes_after_close(tmp_path):

@@ -7,11 +7,16 @@ was killed has no summary: mcap's ``make_reader`` cannot open it, so the data se
 with ``StreamReader`` and every complete chunk is recovered (``Recording.recovered``).
 
 Messages always come back in file order, which is the order the master wrote them in (its
-deterministic schedule order), not sorted by log time.
+deterministic schedule order), not sorted by log time. From a finished file they are read by
+:func:`_fast_messages`: chunks that hold none of the wanted channels (by the summary's chunk
+index) are skipped, the others decompressed and their records walked with ``struct``, a payload
+sliced only for a wanted message; the same messages as mcap's ``StreamReader`` gives
+(``tests/unit/test_recorder.py``), tens of times faster on a long run.
 """
 
 from __future__ import annotations
 
+import mmap
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -39,6 +44,11 @@ FMU_SHA256_PREFIX = "fmu_sha256."
 
 # What a damaged data section can raise while it is parsed record by record.
 _DAMAGE_ERRORS = (McapError, struct.error, ValueError, UnicodeDecodeError)
+
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
+_CHUNK_HEAD = struct.Struct("<QQQII")  # start and end time, uncompressed size, crc, name length
+_MESSAGE_HEAD = struct.Struct("<HIQ")  # channel, sequence, log time (then publish time, data)
+_OP_MESSAGE, _OP_CHUNK, _OP_FOOTER = 0x05, 0x06, 0x02
 
 
 class RecordingError(TwinError):
@@ -128,10 +138,10 @@ class Recording:
         if topics is not None:
             wanted = {self.channel(t).channel_id for t in topics}
         topic_of = {c.channel_id: c.topic for c in self.channels}
-        with self.path.open("rb") as stream:
-            for record in _records(self.path, stream, tolerate_truncation=not self.complete):
-                if isinstance(record, Message) and (wanted is None or record.channel_id in wanted):
-                    yield RecordedMessage(topic_of[record.channel_id], record.log_time, record.data)
+        if self.complete:
+            yield from _fast_messages(self.path, wanted, topic_of)
+        else:
+            yield from _scanned_messages(self.path, wanted, topic_of, tolerate_truncation=True)
 
     def decoded_messages(
         self, topics: Iterable[str] | None = None
@@ -285,6 +295,112 @@ class _Scan:
             self.stop_note = f"truncated record at byte {self.stream.tell()}"
         except _DAMAGE_ERRORS as exc:
             self.stop_note = f"damaged record before byte {self.stream.tell()} ({exc})"
+
+
+def _scanned_messages(
+    path: Path, wanted: set[int] | None, topic_of: dict[int, str], *, tolerate_truncation: bool
+) -> Iterator[RecordedMessage]:
+    """The messages of ``wanted`` channels (None: all) through mcap's ``StreamReader``."""
+    with path.open("rb") as stream:
+        for record in _records(path, stream, tolerate_truncation=tolerate_truncation):
+            if isinstance(record, Message) and (wanted is None or record.channel_id in wanted):
+                yield RecordedMessage(topic_of[record.channel_id], record.log_time, record.data)
+
+
+def _chunk_channels(path: Path) -> dict[int, set[int]]:
+    """Channel ids in each chunk, by the chunk's file offset (the summary's chunk index)."""
+    with path.open("rb") as stream:
+        summary = _read_summary(stream)
+    if summary is None:
+        return {}
+    return {c.chunk_start_offset: set(c.message_index_offsets) for c in summary.chunk_indexes}
+
+
+def _decompress(compression: str, data: Any, size: int) -> Any:
+    if compression == "":
+        return data
+    try:
+        if compression == "zstd":
+            import zstandard
+
+            return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        if compression == "lz4":
+            import lz4.frame
+
+            return lz4.frame.decompress(data)
+    except Exception as exc:  # each library raises its own error types
+        raise McapError(f"cannot decompress a {compression} chunk: {exc}") from None
+    raise McapError(f"unknown chunk compression {compression!r}")
+
+
+def _fast_messages(
+    path: Path, wanted: set[int] | None, topic_of: dict[int, str]
+) -> Iterator[RecordedMessage]:
+    """The messages of ``wanted`` channels (None: all) of a finished file, in file order.
+
+    Raises
+    ------
+    RecordingError
+        The data section is cut or damaged although the file has a summary.
+    """
+    chunks = _chunk_channels(path) if wanted is not None else {}
+    with path.open("rb") as stream:
+        size = path.stat().st_size
+        if size <= len(MCAP_MAGIC):
+            return
+        data = mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ)
+    record_head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+    pos = len(MCAP_MAGIC)
+    try:
+        while pos + 9 <= size:
+            opcode, length = record_head(data, pos)
+            end = pos + 9 + length
+            if end > size:
+                raise McapError(f"truncated record at byte {pos}")
+            if opcode == _OP_FOOTER:
+                return
+            if opcode == _OP_MESSAGE:
+                channel, _, log_time = message_head(data, pos + 9)
+                if wanted is None or channel in wanted:
+                    yield RecordedMessage(topic_of[channel], log_time, data[pos + 31 : end])
+            elif opcode == _OP_CHUNK:
+                held = chunks.get(pos)
+                if held is None or wanted is None or not held.isdisjoint(wanted):
+                    yield from _chunk_messages(data, pos + 9, end, wanted, topic_of)
+            pos = end
+    except (McapError, struct.error, KeyError) as exc:
+        raise RecordingError(
+            f"{path}: damaged record before byte {pos} ({exc}), although the file has a summary"
+        ) from exc
+    finally:
+        data.close()
+
+
+def _chunk_messages(
+    data: Any, pos: int, end: int, wanted: set[int] | None, topic_of: dict[int, str]
+) -> Iterator[RecordedMessage]:
+    """The wanted messages of one Chunk record (its body is ``data[pos:end]``)."""
+    _, _, uncompressed_size, _, name_length = _CHUNK_HEAD.unpack_from(data, pos)
+    pos += _CHUNK_HEAD.size
+    compression = bytes(data[pos : pos + name_length]).decode("utf-8")
+    pos += name_length
+    (records_length,) = struct.unpack_from("<Q", data, pos)
+    pos += 8
+    if pos + records_length > end:
+        raise McapError("chunk records run past the chunk")
+    records = _decompress(compression, data[pos : pos + records_length], uncompressed_size)
+    record_head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+    at, stop = 0, len(records)
+    while at < stop:
+        opcode, length = record_head(records, at)
+        record_end = at + 9 + length
+        if record_end > stop:
+            raise McapError("a record runs past its chunk")
+        if opcode == _OP_MESSAGE:
+            channel, _, log_time = message_head(records, at + 9)
+            if wanted is None or channel in wanted:
+                yield RecordedMessage(topic_of[channel], log_time, records[at + 31 : record_end])
+        at = record_end
 
 
 def _records(path: Path, stream: Any, *, tolerate_truncation: bool) -> Iterator[Any]:
