@@ -304,10 +304,29 @@ def step_jacobians_function(kind: str) -> ca.Function:
 
 
 @cache
-def _compiled_step_jacobians(kind: str) -> ctypes.CDLL | None:
+def flat_functions(kind: str) -> dict[str, ca.Function]:
+    """``step`` (``z = [x; u; h; p]`` -> ``x_next``), ``outputs`` (``[x; p]`` -> ``y``) and
+    ``step_jac`` (:func:`step_jacobians_function`): the functions of :func:`step_functions` with
+    one vector in and one out (the same expressions, the same values), the shape that
+    :class:`components.needle.native.NativeFunction` calls."""
+    f = step_functions(kind)
+    x = ca.SX.sym("x", STATE_SIZES[kind])
+    u = ca.SX.sym("u", INPUT_SIZE)
+    h = ca.SX.sym("h")
+    p = ca.SX.sym("p", len(PARAM_NAMES[kind]))
+    name = f"needle_{kind}"
+    return {
+        "step": ca.Function(f"{name}_step_flat", [ca.vertcat(x, u, h, p)], [f.step(x, u, h, p)]),
+        "outputs": ca.Function(f"{name}_outputs_flat", [ca.vertcat(x, p)], [f.outputs(x, p)]),
+        "step_jac": step_jacobians_function(kind),
+    }
+
+
+@cache
+def _compiled(kind: str, which: str) -> ctypes.CDLL | None:
     from components.needle.native import compiled_library
 
-    return compiled_library(step_jacobians_function(kind))
+    return compiled_library(flat_functions(kind)[which])
 
 
 def substep_count(h_s: float, max_step_s: float) -> int:
@@ -376,7 +395,7 @@ class NeedleModel:
         self.param_vector = np.array([self.params[n] for n in names])
         self.state_size = STATE_SIZES[kind]
         self._f = step_functions(kind)
-        self._step_jac: Callable[[np.ndarray], Any] | None = None  # made on first use
+        self._flat_calls: dict[str, Callable[[np.ndarray], Any]] = {}  # made on first use
 
     @property
     def radius_mm(self) -> float:
@@ -403,9 +422,25 @@ class NeedleModel:
         quats = [q] * ((self.state_size - 3) // 4)
         return np.concatenate([np.asarray(p0, dtype=float).reshape(3), *quats])
 
+    def _flat(self, which: str) -> Callable[[np.ndarray], Any]:
+        """A function of :func:`flat_functions`, through its compiled C when gcc is there
+        (:mod:`components.needle.native`: the same values, many times faster than a CasADi
+        call), made once per model (each has its own buffers)."""
+        found = self._flat_calls.get(which)
+        if found is None:
+            from components.needle.native import NativeFunction
+
+            function = flat_functions(self.kind)[which]
+            library = _compiled(self.kind, which)
+            found = function if library is None else NativeFunction(function, library)
+            self._flat_calls[which] = found
+        return found
+
     def step(self, x: np.ndarray, u: np.ndarray, h_s: float) -> np.ndarray:
         """One RK4 step of ``h_s`` seconds; returns the next state, shape (state_size,)."""
-        return np.asarray(self._f.step(x, u, h_s, self.param_vector)).reshape(self.state_size)
+        z = np.concatenate([np.asarray(x, dtype=float), np.asarray(u, dtype=float), [h_s]])
+        y = self._flat("step")(np.concatenate([z, self.param_vector]))
+        return np.asarray(y, dtype=float).reshape(self.state_size)
 
     def jacobians(self, x: np.ndarray, u: np.ndarray, h_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Jacobians of :meth:`step`: ``A = dx_next/dx`` (n, n) and ``B = dx_next/du`` (n, 2)."""
@@ -420,14 +455,8 @@ class NeedleModel:
         :func:`step_jacobians_function`, through its compiled C when gcc is there
         (:mod:`components.needle.native`): the same values, many times faster."""
         n = self.state_size
-        if self._step_jac is None:
-            from components.needle.native import NativeFunction
-
-            function = step_jacobians_function(self.kind)
-            library = _compiled_step_jacobians(self.kind)
-            self._step_jac = function if library is None else NativeFunction(function, library)
         z = np.concatenate([np.asarray(x, dtype=float), np.asarray(u, dtype=float), [h_s]])
-        y = np.asarray(self._step_jac(np.concatenate([z, self.param_vector]))).reshape(-1)
+        y = np.asarray(self._flat("step_jac")(np.concatenate([z, self.param_vector]))).reshape(-1)
         a = np.ascontiguousarray(y[n : n + n * n].reshape((n, n), order="F"))
         b = np.ascontiguousarray(y[n + n * n :].reshape((n, INPUT_SIZE), order="F"))
         return y[:n].copy(), a, b
@@ -438,7 +467,8 @@ class NeedleModel:
 
     def outputs(self, x: np.ndarray) -> np.ndarray:
         """``[tip pose (7), base pose (7), hinge angle (rad)]``, as the FMU's outputs."""
-        return np.asarray(self._f.outputs(x, self.param_vector)).reshape(OUTPUT_SIZE)
+        z = np.concatenate([np.asarray(x, dtype=float).reshape(-1), self.param_vector])
+        return np.asarray(self._flat("outputs")(z), dtype=float).reshape(OUTPUT_SIZE)
 
     def tip_pose(self, x: np.ndarray) -> np.ndarray:
         """Tip pose ``[p (mm), q_tip (xyzw)]``: the flexure's ``q_t`` at ``p_n``, the kinked

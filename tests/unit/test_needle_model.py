@@ -424,19 +424,31 @@ def test_state_input_and_parameter_jacobians_match_finite_differences(kind, para
 
 
 @pytest.mark.parametrize("kind", KINDS)
-def test_step_and_jacobians_in_one_call_give_the_separate_calls_bits(kind):
+def test_compiled_step_outputs_and_jacobians_give_casadis_bits(kind):
     model = NeedleModel(kind, 80.0, 3.0) if kind in ("unicycle", "bicycle") else NeedleModel(kind)
+    f, p = step_functions(kind), model.param_vector
     rng = np.random.default_rng(11)
-    for _ in range(20):
+    for _ in range(50):
         x = model.initial_state(
             rng.normal(size=3) * 10, Rotation.random(random_state=rng).as_quat()
         )
+        x[3:] += rng.normal(size=len(x) - 3) * 1e-3  # off the unit sphere, as a state drifts
         u = rng.normal(size=2) * [5.0, 3.0]
         h = float(rng.uniform(0.001, 0.05))
         x_next, a, b = model.step_and_jacobians(x, u, h)
-        a_ref, b_ref = model.jacobians(x, u, h)
-        for got, ref in ((x_next, model.step(x, u, h)), (a, a_ref), (b, b_ref)):
-            assert got.shape == ref.shape and got.flags.c_contiguous
-            assert got.tobytes() == ref.tobytes()
-    # with gcc (the FMUs need it too) the call goes through the compiled C
-    assert isinstance(model._step_jac, NativeFunction) == (shutil.which("gcc") is not None)
+        reference = {  # CasADi's own evaluation, argument by argument
+            "step": np.asarray(f.step(x, u, h, p)).reshape(-1),
+            "a": np.asarray(f.jac_x(x, u, h, p)),
+            "b": np.asarray(f.jac_u(x, u, h, p)),
+            "outputs": np.asarray(f.outputs(x, p)).reshape(-1),
+        }
+        found = {"step": model.step(x, u, h), "a": a, "b": b, "outputs": model.outputs(x)}
+        for name, ref in reference.items():
+            got = found[name]
+            assert got.shape == ref.shape and got.flags.c_contiguous, name
+            assert got.tobytes() == ref.tobytes(), name
+        assert x_next.tobytes() == reference["step"].tobytes()
+    # with gcc (the FMUs need it too) the calls go through the compiled C
+    native = shutil.which("gcc") is not None
+    assert all(isinstance(c, NativeFunction) == native for c in model._flat_calls.values())
+    assert set(model._flat_calls) == {"step", "step_jac", "outputs"}
