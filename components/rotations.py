@@ -53,6 +53,15 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
+def dot3(a: np.ndarray, b: np.ndarray) -> float:
+    """``a . b`` of two 3-vectors summed in order from +0.0, on Python floats: what numpy's
+    ``a @ b`` (OpenBLAS's ``ddot``) gives on this project's x86-64 machines, bit for bit, at a
+    fraction of a 250 Hz component's cost."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return 0.0 + a0 * b0 + a1 * b1 + a2 * b2
+
+
 def quat_normalize(q: ArrayLike) -> np.ndarray:
     """Unit quaternion(s) of the same direction; shape ``(..., 4)``.
 

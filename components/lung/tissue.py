@@ -52,6 +52,7 @@ from components.rotations import (
     POINT_FIELDS,
     POSE_FIELDS,
     POSE_IDENTITY,
+    dot3,
     join_pose,
     quat_from_matrix,
     quat_multiply,
@@ -269,8 +270,7 @@ class TissueCoupling(Component):
         outputs = self.couple(inputs)
         self.largest_slide_mm = max(self.largest_slide_mm, abs(outputs["tissue_slide_mm"][0]))
         d = outputs["tip_displacement_mm"]
-        # np.linalg.norm of a vector is sqrt(v . v)
-        distance = math.sqrt(float(d.dot(d)))
+        distance = math.sqrt(dot3(d, d))  # np.linalg.norm of a vector
         self.largest_tip_displacement_mm = max(self.largest_tip_displacement_mm, distance)
         return outputs
 
@@ -306,7 +306,7 @@ class TissueCoupling(Component):
             _transform(self.ct2em, tip_ct + displacement[0]),
             quat_normalize(quat_multiply(quat_ct2em, quat_tip2ct)),
         )
-        slide = float(displacement[2] @ self.axis_ct)
+        slide = dot3(displacement[2], self.axis_ct)
         return {
             "tip2em": tip2em,
             "effective_insertion_mm": np.array([max(insertion - slide, 0.0)]),

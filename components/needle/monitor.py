@@ -8,7 +8,14 @@ from typing import Any
 
 import numpy as np
 
-from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY, rotate_vector, split_pose
+from components.rotations import (
+    POINT_FIELDS,
+    POSE_FIELDS,
+    POSE_IDENTITY,
+    dot3,
+    rotate_vector,
+    split_pose,
+)
 from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 REASON_PLANE = "target reached plane"
@@ -97,8 +104,8 @@ class SteerMonitor(Component):
         target = np.asarray(inputs["target"], dtype=float)
         insertion = float(np.asarray(inputs["insertion_mm"], dtype=float).reshape(-1)[0])
         offset = target - position
-        distance = math.sqrt(float(offset.dot(offset)))  # np.linalg.norm of a vector
-        depth = float(offset @ rotate_vector(quat, _E_Z))
+        distance = math.sqrt(dot3(offset, offset))  # np.linalg.norm of a vector
+        depth = dot3(offset, rotate_vector(quat, _E_Z))
         if not self.finished:
             self.insertion_mm = insertion
             self.tip_mm = position.copy()

@@ -30,7 +30,7 @@ from components.registration.transforms import (
     make_transform,
     transform_points,
 )
-from components.rotations import POINT_FIELDS, quat_from_rotvec, quat_to_matrix
+from components.rotations import POINT_FIELDS, dot3, quat_from_rotvec, quat_to_matrix
 from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 NOISE_PRESETS = {"live": LIVE_FIDUCIAL_NOISE, "independent": INDEPENDENT_NOISE}
@@ -423,7 +423,7 @@ class RegisteredTarget(Component):
         if not self.registered:
             return self._outputs()
         offset_mm = self.target_registered_mm - self.target_true_mm
-        offset = math.sqrt(float(offset_mm.dot(offset_mm)))  # np.linalg.norm of a vector
+        offset = math.sqrt(dot3(offset_mm, offset_mm))  # np.linalg.norm of a vector
         self._offset_sum_mm += offset
         self._offset_max_mm = max(self._offset_max_mm, offset)
         self._n_steps += 1

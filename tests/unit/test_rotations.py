@@ -5,6 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from components.rotations import (
+    dot3,
     join_pose,
     point_in_frame,
     pose_error,
@@ -202,3 +203,21 @@ def test_single_vectors_give_the_bits_of_the_stack_path():
         _same_bits(quat_from_z_axis(axis), quat_from_z_axis(np.array([axis]))[0])
     # lists and tuples take the same path as arrays
     _same_bits(quat_multiply(list(quats[0]), tuple(others[0])), quat_multiply(quats[0], others[0]))
+
+
+def test_dot3_sums_in_order_from_zero_and_is_numpys_dot_to_an_ulp():
+    rng = np.random.default_rng(RNG_SEED)
+    a_all, b_all = _awkward_values(rng, 2000, 3), _awkward_values(rng, 2000, 3)
+    with np.errstate(all="ignore"):
+        for a, b in zip(a_all, b_all, strict=True):
+            a0, a1, a2 = a.tolist()
+            b0, b1, b2 = b.tolist()
+            assert _bits(dot3(a, b)) == _bits(((0.0 + a0 * b0) + a1 * b1) + a2 * b2)
+            reference, scale = float(a @ b), float(np.abs(a) @ np.abs(b))
+            if np.isfinite(scale):  # any order of the sum is within its rounding bound
+                assert abs(dot3(a, b) - reference) <= 4 * np.finfo(float).eps * scale
+    assert _bits(dot3(np.array([-0.0, -0.0, -0.0]), np.array([1.0, 1.0, 1.0]))) == _bits(0.0)
+
+
+def _bits(x):
+    return np.float64(x).tobytes()

@@ -55,10 +55,32 @@ def _construct(
     return loader.construct_object(node, deep=True)
 
 
+# libyaml's parser when PyYAML has it: the same nodes and lines, about ten times faster; a
+# document it refuses is parsed again by the pure-Python one, whose messages the errors quote.
+_FAST_LOADER = getattr(yaml, "CSafeLoader", None)
+
+
 def parse_yaml(text: str, source: str) -> tuple[Any, _Lines]:
     """Parse YAML keeping each key's line; syntax errors become a ScenarioError."""
+    if _FAST_LOADER is not None:
+        lines = _Lines()
+        problems: list[Problem] = []
+        fast = None
+        try:
+            fast = _FAST_LOADER(text)
+            node = fast.get_single_node()
+            data = None if node is None else _construct(fast, node, (), lines, problems)
+        except yaml.YAMLError:
+            pass  # the pure-Python parser below says what is wrong
+        else:
+            if problems:
+                raise ScenarioError(source, problems)
+            return data, lines
+        finally:
+            if fast is not None:
+                fast.dispose()
     lines = _Lines()
-    problems: list[Problem] = []
+    problems = []
     loader: yaml.SafeLoader | None = None
     try:
         loader = yaml.SafeLoader(text)

@@ -1,0 +1,52 @@
+"""twin.core.yamlfile: libyaml's parser where PyYAML has it, the pure-Python one's results."""
+
+from pathlib import Path
+
+import pytest
+
+from twin.core import yamlfile
+from twin.core.errors import ScenarioError
+
+ROOT = Path(__file__).resolve().parents[2]
+SHIPPED = sorted(
+    [
+        *ROOT.glob("scenarios/*.yaml"),
+        *ROOT.glob("campaigns/*.yaml"),
+        *ROOT.glob("examples/**/*.yaml"),
+    ]
+)
+
+
+def _pure_python(text: str, source: str, monkeypatch):
+    with monkeypatch.context() as patch:
+        patch.setattr(yamlfile, "_FAST_LOADER", None)
+        return yamlfile.parse_yaml(text, source)
+
+
+@pytest.mark.skipif(yamlfile._FAST_LOADER is None, reason="PyYAML without libyaml")
+def test_libyaml_gives_the_pure_python_values_and_lines_of_every_shipped_file(monkeypatch):
+    assert len(SHIPPED) > 10
+    for path in SHIPPED:
+        text = path.read_text(encoding="utf-8")
+        data, lines = yamlfile.parse_yaml(text, str(path))
+        want, want_lines = _pure_python(text, str(path), monkeypatch)
+        assert repr(data) == repr(want), path
+        assert lines.by_path == want_lines.by_path, path
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "a: 1\n  b: 2\n",  # a syntax error
+        "a: [1, 2\n",  # unclosed
+        "a: 1\na: 2\n",  # duplicate key
+        "? [1, 2]\n: x\n",  # not a plain key
+        "a: \x07\n",  # a character YAML does not allow
+    ],
+)
+def test_bad_yaml_says_what_the_pure_python_parser_says(text, monkeypatch):
+    with pytest.raises(ScenarioError) as fast:
+        yamlfile.parse_yaml(text, "bad.yaml")
+    with pytest.raises(ScenarioError) as slow:
+        _pure_python(text, "bad.yaml", monkeypatch)
+    assert str(fast.value) == str(slow.value)
