@@ -7,9 +7,9 @@ sliding-mode controller.
 
 import math
 
+import arc_plant
 import numpy as np
 import pytest
-from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
 from components.controllers import MPCController, NeedleMPC
@@ -98,19 +98,11 @@ def test_bad_model_parameters_are_reported():
         make(MPCController, "controller", CONTROL_PERIOD_NS, model_parameters={"kink": 3.0})
 
 
-def skew(w):
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
 def arc_step(transform, insertion_mm, roll_rad):
-    twist = np.zeros((4, 4))
-    twist[:3, :3] = skew([insertion_mm / RADIUS_MM, 0.0, roll_rad])
-    twist[2, 3] = insertion_mm
-    return transform @ expm(twist)
+    return arc_plant.arc_step(transform, insertion_mm, roll_rad, RADIUS_MM)
 
 
-def pose_of(transform):
-    return np.concatenate([transform[:3, 3], Rotation.from_matrix(transform[:3, :3]).as_quat()])
+pose_of = arc_plant.pose_of_transform
 
 
 def steer(seed, duration_s=30.0):

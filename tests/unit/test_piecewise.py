@@ -8,10 +8,9 @@ backlash of the seed's widths (C_l 217 deg, C_r 29 deg), written here independen
 
 import math
 
+import arc_plant
 import numpy as np
 import pytest
-from scipy.linalg import expm
-from scipy.spatial.transform import Rotation
 
 from components.controllers import Deadband, PiecewiseSlidingModeController
 from components.controllers.piecewise import bevel_roll_error
@@ -109,10 +108,6 @@ def test_outside_its_active_phases_it_commands_nothing():
 # --- closed loop against arcs and a backlash -------------------------------------------------
 
 
-def skew(w):
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
 def arc_step(transform, insertion_mm, roll_rad):
     """Exact motion of one step; closed form for the pure roll or pure insertion it commands."""
     if insertion_mm == 0.0:
@@ -126,14 +121,10 @@ def arc_step(transform, insertion_mm, roll_rad):
             [[1, 0, 0, 0], [0, c, -s, -RADIUS_MM * (1 - c)], [0, s, c, RADIUS_MM * s], [0, 0, 0, 1]]
         )
         return transform @ step
-    twist = np.zeros((4, 4))
-    twist[:3, :3] = skew([insertion_mm / RADIUS_MM, 0.0, roll_rad])
-    twist[2, 3] = insertion_mm
-    return transform @ expm(twist)
+    return arc_plant.arc_step(transform, insertion_mm, roll_rad, RADIUS_MM)
 
 
-def pose_of(transform):
-    return np.concatenate([transform[:3, 3], Rotation.from_matrix(transform[:3, :3]).as_quat()])
+pose_of = arc_plant.pose_of_transform
 
 
 def steer(seed, max_corrections=0, plant_twist_deg=0.0, duration_s=80.0):

@@ -5,8 +5,10 @@ exact constant-curvature plant (r = 100 mm) and the steer monitor, on targets sa
 the seed's reachable workspace: it validates the controller design that the scenarios use.
 """
 
+import arc_plant
 import numpy as np
 import pytest
+from arc_plant import pose_of_transform
 from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
@@ -128,14 +130,7 @@ def skew(w):
 
 def arc_step(transform, insertion_mm, roll_rad):
     """Exact motion over one step with constant insertion and roll increments (SE(3) exp)."""
-    twist = np.zeros((4, 4))
-    twist[:3, :3] = skew([insertion_mm / RADIUS_MM, 0.0, roll_rad])
-    twist[2, 3] = insertion_mm
-    return transform @ expm(twist)
-
-
-def pose_of_transform(transform):
-    return pose_of(Rotation.from_matrix(transform[:3, :3]), transform[:3, 3])
+    return arc_plant.arc_step(transform, insertion_mm, roll_rad, RADIUS_MM)
 
 
 def steer(seed, noise_std_mm=0.0, noise_std_deg=0.0, duration_s=40.0):
