@@ -294,7 +294,9 @@ def as_port_value(port: PortSpec, value: Sequence[float], owner: str) -> np.ndar
         and value.shape == (len(port.fields),)
     ):
         return value  # what FMUs return: the conversion below would give this very array
-    array = np.asarray(value, dtype=float).reshape(-1)
+    array = np.asarray(value, dtype=float)
+    if array.ndim != 1:
+        array = array.reshape(-1)
     if array.shape[0] != port.size:
         raise PortError(
             f"{owner}.{port.name}: expected {port.size} values ({', '.join(port.fields)}), "
