@@ -15,6 +15,7 @@ from typing import Any
 
 from twin.campaigns.campaign import (
     Campaign,
+    CampaignError,
     CampaignResult,
     Progress,
     RunSpec,
@@ -23,6 +24,7 @@ from twin.campaigns.campaign import (
 )
 from twin.campaigns.dask_executor import dispatch_dask
 from twin.campaigns.local_executor import _dispatch
+from twin.campaigns.outlock import hold_out_dir
 from twin.campaigns.progress import _prepare, _ProgressLog, read_progress
 from twin.campaigns.table import FAILED, _row, write_table
 from twin.fmu.build import ensure_built
@@ -74,9 +76,29 @@ def run_campaign(
     KeyboardInterrupt
         On Ctrl-C or from ``progress``, after stopping the workers; finished runs stay in
         ``progress.jsonl`` and the next call resumes from there.
+    OutDirBusy
+        Another process runs a campaign in ``out_dir`` (each holds its lock,
+        :mod:`twin.campaigns.outlock`).
     """
-    started = time.perf_counter()
     out_dir = Path(out_dir).resolve()
+    try:
+        with hold_out_dir(out_dir):
+            return _run_locked(campaign, out_dir, jobs, progress, restart, retry_failed, scheduler)
+    except OSError as exc:  # a full disk, a folder made read-only under us
+        where = f" ({exc.filename})" if exc.filename else ""
+        raise CampaignError(f"cannot write in {out_dir}: {exc.strerror or exc}{where}") from None
+
+
+def _run_locked(
+    campaign: Campaign,
+    out_dir: Path,
+    jobs: int | None,
+    progress: Progress | None,
+    restart: bool,
+    retry_failed: bool,
+    scheduler: str | None,
+) -> CampaignResult:
+    started = time.perf_counter()
     specs = expand(campaign)
     digest = campaign_hash(campaign, specs)
     _prepare(out_dir, campaign, digest, restart)

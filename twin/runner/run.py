@@ -101,7 +101,11 @@ class RunResult:
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {key: getattr(self, key) for key in RESULT_KEYS}
-        out.update(run_id=self.run_id, real_time_factor=self.real_time_factor, steps=self.steps)
+        out.update(
+            run_id=self.run_id,
+            real_time_factor=_json_number(self.real_time_factor),
+            steps=self.steps,
+        )
         out["metrics"] = {k: _json_number(v) for k, v in self.metrics.items()}
         out["targeting_error_mm"] = _json_number(self.targeting_error_mm)
         for name in HEADLINE_METRICS:
@@ -264,23 +268,30 @@ class Runner:
                 _reap(host)
             self.hil.close()
             wall = time.perf_counter() - wall_start
-            if view_sink is not None:
-                view_sink.finish()
-            if self.live_server is not None:
-                self.live_server.close()
-            if recorder is not None:
-                recorder.add_metadata(
-                    "twin.result",
-                    result_metadata(
-                        outcome.status if outcome else "aborted",
-                        outcome.reason if outcome else "error",
-                        sim_time_s=outcome.end_ns / 1e9 if outcome else 0.0,
-                        wall_time_s=wall,
-                        targeting_error_mm=repr(_targeting_error(metrics)),
-                        **metrics,
-                    ),
-                )
-                recorder.close()
+            # a recorder that failed (disk full) keeps what it wrote; nothing more goes in
+            recording = recorder is not None and recorder.failure is None
+            try:
+                if view_sink is not None and (recorder is None or recording):
+                    view_sink.finish()
+            finally:
+                if self.live_server is not None:
+                    self.live_server.close()
+                if recorder is not None:
+                    try:
+                        if recorder.failure is None:
+                            recorder.add_metadata(
+                                "twin.result",
+                                result_metadata(
+                                    outcome.status if outcome else "aborted",
+                                    outcome.reason if outcome else "error",
+                                    sim_time_s=outcome.end_ns / 1e9 if outcome else 0.0,
+                                    wall_time_s=wall,
+                                    targeting_error_mm=repr(_targeting_error(metrics)),
+                                    **metrics,
+                                ),
+                            )
+                    finally:
+                        recorder.close()
         assert outcome is not None
         self.outcome = outcome
         return RunResult(
@@ -312,12 +323,13 @@ class Runner:
         hosts: list[Any] = []
         try:
             for decl in services:
-                bus.register_service(decl.name, decl.interface)
-                inputs = {
-                    c.dst_port: source_key(self.run_id, c.src, c.src_port)
+                sources = {
+                    c.dst_port: (c.src, c.src_port)
                     for c in self.scenario.connections
                     if c.dst == decl.name
                 }
+                key = bus.register_service(decl.name, decl.interface, sources)
+                inputs = {port: source_key(self.run_id, *src) for port, src in sources.items()}
                 spec = ServiceSpec(
                     run_id=self.run_id,
                     endpoint=bus.endpoint,
@@ -327,7 +339,8 @@ class Runner:
                     period_ns=decl.period_ns,
                     seed=self.scenario.seed,
                     inputs=inputs,
-                    security=bus.security.to_mapping() if bus.security is not None else {},
+                    security=bus.security.to_mapping(),
+                    key=key,
                 )
                 if self.options.services == "process" or decl.origin.origin == "remote":
                     proc = spawn_service_process(spec)
