@@ -2,15 +2,24 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY, rotate_vector, split_pose
+from components.rotations import (
+    POINT_FIELDS,
+    POSE_FIELDS,
+    POSE_IDENTITY,
+    dot3,
+    rotate_vector,
+    split_pose,
+)
 from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 REASON_PLANE = "target reached plane"
+_E_Z = np.array([0.0, 0.0, 1.0])  # the tip's axis in its own frame (read only)
 REASON_MAX_INSERTION = "maximum insertion"
 
 
@@ -95,8 +104,8 @@ class SteerMonitor(Component):
         target = np.asarray(inputs["target"], dtype=float)
         insertion = float(np.asarray(inputs["insertion_mm"], dtype=float).reshape(-1)[0])
         offset = target - position
-        distance = float(np.linalg.norm(offset))
-        depth = float(offset @ rotate_vector(quat, np.array([0.0, 0.0, 1.0])))
+        distance = math.sqrt(dot3(offset, offset))  # np.linalg.norm of a vector
+        depth = dot3(offset, rotate_vector(quat, _E_Z))
         if not self.finished:
             self.insertion_mm = insertion
             self.tip_mm = position.copy()

@@ -30,7 +30,6 @@ from twin.core.messages import (
     PHASE_SCHEMA,
     encode_event,
     encode_json,
-    encode_value,
     port_schema,
     value_encoder,
 )
@@ -42,11 +41,37 @@ _FLOAT64 = np.dtype(np.float64)
 
 
 class Sink(Protocol):
-    """Where the master sends what it records (the MCAP recorder, or a list in tests)."""
+    """Where the master sends what it records (the MCAP recorder, or a list in tests).
+
+    A sink may also offer ``port_writer(channel_id, encode)``, returning a callable
+    ``(stamp_ns, value)`` that records one port value (``encode(stamp_ns, value)`` is its
+    payload): the master then calls it for every value of that channel, so that a sink that
+    needs the numbers (the Foxglove view) does not decode the payload again, and the path per
+    message is one call (:func:`port_writer`).
+    """
 
     def add_channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> int: ...
 
     def write(self, channel_id: int, log_time_ns: int, payload: bytes) -> None: ...
+
+
+PortWriter = Callable[[int, np.ndarray], None]
+"""Records one value of a port: ``writer(stamp_ns, value)``."""
+
+
+def port_writer(
+    sink: Any, channel_id: int, encode: Callable[[int, np.ndarray], bytes]
+) -> PortWriter:
+    """The sink's own ``port_writer`` for a channel, or one made of ``sink.write``."""
+    make = getattr(sink, "port_writer", None)
+    if make is not None:
+        return make(channel_id, encode)
+    write = sink.write
+
+    def record(stamp_ns: int, value: np.ndarray) -> None:
+        write(channel_id, stamp_ns, encode(stamp_ns, value))
+
+    return record
 
 
 class Bus(Protocol):
@@ -82,18 +107,28 @@ class Signal:
     def __post_init__(self) -> None:
         # what as_port_value passes through unchanged (the master checks this inline)
         self.shape = (len(self.port.fields),)
-        # the recorded message (twin.core.messages.value_encoder, set when there is a sink)
-        self.encode: Callable[[int, np.ndarray], bytes] = self._encode
-
-    def _encode(self, stamp_ns: int, value: np.ndarray) -> bytes:
-        return encode_value(self.port, stamp_ns, value)
+        # records a value (port_writer, set when there is a sink)
+        self.record: PortWriter | None = None
 
     def at(self, t_ns: int) -> tuple[int | None, np.ndarray]:
         """The value published at or before ``t_ns`` and its stamp (None: the port's initial)."""
-        i = bisect_right(self.stamps, t_ns) - 1
+        stamps = self.stamps
+        if stamps and stamps[-1] <= t_ns:  # the newest value, the common case
+            return stamps[-1], self.values[-1]
+        i = bisect_right(stamps, t_ns) - 1
         if i < 0:
             return None, self.port.initial_value()
         return self.stamps[i], self.values[i]
+
+    def value_at(self, t_ns: int) -> np.ndarray:
+        """``at(t_ns)[1]``: the value alone."""
+        stamps = self.stamps
+        if stamps and stamps[-1] <= t_ns:
+            return self.values[-1]
+        i = bisect_right(stamps, t_ns) - 1
+        if i < 0:
+            return self.port.initial_value()
+        return self.values[i]
 
     def append(self, stamp_ns: int, value: np.ndarray) -> None:
         stamps = self.stamps
@@ -147,6 +182,11 @@ class Node:
         self.bindings: list[Binding] = []
         self.outputs: dict[str, Signal] = {}
         self.stamp_offset_ns = decl.interface.output_delay_periods * decl.period_ns
+        self.period_ns = decl.period_ns
+        self.offset_ns = decl.offset_ns
+        self.count = 0  # the instant n of offset + n * period it steps next (Master.run)
+        # (input port, signal, delay) of each binding, for the step loop
+        self.reads: tuple[tuple[str, Signal, int], ...] = ()
 
 
 class LocalNode(Node):
@@ -156,11 +196,14 @@ class LocalNode(Node):
         self.ctx = ctx
         self._inputs: dict[str, np.ndarray] = {}
         # A component with ``step_flat`` (FmuComponent) returns all outputs as one vector: the
-        # master slices out the signals that are read or recorded (``flat_published``) and
-        # holds the vector for the others (``flat_held``), filled in when the run ends.
+        # master slices out the signals that are read (``flat_read``: their history, and the
+        # bus for those a service reads) and the values it records (``flat_recorded``, every
+        # output when there is a sink), and holds the vector for the signals nobody reads
+        # (``flat_held``), filled in when the run ends.
         self.step_flat: Callable[[int, Mapping[str, np.ndarray]], np.ndarray] | None = None
         self.flat_plan: tuple[tuple[Signal, slice], ...] = ()  # every output, in order
-        self.flat_published: tuple[tuple[Signal, slice], ...] = ()
+        self.flat_read: tuple[tuple[Signal, slice], ...] = ()
+        self.flat_recorded: tuple[tuple[PortWriter, slice], ...] = ()
         self.flat_held: tuple[tuple[Signal, slice], ...] = ()
         self.flat_stamp: int | None = None  # the stamp of the last flat publish
         self.held: tuple[int, np.ndarray] | None = None  # not yet filled into flat_held
@@ -246,12 +289,12 @@ class Master:
         if sink is not None:
             for node in self.nodes.values():
                 for signal in node.outputs.values():
-                    signal.encode = value_encoder(signal.port)
                     signal.channel = sink.add_channel(
                         f"{signal.component}/{signal.port.name}",
                         f"twin.{signal.port.msg_type}",
                         port_schema(signal.port),
                     )
+                    signal.record = port_writer(sink, signal.channel, value_encoder(signal.port))
             self._event_channel = sink.add_channel(EVENTS_TOPIC, "twin.Event", EVENT_SCHEMA)
             self._phase_channel = sink.add_channel(PHASE_TOPIC, "twin.Phase", PHASE_SCHEMA)
         for node in self.nodes.values():
@@ -283,6 +326,8 @@ class Master:
             signal.history = True
             if isinstance(consumer, RemoteNode):
                 signal.to_bus = True
+        for node in self.nodes.values():
+            node.reads = tuple((b.port, b.signal, b.delay_ns) for b in node.bindings)
         for phase in self.scenario.phases:
             if phase.until_signal is not None:
                 # read at each instant, possibly before the producer's newest stamp (FMUs)
@@ -306,11 +351,11 @@ class Master:
         if len(plan) != len(node.outputs):
             return
         # the sink records every output; signals nobody reads need only their newest value
-        keep = self.sink is not None
         node.step_flat = step_flat
         node.flat_plan = tuple(plan)
-        node.flat_published = tuple((sig, s) for sig, s in plan if keep or sig.history)
-        node.flat_held = tuple((sig, s) for sig, s in plan if not (keep or sig.history))
+        node.flat_read = tuple((sig, s) for sig, s in plan if sig.history)
+        node.flat_recorded = tuple((sig.record, s) for sig, s in plan if sig.record is not None)
+        node.flat_held = tuple((sig, s) for sig, s in plan if not sig.history)
 
     def _fill_held(self, node: LocalNode) -> None:
         """Give the signals nobody reads their newest value (``values[-1]``)."""
@@ -335,21 +380,20 @@ class Master:
             self._publish(node, stamp_ns, {sig.port.name: values[s] for sig, s in node.flat_plan})
             return
         node.flat_stamp = stamp_ns
-        sink = self.sink
         bus = self.bus
-        for signal, s in node.flat_published:
+        for signal, s in node.flat_read:
             value = values[s]
             signal.append(stamp_ns, value)
-            if sink is not None:
-                sink.write(signal.channel, stamp_ns, signal.encode(stamp_ns, value))
             if signal.to_bus and bus is not None:
                 bus.publish(node.name, signal.port, stamp_ns, value)
+        # recorded in the ports' order, as the generic path records them
+        for record, s in node.flat_recorded:
+            record(stamp_ns, values[s])
         if node.flat_held:
             node.held = (stamp_ns, values)
 
     def _publish(self, node: Node, stamp_ns: int, outputs: Mapping[str, Any]) -> None:
         signals = node.outputs
-        sink = self.sink
         bus = None
         if isinstance(node, LocalNode):
             bus = self.bus
@@ -369,8 +413,8 @@ class Master:
             if not math.isfinite(sum(value.tolist())):
                 _check_finite(node.name, stamp_ns, [(signal.port, value)])
             signal.append(stamp_ns, value)
-            if sink is not None:
-                sink.write(signal.channel, stamp_ns, signal.encode(stamp_ns, value))
+            if signal.record is not None:
+                signal.record(stamp_ns, value)
             if signal.to_bus and bus is not None:
                 bus.publish(node.name, signal.port, stamp_ns, value)
 
@@ -437,8 +481,8 @@ class Master:
 
     def _step_local(self, node: LocalNode, t_ns: int) -> list[tuple[str, dict[str, Any]]]:
         inputs = node._inputs
-        for b in node.bindings:
-            inputs[b.port] = b.signal.at(t_ns - b.delay_ns)[1]
+        for port, signal, delay_ns in node.reads:
+            inputs[port] = signal.value_at(t_ns - delay_ns)
         step_flat = node.step_flat
         try:
             if step_flat is not None:
@@ -500,14 +544,15 @@ class Master:
         """Step every node until the duration, the last phase's event, or an abort."""
         end_ns = start_ns + self.scenario.duration_ns
         heap: list[tuple[int, int, str]] = []
-        counters: dict[str, int] = {}
         for node in self.nodes.values():
-            first = node.decl.offset_ns
+            first = node.offset_ns
             n = 0
-            while first + n * node.decl.period_ns < start_ns:
+            while first + n * node.period_ns < start_ns:
                 n += 1
-            counters[node.name] = n
-            heapq.heappush(heap, (first + n * node.decl.period_ns, node.index, node.name))
+            node.count = n
+            heapq.heappush(heap, (first + n * node.period_ns, node.index, node.name))
+        nodes = self.nodes
+        heappop, heappush = heapq.heappop, heapq.heappush
         steps = 0
         next_progress = start_ns
         t_ns = start_ns
@@ -519,12 +564,13 @@ class Master:
                 if pacer is not None:  # real-time mode (twin.hardware.realtime)
                     pacer.wait_until(t_ns)
                 while heap and heap[0][0] == t_ns:
-                    _, _, name = heapq.heappop(heap)
-                    node = self.nodes[name]
-                    group = [node]
-                    if isinstance(node, RemoteNode):
+                    node = nodes[heappop(heap)[2]]
+                    if isinstance(node, LocalNode):
+                        group: tuple[Node, ...] | list[Node] = (node,)
+                    else:
+                        group = [node]
                         while heap and heap[0][0] == t_ns and self._joins(group, heap[0][2]):
-                            group.append(self.nodes[heapq.heappop(heap)[2]])
+                            group.append(nodes[heappop(heap)[2]])
                         self._tick_remote(group, t_ns)
                     for node in group:
                         if isinstance(node, LocalNode):
@@ -536,10 +582,9 @@ class Master:
                         steps += 1
                         if raised:
                             stop = self._handle_events(node, t_ns, raised) or stop
-                        counters[node.name] += 1
-                        decl = node.decl
-                        nxt = decl.offset_ns + counters[node.name] * decl.period_ns
-                        heapq.heappush(heap, (nxt, node.index, node.name))
+                        node.count += 1
+                        nxt = node.offset_ns + node.count * node.period_ns
+                        heappush(heap, (nxt, node.index, node.name))
                 stop = self._check_signal_phase(t_ns) or stop
                 if progress is not None and t_ns >= next_progress:
                     progress(t_ns)
