@@ -82,7 +82,7 @@ SCALAR = ("insertion_mm",)
 
 def tangent_map(q: np.ndarray) -> np.ndarray:
     """``M(q)`` (4, 3): ``q (x) [v, 0] = M(q) v``; ``M^T M = I`` for a unit ``q``."""
-    x, y, z, w = q
+    x, y, z, w = np.asarray(q, dtype=float).tolist()  # Python floats: numpy scalars are slow
     return np.array(
         [
             [w, -z, y],
@@ -418,8 +418,7 @@ class TipEKF(Component):
         x, r = state[0:7], float(state[7])
         r_new, tip_increment, slope = self.deadband.step(r, base_increment_rad)
         u = np.array([insertion_increment_mm / h, tip_increment / h])
-        a, b = self.model.jacobians(x, u, h)
-        x_next = self.model.step(x, u, h)
+        x_next, a, b = self.model.step_and_jacobians(x, u, h)
         q_next = quat_normalize(x_next[3:7])
         f = np.zeros((7, 7))
         f[0:6, 0:6] = error_state_jacobian(a, x[3:7], q_next)

@@ -386,12 +386,14 @@ def as_port_value(port: PortSpec, value: Sequence[Any], owner: str) -> np.ndarra
     ):
         return value  # what FMUs return: the conversion below would give this very array
     try:
-        array = np.asarray(value, dtype=float).reshape(-1)
+        array = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise PortError(
             f"{owner}.{port.name}: expected {port.size} numbers ({', '.join(port.fields)}), "
             f"got {value!r}"
         ) from None
+    if array.ndim != 1:
+        array = array.reshape(-1)
     if array.shape[0] != port.size:
         raise PortError(
             f"{owner}.{port.name}: expected {port.size} values ({', '.join(port.fields)}), "
