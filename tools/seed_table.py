@@ -9,17 +9,23 @@ Example::
         --columns targeting_error_ct_mm,trajectory_length_mm,breath_holds,fre_mm
 
 ``--columns`` adds result metrics (the headline names of ``twin run --json``, or any
-``component.metric``) as columns, with their mean, min and max under the table.
+``component.metric``) as columns, with their mean, min and max under the table. ``--last
+TOPIC:FIELD`` adds the last recorded value of one field of a channel (``--last
+monitor/progress:depth_to_target_plane_mm``: where the target lay along the tip axis when the
+run ended, positive while still ahead). ``--json FILE`` writes one object per run (the ``twin run
+--json`` result, with the ``--last`` values under ``last``) for tools that compare tables.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import sys
 import tempfile
 from pathlib import Path
 
+from twin.recording import open_recording
 from twin.runner import SERVICE_MODES, RunOptions, run_scenario
 from twin.scenario import parse_overrides
 
@@ -27,6 +33,28 @@ from twin.scenario import parse_overrides
 def seed_range(text: str) -> list[int]:
     first, _, last = text.partition("-")
     return list(range(int(first), int(last or first) + 1))
+
+
+def last_values(mcap: str | None, wanted: list[str]) -> dict[str, float | None]:
+    """The last recorded value of each ``topic:field`` in a recording (None where absent)."""
+    out: dict[str, float | None] = dict.fromkeys(wanted)
+    if not wanted or mcap is None or not Path(mcap).exists():
+        return out
+    recording = open_recording(mcap)
+    by_topic: dict[str, list[str]] = {}
+    for item in wanted:
+        topic, _, name = item.partition(":")
+        if topic in recording.topics:
+            by_topic.setdefault(topic, []).append(name)
+    last: dict[str, dict] = {}
+    for topic, _, message in recording.decoded_messages(list(by_topic)):
+        last[topic] = message
+    for item in wanted:
+        topic, _, name = item.partition(":")
+        value = last.get(topic, {}).get(name)
+        if isinstance(value, int | float):
+            out[item] = float(value)
+    return out
 
 
 def main() -> int:
@@ -41,11 +69,23 @@ def main() -> int:
         default=[],
         help="comma-separated result metrics to add as columns",
     )
+    parser.add_argument(
+        "--last",
+        action="append",
+        default=[],
+        metavar="TOPIC:FIELD",
+        help="add the last recorded value of a channel's field as a column",
+    )
+    parser.add_argument("--json", type=Path, help="write one JSON object per run to this file")
     args = parser.parse_args()
+    for item in args.last:
+        if ":" not in item:
+            parser.error(f"--last: expected TOPIC:FIELD, got {item!r}")
     overrides = parse_overrides(args.overrides)
     errors, rtfs = [], []
-    extra: dict[str, list[float]] = {c: [] for c in args.columns}
-    head = "".join(f" {c[-22:]:>22}" for c in args.columns)
+    extra: dict[str, list[float]] = {c: [] for c in [*args.columns, *args.last]}
+    head = "".join(f" {c[-22:]:>22}" for c in [*args.columns, *args.last])
+    rows: list[dict] = []
     print(f"{'seed':>4} {'status':>10} {'error_mm':>9} {'sim_s':>7} {'wall_s':>7} {'rtf':>6}{head}")
     with tempfile.TemporaryDirectory() as out:
         for seed in args.seeds:
@@ -62,8 +102,15 @@ def main() -> int:
             shown = f"{err:9.3f}" if err is not None else "      n/a"
             cells = ""
             result = r.to_json()
-            for c in args.columns:
-                value = result.get(c, result.get("metrics", {}).get(c))
+            result["last"] = last_values(r.mcap, args.last)
+            rows.append(result)
+            if r.mcap is not None:
+                Path(r.mcap).unlink(missing_ok=True)  # a temporary folder: keep it small
+            for c in [*args.columns, *args.last]:
+                if c in args.columns:
+                    value = result.get(c, result.get("metrics", {}).get(c))
+                else:
+                    value = result["last"][c]
                 if isinstance(value, (int, float)):
                     extra[c].append(float(value))
                     cells += f" {value:22.3f}"
@@ -74,6 +121,8 @@ def main() -> int:
                 f"{r.real_time_factor:6.1f}{cells}",
                 flush=True,
             )
+            if args.json is not None:
+                args.json.write_text("".join(json.dumps(row) + "\n" for row in rows))
     if errors:
         print(
             f"mean targeting error {statistics.fmean(errors):.3f} mm, "

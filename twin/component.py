@@ -37,6 +37,8 @@ class PortSpec:
         Value held before the first step publishes one; zeros when None.
     description : str
         One line for docs and ``twin info``.
+    truth : bool or None
+        Whether the port carries truth (:mod:`twin.truth`); None: the component's role says.
     """
 
     name: str
@@ -44,6 +46,7 @@ class PortSpec:
     msg_type: str = "Vector"
     initial: tuple[float, ...] | None = None
     description: str = ""
+    truth: bool | None = None
 
     def __post_init__(self) -> None:
         if self.initial is not None and len(self.initial) != len(self.fields):
@@ -88,13 +91,15 @@ class Interface:
 
     ``output_delay_periods`` is 1 for components whose outputs describe the end of their step
     (FMUs: ``doStep(t, h)`` yields the state at ``t + h``), 0 for those whose outputs are computed
-    at the step instant.
+    at the step instant. ``role`` is the component's role in the truth firewall
+    (:mod:`twin.truth`; empty: ``decision``).
     """
 
     inputs: tuple[PortSpec, ...] = ()
     outputs: tuple[PortSpec, ...] = ()
     parameters: tuple[ParamSpec, ...] = ()
     output_delay_periods: int = 0
+    role: str = ""
 
     def input(self, name: str) -> PortSpec | None:
         return next((p for p in self.inputs if p.name == name), None)
@@ -163,11 +168,14 @@ class Component:
 
     Subclasses set ``INPUTS``, ``OUTPUTS`` and ``PARAMETERS`` and implement :meth:`step`. The
     docstring of each subclass states its Inputs, Outputs, Rate and parameters with units.
+    ``ROLE`` places it in the truth firewall (:mod:`twin.truth`): ``model``, ``sensor``,
+    ``scorer`` or ``decision`` (the default: it reads no truth).
     """
 
     INPUTS: ClassVar[tuple[PortSpec, ...]] = ()
     OUTPUTS: ClassVar[tuple[PortSpec, ...]] = ()
     PARAMETERS: ClassVar[tuple[ParamSpec, ...]] = ()
+    ROLE: ClassVar[str] = "decision"
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         resolved, problems = resolve_parameters(self.describe(), params, name)
@@ -183,7 +191,9 @@ class Component:
     @classmethod
     def describe(cls, spec: Mapping[str, Any] | None = None) -> Interface:
         """The interface, known before any instance exists (for validation)."""
-        return Interface(inputs=cls.INPUTS, outputs=cls.OUTPUTS, parameters=cls.PARAMETERS)
+        return Interface(
+            inputs=cls.INPUTS, outputs=cls.OUTPUTS, parameters=cls.PARAMETERS, role=cls.ROLE
+        )
 
     @classmethod
     def check_parameters(cls, params: Mapping[str, Any]) -> list[str]:

@@ -11,6 +11,8 @@ works as well as ours:
   ``bool``, String -> ``str``, Enumeration -> ``str`` with the item names as choices; the start
   value is the default.
 - ``doStep(t, h)`` leaves the outputs at ``t + h``: ``output_delay_periods = 1``.
+- Its role in the truth firewall (:mod:`twin.truth`): a ``model`` with every output truth,
+  unless a ``<VendorAnnotations><Tool name="twin"><Firewall .../>`` says otherwise.
 
 FMI's camelCase names stay inside this module. Every FMI call goes through one status check that
 raises :class:`~twin.errors.FmuError` naming the component and the call, with the FMU's last log
@@ -38,6 +40,7 @@ from twin.component import ComponentContext, Interface, ParamSpec, PortSpec, con
 from twin.errors import FmuError
 from twin.fmubuild import ensure_built, fmu_sha256
 from twin.messages import infer_msg_type
+from twin.truth import FmuFirewall, apply_fmu_firewall, read_fmu_firewall
 
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 _PARAM_KINDS = {"Real": "float", "Integer": "int", "Boolean": "bool", "String": "str"}
@@ -70,14 +73,16 @@ class _Description:
     inputs: tuple[_Port, ...]
     outputs: tuple[_Port, ...]
     parameters: tuple[_Param, ...]
+    firewall: FmuFirewall = FmuFirewall()
 
     def interface(self) -> Interface:
-        return Interface(
+        plain = Interface(
             inputs=tuple(p.spec for p in self.inputs),
             outputs=tuple(p.spec for p in self.outputs),
             parameters=tuple(p.spec for p in self.parameters),
             output_delay_periods=1,
         )
+        return apply_fmu_firewall(plain, self.firewall, self.source)
 
 
 def _split_name(name: str) -> tuple[str, str]:
@@ -182,6 +187,7 @@ def _describe_file(path: Path) -> _Description:
         inputs=_group_ports(variables, "input", source),
         outputs=_group_ports(variables, "output", source),
         parameters=tuple(_parameter(v, source) for v in variables if v.causality == "parameter"),
+        firewall=read_fmu_firewall(path),
     )
     _DESCRIPTIONS[key] = description
     return description

@@ -7,6 +7,7 @@ finalizes the recording: on completion, on abort, on an exception and on Ctrl-C.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 import uuid
@@ -23,6 +24,8 @@ from twin.recorder import result_metadata
 from twin.scenario import ComponentDecl, Scenario, load_class, load_scenario
 
 SERVICE_MODES = ("inprocess", "thread", "process")
+ORACLE_METADATA = "oracle_connections"
+"""Key of the ``twin.run`` metadata: a JSON list of the scenario's oracle connections."""
 RESULT_KEYS = (
     "scenario",
     "seed",
@@ -32,6 +35,7 @@ RESULT_KEYS = (
     "sim_time_s",
     "wall_time_s",
     "mcap",
+    "oracle_connections",
 )
 
 
@@ -85,6 +89,8 @@ class RunResult:
     run_id: str
     metrics: Mapping[str, float]
     steps: int
+    oracle_connections: tuple[str, ...] = ()
+    """What the scenario gave a decision of the truth on purpose (``oracle: true``, twin.truth)."""
 
     @property
     def real_time_factor(self) -> float:
@@ -92,6 +98,7 @@ class RunResult:
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {key: getattr(self, key) for key in RESULT_KEYS}
+        out["oracle_connections"] = list(self.oracle_connections)
         out.update(run_id=self.run_id, real_time_factor=self.real_time_factor, steps=self.steps)
         out["metrics"] = {k: _json_number(v) for k, v in self.metrics.items()}
         out["targeting_error_mm"] = _json_number(self.targeting_error_mm)
@@ -203,6 +210,7 @@ class Runner:
                             "scenario_path": str(scenario.path),
                             "services": self.options.services,
                             "overrides": repr(dict(self.options.overrides)),
+                            ORACLE_METADATA: json.dumps(list(scenario.oracle_connections)),
                         },
                     ),
                 )
@@ -296,6 +304,7 @@ class Runner:
             run_id=self.run_id,
             metrics=metrics,
             steps=outcome.steps,
+            oracle_connections=scenario.oracle_connections,
         )
 
     def _start_services(self, services: list[ComponentDecl]) -> tuple[Any, list[Any]]:

@@ -20,6 +20,8 @@ from twin.errors import Problem, ScenarioError, TwinError
 from twin.realtime import RealtimeSpec, check_realtime
 from twin.sources import SourceSpec, check_source
 from twin.timebase import parse_duration
+from twin.truth import SCENARIO_KEYS as FIREWALL_KEYS
+from twin.truth import Firewall, check_firewall, resolve_firewall
 
 NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 CONNECTION_RE = re.compile(
@@ -48,6 +50,7 @@ COMPONENT_KEYS = (
     "source",
     "hardware",
     "replay",
+    *FIREWALL_KEYS,
 )
 DEFAULT_DEADLINE_NS = parse_duration("5 s")
 
@@ -66,11 +69,14 @@ class ComponentDecl:
     interface: Interface
     # Where its samples come from (twin.sources): fmu, class, remote, hardware or replay.
     origin: SourceSpec = field(default_factory=lambda: SourceSpec("class"))
+    # Its role in the truth firewall and which outputs are truth (twin.truth).
+    firewall: Firewall = field(default_factory=Firewall)
 
 
 @dataclass(frozen=True)
 class Connection:
-    """``src.port -> dst.port`` with an optional delay (ns)."""
+    """``src.port -> dst.port`` with an optional delay (ns); ``oracle``: it gives a decision
+    the truth on purpose (an ablation, :mod:`twin.truth`)."""
 
     src: str
     src_port: str
@@ -78,6 +84,7 @@ class Connection:
     dst_port: str
     delay_ns: int = 0
     line: int | None = None
+    oracle: bool = False
 
     @property
     def text(self) -> str:
@@ -121,6 +128,7 @@ class PhaseDecl:
     name: str
     until: tuple[str, str] | None = None
     until_signal: SignalCondition | None = None
+    oracle: bool = False
 
 
 @dataclass(frozen=True)
@@ -141,6 +149,8 @@ class Scenario:
     order: tuple[str, ...] = field(default=())
     realtime: RealtimeSpec | None = None
     bus_security: BusSecurity | None = None
+    oracle_connections: tuple[str, ...] = ()
+    """Connections (and phases) marked ``oracle: true``: the truth they give a decision."""
 
     def component(self, name: str) -> ComponentDecl:
         return next(c for c in self.components if c.name == name)
@@ -461,6 +471,11 @@ def _validate(
         )
 
     phases = _phases(data.get("phases"), known, problem)
+    raw_phases = data.get("phases")
+    phase_lines = [lines.get("phases", i) for i in range(len(phases))] if raw_phases else []
+    oracle_connections = check_firewall(
+        {d.name: d.firewall for d in decls}, connections, phases, problems, Problem, phase_lines
+    )
 
     record = data.get("record", {}) or {}
     record_path = "runs/{name}-{seed}.mcap"
@@ -515,6 +530,7 @@ def _validate(
         order=order,
         realtime=realtime,
         bus_security=bus_security,
+        oracle_connections=oracle_connections,
     )
 
 
@@ -612,6 +628,9 @@ def _component(
     origin, interface = check_source(path, name, spec, kind, cls, interface, problem, at)
     if origin is None:
         return None
+    firewall = resolve_firewall(name, interface, spec, problem, at)
+    if firewall is None:
+        return None
     if origin.origin == "remote":
         host = "service"
     return ComponentDecl(
@@ -624,6 +643,7 @@ def _component(
         params=params,
         interface=interface,
         origin=origin,
+        firewall=firewall,
     )
 
 
@@ -659,8 +679,12 @@ def _connections(
             problem(f"'{text}': expected options like {{delay: 1 ms}}, got {options!r}", *at)
             continue
         for key in options:
-            if key != "delay":
-                problem(f"'{text}': unknown option '{key}' (expected: delay)", *at)
+            if key not in ("delay", "oracle"):
+                problem(f"'{text}': unknown option '{key}' (expected: delay, oracle)", *at)
+        oracle = options.get("oracle", False)
+        if not isinstance(oracle, bool):
+            problem(f"'{text}': oracle: expected true or false, got {oracle!r}", *at)
+            oracle = False
         if "delay" in options:
             try:
                 delay_ns = parse_duration(options["delay"])
@@ -701,7 +725,9 @@ def _connections(
         if why:
             problem(f"ports do not fit: {why}", *at, where=text.strip())
             continue
-        connection = Connection(src, src_port, dst, dst_port, delay_ns, line=lines.get(*at))
+        connection = Connection(
+            src, src_port, dst, dst_port, delay_ns, line=lines.get(*at), oracle=oracle
+        )
         if (dst, dst_port) in fed:
             problem(
                 f"input {dst}.{dst_port} is already fed by '{fed[(dst, dst_port)].text}'",
@@ -729,8 +755,12 @@ def _phases(raw: Any, known: Mapping[str, ComponentDecl], problem: Any) -> tuple
             problem("a phase needs a 'name' (and optionally 'until: component.event')", *at)
             continue
         for key in item:
-            if key not in ("name", "until"):
-                problem(f"phase: unknown key '{key}' (expected: name, until)", *at, key)
+            if key not in ("name", "until", "oracle"):
+                problem(f"phase: unknown key '{key}' (expected: name, until, oracle)", *at, key)
+        oracle = item.get("oracle", False)
+        if not isinstance(oracle, bool):
+            problem(f"phase oracle: expected true or false, got {oracle!r}", *at, "oracle")
+            oracle = False
         until = item.get("until")
         parsed: tuple[str, str] | None = None
         condition: SignalCondition | None = None
@@ -769,5 +799,5 @@ def _phases(raw: Any, known: Mapping[str, ComponentDecl], problem: Any) -> tuple
                     problem(f"phase until: unknown component '{comp}'", *at, "until", where=text)
                 else:
                     parsed = (comp, event)
-        phases.append(PhaseDecl(item["name"], parsed, condition))
+        phases.append(PhaseDecl(item["name"], parsed, condition, oracle))
     return tuple(phases) or (PhaseDecl("run"),)

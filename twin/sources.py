@@ -214,7 +214,7 @@ def _check_hardware(
         return None, interface
     # The adapter's interface, with the simulated parameters (they go to the adapter and the
     # emulator: the tracker's sensor kind and error model).
-    wired = Interface(adapted.inputs, adapted.outputs, interface.parameters, 0)
+    wired = Interface(adapted.inputs, adapted.outputs, interface.parameters, 0, adapted.role)
     return SourceSpec("hardware", adapter, emulate, dict(settings)), wired
 
 

@@ -978,6 +978,8 @@ def _row(entry: Mapping[str, Any], parameters: Sequence[str]) -> dict[str, Any]:
         for key, value in result.items():
             if key != "seed" and not isinstance(value, dict | list):
                 row[key] = value
+        if result.get("oracle_connections"):  # an ablation says so in every row (twin.truth)
+            row["oracle_connections"] = "; ".join(result["oracle_connections"])
         for key in RESULT_COLUMNS:
             row.setdefault(key, None)
         for key, value in (result.get("metrics") or {}).items():

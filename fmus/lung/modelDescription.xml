@@ -29,6 +29,10 @@
     <Unit name="1"/>
   </UnitDefinitions>
   <DefaultExperiment startTime="0" stepSize="0.004"/>
+  <!-- truth firewall (twin.truth): the ventilator's own readings: its manometer, its phase and hold timer; volume_ml is the lung's true volume -->
+  <VendorAnnotations>
+    <Tool name="twin"><Firewall role="model" measured="pressure_cmH2O phase hold_time_s"/></Tool>
+  </VendorAnnotations>
   <ModelVariables>
     <!-- 1 --><ScalarVariable name="breath_hold" valueReference="0" causality="input" variability="continuous" description="Breath-hold request, 0 or 1 (values >= 0.5 request): the next end of inspiration (the current one during inspiration) becomes a hold that lasts while the request stays; releasing it starts an expiration at once"><Real unit="1" start="0"/></ScalarVariable>
     <!-- 2 --><ScalarVariable name="volume_ml" valueReference="1" causality="output" variability="continuous" initial="calculated" description="Lung volume above the end-expiratory volume at PEEP (FRC at the set PEEP)"><Real unit="mL"/></ScalarVariable>

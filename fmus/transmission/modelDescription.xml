@@ -41,6 +41,10 @@
     <Unit name="1"><BaseUnit/></Unit>
   </UnitDefinitions>
   <DefaultExperiment startTime="0" stepSize="0.004"/>
+  <!-- truth firewall (twin.truth): the robot's own readings: encoders, currents, limits, homing; the load-side positions are the true mechanics -->
+  <VendorAnnotations>
+    <Tool name="twin"><Firewall role="model" measured="encoder motor_current soft_limit limit_switch axis_homed homed holding"/></Tool>
+  </VendorAnnotations>
   <ModelVariables>
     <!-- 1 --><ScalarVariable name="sheath_insertion_setpoint_mm" valueReference="0" causality="input" variability="continuous" description="Position setpoint from the host (250 Hz), cumulative, relative to home: carriage 1 (sheath) translation; ignored until homed, clamped to the software limits"><Real unit="mm" start="0.0"/></ScalarVariable>
     <!-- 2 --><ScalarVariable name="aiming_insertion_setpoint_mm" valueReference="1" causality="input" variability="continuous" description="Position setpoint from the host (250 Hz), cumulative, relative to home: carriage 2 (aiming device) translation; ignored until homed, clamped to the software limits"><Real unit="mm" start="0.0"/></ScalarVariable>

@@ -110,6 +110,11 @@ def format_summary(result: RunResult) -> str:
         f"(real-time factor {result.real_time_factor:.1f})",
         f"recording  {result.mcap}" if result.mcap else "recording  none",
     ]
+    if result.oracle_connections:
+        lines.append(
+            f"ORACLE     the truth feeds a decision on purpose ({len(result.oracle_connections)}): "
+            + "; ".join(result.oracle_connections)
+        )
     if "realtime.deadline_misses" in result.metrics:
         misses = result.metrics["realtime.deadline_misses"]
         hard = result.metrics["realtime.hard_deadline_misses"]

@@ -1,4 +1,8 @@
-"""``twin validate SCENARIO``: check a scenario; print every problem with its line, exit 1."""
+"""``twin validate SCENARIO``: check a scenario; print every problem with its line, exit 1.
+
+The checks include the truth firewall (:mod:`twin.truth`): a truth output wired into a
+decision is a problem unless the connection says ``oracle: true``; such oracle connections are
+listed. ``--roles`` prints each component's role and which of its outputs are truth."""
 
 from __future__ import annotations
 
@@ -7,11 +11,15 @@ from pathlib import Path
 from typing import Any
 
 from twin.scenario import load_scenario
+from twin.truth import describe_firewall
 
 
 def register(sub: Any) -> None:
     p = sub.add_parser("validate", help="check a scenario file", description=__doc__)
     p.add_argument("scenario", type=Path, help="scenario YAML file")
+    p.add_argument(
+        "--roles", action="store_true", help="print each component's role and its truth outputs"
+    )
     p.set_defaults(func=main)
 
 
@@ -23,4 +31,16 @@ def main(args: argparse.Namespace) -> int:
         f"{services} services, {len(scenario.connections)} connections; "
         f"step order: {', '.join(scenario.order)})"
     )
+    if scenario.oracle_connections:
+        print(
+            f"ORACLE: the truth feeds a decision on purpose ({len(scenario.oracle_connections)}): "
+            + "; ".join(scenario.oracle_connections)
+        )
+    else:
+        print("truth firewall: no truth reaches a decision")
+    if args.roles:
+        firewalls = {c.name: c.firewall for c in scenario.components}
+        outputs = {c.name: [p.name for p in c.interface.outputs] for c in scenario.components}
+        for line in describe_firewall(firewalls, outputs):
+            print(f"  {line}")
     return 0
