@@ -1,14 +1,17 @@
 # Ex vivo lung (issue 5): a statically inflated porcine lung, CT-to-EM registration by four
-# live-tracked chest-wall fiducials refined by ICP on an airway probe cloud
-# (components.registration:RegistrationStage, done once at initialize, with the seed's FRE about
-# 3.4 mm and ICP cloud RMS about 7 -> 3.3 mm), then the steer of gelatin-5dof-ekf-piecewise: helical
-# needle (stick_slip torsion), transmission homing, 5DOF Aurora, TipEKF, piece-wise SMC.
+# live-tracked chest-wall fiducials refined by ICP on an airway probe cloud, done once before the
+# steer (the seed's FRE about 3.4 mm and ICP cloud RMS about 7 -> 3.3 mm), then the steer of
+# gelatin-5dof-ekf-piecewise: helical needle (stick_slip torsion), transmission homing, 5DOF
+# Aurora, TipEKF, piece-wise SMC.
 #
-# The target is the end of an airway leaf in CT. The controller aims at it as mapped to EM by the
-# ESTIMATED registration (registration.target_registered); its true position (true ct2em and the
-# lung's motion since the scan) is registration.target_true. The monitor scores both:
-# targeting_error_mm / targeting_error_tracker_mm (tip to the registered target, what the seed
-# measures) and targeting_error_ct_mm (tip to the true target, registration error included).
+# Truth firewall (docs/truth.md): the true target (target, role: model, drawn in the needle's
+# reachable workspace) reaches the robot only through the scan (RegistrationMeasurements, a
+# sensor: the CT and the fiducial and probe readings, the lung moved since the scan) and the
+# fit (RegistrationFit, a decision). The target is the end of an airway leaf in CT; the
+# controller aims at it as mapped to EM by the ESTIMATED registration; the steer stops on the
+# EKF's tip passing its plane. The monitor scores both frames: targeting_error_mm /
+# targeting_error_tracker_mm (tip to the registered target, what the seed measures) and
+# targeting_error_ct_mm (tip to the true target, registration error included).
 #
 # The EKF and the lookup baseline assume the quasi-static deadband plateau (2C = 108 deg) that
 # the piece-wise controller's rotations, made with the insertion stopped, go through (see
@@ -24,10 +27,18 @@ duration: 60 s
 seed: 1
 
 components:
-  registration:
-    class: components.registration:RegistrationStage
+  target:
+    class: components.planning:TargetSource
     period: 25 ms
-    parameters: {target_mode: reachable, insertion_mm: [45, 55], bounding_radius_mm: 200, noise: live}
+    role: model  # the true target: the robot knows it only through the CT and the registration
+    parameters: {mode: reachable_cone, insertion_mm: [45, 55], bounding_radius_mm: 200}
+  scan:
+    class: components.registration.stage:RegistrationMeasurements
+    period: 25 ms
+    parameters: {target_mode: leaf, noise: live, lung_motion: true}
+  registration:
+    class: components.registration.stage:RegistrationFit
+    period: 25 ms
   setpoint:
     class: components.needle.setpoint:SetpointGenerator
     period: 4 ms
@@ -48,6 +59,9 @@ components:
     class: components.tracking:AuroraTracker
     period: 25 ms
     parameters: {sensor: 5dof, noise_std_mm: 0.1, noise_std_deg: 0.2}
+  stop:
+    class: components.needle.stop:StopRule
+    period: 4 ms
   monitor:
     class: components.registration.targeting:TwoFrameTargetingMonitor
     period: 4 ms
@@ -100,6 +114,12 @@ services:
       initial_twist_deg: -32
 
 connections:
+  - target.target -> scan.target_placement
+  - scan.target_ct -> registration.target_ct
+  - scan.fiducials_ct -> registration.fiducials_ct
+  - scan.fiducials_em -> registration.fiducials_em
+  - scan.cloud_em -> registration.cloud_em
+  - scan.measured -> registration.measured
   - registration.target_registered -> controller.target
   - tracker.measured_tip2em -> ekf.measured_tip2em
   - tracker.status -> ekf.status
@@ -126,7 +146,11 @@ connections:
   - needle.tip2em -> tracker.true_tip2em
   - needle.tip2em -> monitor.tip2em
   - registration.target_registered -> monitor.target_registered
-  - registration.target_true -> monitor.target_true
+  - target.target -> monitor.target_true
+  - ekf.estimated_tip2em -> stop.tip2em
+  - registration.target_registered -> stop.target
+  - setpoint.insertion_mm -> stop.insertion_mm
+  - stop.stop -> monitor.stop
   - transmission.needle_insertion_mm -> monitor.insertion_mm
   - needle.tip2em -> ekf_error.true_tip2em
   - ekf.estimated_tip2em -> ekf_error.estimated_tip2em
@@ -137,6 +161,6 @@ connections:
 
 phases:
   - {name: homing, until: "transmission.homed >= 1"}
-  - {name: steer, until: monitor.steer_finished}
+  - {name: steer, until: stop.steer_finished}
 
 record: {path: "runs/{name}-{seed}.mcap"}

@@ -40,6 +40,10 @@ components:
     class: components.tracking:AuroraTracker
     period: 25 ms
     parameters: {sensor: 5dof, noise_std_mm: 0.1, noise_std_deg: 0.2}
+  stop:
+    # the steer ends on what the system knows: the tip it estimates passing its target's plane
+    class: components.needle.stop:StopRule
+    period: 4 ms
   monitor:
     class: components.needle.monitor:SteerMonitor
     period: 4 ms
@@ -119,6 +123,10 @@ connections:
   - needle.tip2em -> monitor.tip2em
   - target.target -> monitor.target
   - transmission.needle_insertion_mm -> monitor.insertion_mm
+  - ekf.estimated_tip2em -> stop.tip2em
+  - target.target -> stop.target
+  - setpoint.insertion_mm -> stop.insertion_mm
+  - stop.stop -> monitor.stop
   - needle.tip2em -> ekf_error.true_tip2em
   - ekf.estimated_tip2em -> ekf_error.estimated_tip2em
   - needle.tip2em -> rigid_error.true_tip2em
@@ -128,6 +136,6 @@ connections:
 
 phases:
   - {name: homing, until: "transmission.homed >= 1"}
-  - {name: steer, until: monitor.steer_finished}
+  - {name: steer, until: stop.steer_finished}
 
 record: {path: "runs/{name}-{seed}.mcap"}

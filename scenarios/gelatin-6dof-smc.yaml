@@ -34,6 +34,10 @@ components:
     class: components.tracking:AuroraTracker
     period: 25 ms
     parameters: {sensor: 6dof, noise_std_mm: 0.1, noise_std_deg: 0.2}
+  stop:
+    # the steer ends on what the system knows: the tip it estimates passing its target's plane
+    class: components.needle.stop:StopRule
+    period: 4 ms
   monitor:
     class: components.needle.monitor:SteerMonitor
     period: 4 ms
@@ -58,9 +62,13 @@ connections:
   - needle.tip2em -> monitor.tip2em
   - target.target -> monitor.target
   - transmission.needle_insertion_mm -> monitor.insertion_mm
+  - tracker.measured_tip2em -> stop.tip2em
+  - target.target -> stop.target
+  - setpoint.insertion_mm -> stop.insertion_mm
+  - stop.stop -> monitor.stop
 
 phases:
   - {name: homing, until: "transmission.homed >= 1"}
-  - {name: steer, until: monitor.steer_finished}
+  - {name: steer, until: stop.steer_finished}
 
 record: {path: "runs/{name}-{seed}.mcap"}

@@ -55,6 +55,10 @@ components:
   probe:
     class: components.estimators.learned:DatasetProbe
     period: 25 ms
+  stop:
+    # the steer ends on what the system knows: the tip it estimates passing its target's plane
+    class: components.needle.stop:StopRule
+    period: 4 ms
   monitor:
     class: components.needle.monitor:SteerMonitor
     period: 4 ms
@@ -83,10 +87,14 @@ connections:
   - needle.tip2em -> monitor.tip2em
   - target.target -> monitor.target
   - transmission.needle_insertion_mm -> monitor.insertion_mm
+  - tracker.measured_tip2em -> stop.tip2em
+  - target.target -> stop.target
+  - setpoint.insertion_mm -> stop.insertion_mm
+  - stop.stop -> monitor.stop
 
 phases:
   - {name: homing, until: "transmission.homed >= 1"}
   - {name: warmup, until: warmup.warmup_done}
-  - {name: steer, until: monitor.steer_finished}
+  - {name: steer, until: stop.steer_finished}
 
 record: {path: "runs/{name}-{seed}.mcap"}

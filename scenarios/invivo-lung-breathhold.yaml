@@ -2,9 +2,15 @@
 # the needle embedded in breathing tissue, with the 5DOF EKF + piece-wise SMC of
 # gelatin-5dof-ekf-piecewise. The README's main scenario; docs/lung-procedure.md explains it.
 #
+# Truth firewall (docs/truth.md): the robot knows only what it senses. The true tip reaches it
+# through the tracker, the true target and vessels through the CT and the registration made in
+# the plan hold; the steer stops on the EKF's tip passing the registered target's plane.
+#
 # - target: a seeded TargetSource in the needle's reachable workspace, 40-75 mm deep (the seed's
 #   trials: 43, 48, 74 mm), in the tissue frame (= CT = EM at the CT volume, 750 mL, the hold
-#   plateau). The tissue fixes it in tissue; the registration places the patient by it.
+#   plateau): the true lesion (role: model). The tissue fixes it in tissue; the CT sees it.
+# - vessels: VesselAnatomy: 2 true vessels fixed in tissue across the straight path from the
+#   needle's launch to the target (a scene in which a plan exists); the tissue moves them.
 # - lung: volume-controlled ventilator FMU (750 mL, 15 bpm, PEEP 10, leak after 10 s). Its `seed`
 #   parameter (breath-to-breath variation) is fixed at 7: every run seed breathes the same
 #   breaths; the run seed draws the target, the registration, the vessels and the tracker noise.
@@ -15,14 +21,17 @@
 #   steers through the breathing (and skips the plan hold: the plan is made at once).
 # - tissue: TissueCoupling: the needle FMU integrates in the tissue frame, driven by the
 #   insertion relative to the tissue; the tracker, the monitor and the EKF see the tip in EM.
-# - registered: RegisteredTarget: in the plan hold, one simulated registration (4 live
-#   chest-wall fiducials, probe cloud in the airway tree, trimmed ICP) fixes the rigid error
-#   E = ct2em_est @ inv(ct2em_true); the registered target is E @ tissue.target2em.
+# - scan: RegistrationMeasurements (a sensor): the CT before the procedure (target, vessels,
+#   fiducial spheres), and in the plan hold the 4 live chest-wall fiducials' EM readings and a
+#   probe cloud in the airways, the anatomy where the truth has it then.
+# - registration: RegistrationFit (a decision): fiducials, then trimmed ICP; the CT's target
+#   and vessels mapped into EM once, and held there: the registered target is fixed in EM.
 # - planner: PlanningStage: in the plan hold, from the EKF's launch pose to the registered
-#   target, around 2 vessels crossing the straight path (a straight needle would not clear
-#   them); the controller aims at the plan's joints, then at the registered target.
-# - monitor: TwoFrameTargetingMonitor: the true tip against the registered target (tracker frame,
-#   targeting_error_mm = targeting_error_tracker_mm) and the true one (CT frame).
+#   target, around the registered vessels; the controller pursues the plan, then the target.
+# - stop: StopRule: the EKF's tip passing the registered target's plane, in a steer window.
+# - monitor: TwoFrameTargetingMonitor (a scorer): at the stop, the true tip against the
+#   registered target (tracker frame, targeting_error_mm = targeting_error_tracker_mm) and the
+#   true one (CT frame); clearance: ClearanceMonitor, the true tip against the true vessels.
 # - ekf: the piece-wise controller turns the base with the insertion stopped; the band that holds
 #   then is the quasi-static plateau of the stick-slip truth (2C = 108.5 deg: `python -m
 #   components.estimators.deadband --model stick_slip --insertion-mm 35`), not the loop
@@ -42,7 +51,12 @@ components:
   target:
     class: components.planning:TargetSource
     period: 25 ms
+    role: model  # the true lesion in tissue: the robot knows it only through the CT
     parameters: {mode: reachable_cone, insertion_mm: [40, 75]}
+  vessels:
+    class: components.planning.vessels:VesselAnatomy
+    period: 25 ms
+    parameters: {n_vessels: 2, margin_mm: 2.0}
   lung:
     fmu: ../fmus/build/lung.fmu
     period: 4 ms
@@ -76,10 +90,13 @@ components:
     class: components.tracking:AuroraTracker
     period: 25 ms
     parameters: {sensor: 5dof, noise_std_mm: 0.1, noise_std_deg: 0.2}
-  registered:
-    class: components.registration.stage:RegisteredTarget
+  scan:
+    class: components.registration.stage:RegistrationMeasurements
     period: 4 ms
-    parameters: {target_mode: leaf, target_em_mm: [5.0, -4.0, 60.0], noise: live}
+    parameters: {target_mode: leaf, noise: live}
+  registration:
+    class: components.registration.stage:RegistrationFit
+    period: 4 ms
   planner:
     class: components.planning.stage:PlanningStage
     period: 25 ms
@@ -87,9 +104,16 @@ components:
     # the plan (piece-wise segments, tissue motion), and with the default 1 mm the needle touched
     # a vessel in seed 3 (steered clearance -0.43 mm)
     parameters: {margin_mm: 2.0}
+  stop:
+    class: components.needle.stop:StopRule
+    period: 4 ms
   monitor:
     class: components.registration.targeting:TwoFrameTargetingMonitor
     period: 4 ms
+  clearance:
+    class: components.planning.vessels:ClearanceMonitor
+    period: 4 ms
+    parameters: {active_phases: [steer]}
   ekf_error:
     class: components.estimators:AngularErrorMonitor
     period: 25 ms
@@ -128,7 +152,8 @@ services:
 connections:
   # the seeded target, fixed in tissue (tissue frame = EM at the CT volume)
   - target.target -> tissue.target_tissue
-  - target.target -> registered.target_placement
+  - target.target -> vessels.target
+  - vessels.vessels -> tissue.vessels_tissue
   # lung and gate
   - gate.breath_hold -> lung.breath_hold: {delay: 1 ms}
   - lung.phase -> gate.lung_phase
@@ -142,18 +167,35 @@ connections:
   - needle.tip2em -> tissue.needle_tip2tissue: {delay: 1 ms}
   - tissue.effective_insertion_mm -> needle.insertion_mm
   - tissue.effective_insertion_mm -> torsion.insertion_mm
-  # registration and planning in the first hold (the gate's plan state); the controller aims
-  # at the plan's waypoints, the last of them the registered target (E @ tissue.target2em)
-  - gate.plan_window -> registered.register
-  - tissue.target2em -> registered.target_true
+  # the CT before the procedure, the EM measurements in the first hold (the gate's plan
+  # state), the fit, and the plan; the controller pursues the plan, then the registered target
+  - target.target -> scan.target_placement
+  - vessels.vessels -> scan.vessels_tissue
+  - tissue.target2em -> scan.target_now
+  - gate.plan_window -> scan.register
+  - scan.target_ct -> registration.target_ct
+  - scan.vessels_ct -> registration.vessels_ct
+  - scan.fiducials_ct -> registration.fiducials_ct
+  - scan.fiducials_em -> registration.fiducials_em
+  - scan.cloud_em -> registration.cloud_em
+  - scan.measured -> registration.measured
   - gate.plan_window -> planner.plan_window
-  - registered.target_registered -> planner.target
+  - registration.target_registered -> planner.target
+  - registration.vessels_registered -> planner.vessels
   - ekf.estimated_tip2em -> planner.launch2em
-  - tissue.tip2em -> planner.true_tip2em
   - planner.plan_ready -> gate.plan_ready: {delay: 1 ms}
   - planner.waypoint -> controller.target
-  - registered.target_registered -> monitor.target_registered
-  - registered.target_true -> monitor.target_true
+  # the stop, on what the system knows
+  - ekf.estimated_tip2em -> stop.tip2em
+  - registration.target_registered -> stop.target
+  - setpoint.insertion_mm -> stop.insertion_mm
+  - gate.steer_enable -> stop.enable
+  # scoring: the true tip against the registered and the true target, and the true vessels
+  - registration.target_registered -> monitor.target_registered
+  - tissue.target2em -> monitor.target_true
+  - stop.stop -> monitor.stop
+  - tissue.tip2em -> clearance.tip2em
+  - tissue.vessels2em -> clearance.vessels
   # estimation and control (as gelatin-5dof-ekf-piecewise)
   - tracker.measured_tip2em -> ekf.measured_tip2em
   - tracker.status -> ekf.status
@@ -176,6 +218,6 @@ connections:
 
 phases:
   - {name: homing, until: "transmission.homed >= 1"}
-  - {name: steer, until: monitor.steer_finished}
+  - {name: steer, until: stop.steer_finished}
 
 record: {path: "runs/{name}-{seed}.mcap"}

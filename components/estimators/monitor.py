@@ -56,6 +56,7 @@ class AngularErrorMonitor(Component):
     (NaN when none was scored).
     """
 
+    ROLE = "scorer"
     INPUTS = (
         PortSpec("true_tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "true tip pose, EM frame"),
         PortSpec(

@@ -71,6 +71,7 @@ class AuroraAdapter(HardwareAdapter):
     closed or unplugged port) or when the frame number has not advanced for ``watchdog_s``.
     """
 
+    ROLE = "sensor"
     INPUTS = AuroraTracker.INPUTS
     OUTPUTS = AuroraTracker.OUTPUTS
     PARAMETERS = AuroraTracker.PARAMETERS
@@ -94,7 +95,7 @@ class AuroraAdapter(HardwareAdapter):
 
     @classmethod
     def describe(cls, spec: Mapping[str, Any] | None = None) -> Interface:
-        return Interface(cls.INPUTS, cls.OUTPUTS, cls.PARAMETERS)
+        return Interface(cls.INPUTS, cls.OUTPUTS, cls.PARAMETERS, role=cls.ROLE)
 
     def device(self) -> str:
         return f"NDI Aurora on {self.port or '?'}"

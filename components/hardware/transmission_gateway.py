@@ -100,6 +100,7 @@ class TransmissionGateway(HardwareAdapter):
     sends the hold message.
     """
 
+    ROLE = "sensor"
     INPUTS = (
         _scalar("needle_insertion_setpoint_mm", "needle carriage insertion setpoint, mm"),
         _scalar("needle_roll_setpoint_rad", "needle carriage roll setpoint, rad"),
@@ -129,7 +130,7 @@ class TransmissionGateway(HardwareAdapter):
 
     @classmethod
     def describe(cls, spec: Mapping[str, Any] | None = None) -> Interface:
-        return Interface(cls.INPUTS, cls.OUTPUTS, ())
+        return Interface(cls.INPUTS, cls.OUTPUTS, (), role=cls.ROLE)
 
     def device(self) -> str:
         return f"transmission gateway at {self.prefix or '?'}"

@@ -317,6 +317,7 @@ class TissueMotion(Component):
         The fields of :class:`LungFieldParams`, same names, units and defaults.
     """
 
+    ROLE = "model"
     INPUTS = (PortSpec("volume_ml", ("volume_ml",), "Scalar", None, "lung volume above PEEP, mL"),)
     OUTPUTS = (
         PortSpec(

@@ -24,7 +24,9 @@ State machine (codes on ``gate_state``; each entry raises an event named after t
     done (6):    breath_hold 0, steer_enable 0 for ever: the steer_finished input rose, or the
                  run left the active phases after having entered them
     free (7):    gating off: breath_hold 0 and steer_enable 1 always (steering through the
-                 breathing, for comparison); entered once, at the first step
+                 breathing, for comparison); entered at the first step, or, with plan_hold,
+                 when the plan hold is released (the registration and the plan are made in a
+                 breath hold either way)
     plan (8):    with plan_hold, the first hold: breath_hold 1, steer_enable 0, plan_window 1
                  (register and replan before deployment, seed section 2.3.5); when the
                  plan_ready input rises, plan_min_s after entry at the earliest --> release
@@ -107,8 +109,9 @@ class BreathHoldGate(Component):
     gate_state : Scalar (code,)
         The state's code (:data:`STATE_CODES`).
     plan_window : Scalar (enable,)
-        1 in the plan state (to ``PlanningStage.plan_window``, ``RegisteredTarget.register``),
-        and in the free state (gating off: register and plan at once, without a hold).
+        1 in the plan state (to ``PlanningStage.plan_window``,
+        ``RegistrationMeasurements.register``), and in the free state (gating off without a plan
+        hold: register and plan at once).
 
     Rate
     ----
@@ -117,7 +120,8 @@ class BreathHoldGate(Component):
     Parameters
     ----------
     gating : bool
-        True (default) runs the protocol; False passes steer_enable = 1 and never holds.
+        True (default) runs the protocol; False passes steer_enable = 1 and holds only for the
+        plan (with ``plan_hold``).
     segment_source : str
         ``insertion`` (default) or ``count``: how the end of a segment is detected.
     segment_length_mm : float
@@ -231,7 +235,8 @@ class BreathHoldGate(Component):
             self._lung_phase == LUNG_INSPIRATION and self._last_lung_phase != LUNG_INSPIRATION
         )
         self._last_lung_phase = self._lung_phase
-        if not self.params["gating"]:
+        gating, plan_hold = self.params["gating"], self.params["plan_hold"]
+        if not gating and (not plan_hold or self.planned and self.state != "release"):
             if self.state != "free":
                 self._enter("free", t_ns)
             return self._outputs()
@@ -255,7 +260,9 @@ class BreathHoldGate(Component):
         elif self.state in ("steer", "pause", "plan"):
             self._holding(t_ns, inputs)
         elif self.state == "release":
-            if self._lung_phase != LUNG_HOLD:
+            if self._lung_phase != LUNG_HOLD and not gating:
+                self._enter("free", t_ns)
+            elif self._lung_phase != LUNG_HOLD:
                 self.cycles = 0
                 self.cycles_needed = self.params["breathe_cycles"]
                 self._enter("breathe", t_ns)

@@ -25,7 +25,9 @@ Each step, for the tip at ``X`` (T's pose in C applied to the FMU's tip position
   and ``a`` the shaft direction there (tissue moving forward along the shaft, ``d . a > 0``,
   uncovers needle); it is clamped at 0 (the tip cannot leave the tissue backwards: with the
   tissue ahead of it, the tip waits at the scope);
-- the target is a material point: ``X_t + d(X_t, V)``.
+- the target is a material point: ``X_t + d(X_t, V)``, and so is each end of a vessel
+  (``vessels_tissue``): the vessels move with the tissue as two material points each (a
+  straight segment between its moved ends: the field is smooth over a vessel's length).
 
 Approximations: the field is evaluated at the material points' CT positions, the small
 displacement reading of a Lagrangian field; the shaft between the scope and the entry is
@@ -49,6 +51,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from components.lung.field import FIELD_PARAMETERS, LungFieldError, field_params_from
+from components.planning.vessels import NO_VESSELS, VESSEL_FIELDS
 from components.rotations import (
     POINT_FIELDS,
     POSE_FIELDS,
@@ -122,6 +125,9 @@ class TissueCoupling(Component):
     target_tissue : Point (x_mm, y_mm, z_mm), optional
         The target in the tissue frame, mm (a seeded ``TargetSource``); while unconnected or NaN
         the parameter ``target_tissue_mm`` holds.
+    vessels_tissue : Vessels (components.planning.vessels.VESSEL_FIELDS), optional
+        Vessels fixed in tissue, tissue frame, mm (``VesselAnatomy.vessels``); none when
+        unconnected.
 
     Outputs
     -------
@@ -135,6 +141,11 @@ class TissueCoupling(Component):
         Tissue displacement along the shaft at the entry, ``d(E, V) . a``, mm.
     tip_displacement_mm : Displacement (x_mm, y_mm, z_mm)
         Displacement of the tip's tissue, EM frame, mm.
+    vessels2em : Vessels (components.planning.vessels.VESSEL_FIELDS)
+        The tissue-fixed vessels in the EM frame now, mm (NaN slots without vessels).
+
+    Every output is truth (the component is a truth model, :mod:`twin.truth`): the robot sees
+    the tip through the tracker, the target and the vessels through the CT and the registration.
 
     Rate
     ----
@@ -166,6 +177,7 @@ class TissueCoupling(Component):
         units and defaults as :class:`components.lung.field.TissueMotion`'s.
     """
 
+    ROLE = "model"
     INPUTS = (
         PortSpec("needle_tip2tissue", POSE_FIELDS, "Pose", POSE_IDENTITY, "tip, tissue frame"),
         PortSpec("volume_ml", ("volume_ml",), "Scalar", None, "lung volume above PEEP, mL"),
@@ -177,6 +189,7 @@ class TissueCoupling(Component):
             (math.nan, math.nan, math.nan),
             "target in tissue (NaN: the parameter), mm",
         ),
+        PortSpec("vessels_tissue", VESSEL_FIELDS, "Vessels", NO_VESSELS, "vessels in tissue, mm"),
     )
     OUTPUTS = (
         PortSpec("tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "tip in the EM frame"),
@@ -196,6 +209,7 @@ class TissueCoupling(Component):
             None,
             "displacement of the tip's tissue, EM frame, mm",
         ),
+        PortSpec("vessels2em", VESSEL_FIELDS, "Vessels", NO_VESSELS, "vessels now, EM frame"),
     )
     PARAMETERS = (
         ParamSpec("tissue2ct", list(POSE_IDENTITY), "list", "mm", "tissue frame in CT", size=7),
@@ -281,7 +295,15 @@ class TissueCoupling(Component):
         if target_tissue.shape == (3,) and np.all(np.isfinite(target_tissue)):
             self.target_ct = _transform(self.tissue2ct, target_tissue)
         tip_ct = _transform(self.tissue2ct, position_t)
-        points = np.vstack([tip_ct, self.target_ct, self.entry_ct, tip_ct + self._offsets])
+        vessels = np.asarray(inputs.get("vessels_tissue", NO_VESSELS), dtype=float)
+        rows = vessels.reshape(-1, 7)
+        used = np.isfinite(rows[:, 6])
+        ends_ct = [
+            _transform(self.tissue2ct, point) for point in (*rows[used, 0:3], *rows[used, 3:6])
+        ]
+        points = np.vstack(
+            [tip_ct, self.target_ct, self.entry_ct, tip_ct + self._offsets, *ends_ct]
+        )
         displacement = np.asarray(self.field(points, volume, self.field_params), dtype=float)
         if displacement.shape != points.shape or not np.all(np.isfinite(displacement)):
             raise LungFieldError(
@@ -290,6 +312,15 @@ class TissueCoupling(Component):
             )
         step = self.params["jacobian_step_mm"]
         jacobian = (displacement[3:6] - displacement[6:9]).T / (2.0 * step)
+        moved = rows.copy()
+        if ends_ct:
+            ends_em = [
+                _transform(self.ct2em, end + d)
+                for end, d in zip(ends_ct, displacement[9:], strict=True)
+            ]
+            n = int(np.sum(used))
+            moved[used, 0:3] = ends_em[:n]
+            moved[used, 3:6] = ends_em[n:]
         turn = Rotation.from_matrix(polar_rotation(np.eye(3) + jacobian)).as_quat()
         quat_tip2ct = quat_multiply(turn, quat_multiply(self.tissue2ct[3:], quat_t))
         quat_ct2em = self.ct2em[3:]
@@ -304,6 +335,7 @@ class TissueCoupling(Component):
             "target2em": _transform(self.ct2em, self.target_ct + displacement[1]),
             "tissue_slide_mm": np.array([slide]),
             "tip_displacement_mm": rotate_vector(quat_ct2em, displacement[0]),
+            "vessels2em": moved.reshape(-1),
         }
 
     def metrics(self) -> dict[str, float]:

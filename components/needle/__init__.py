@@ -1,5 +1,5 @@
 """The needle plant (seed chapter 4): unicycle, bicycle, kinked-tip and flexure-tip models from
-one CasADi source, the host-side setpoint generator, and the steer monitor.
+one CasADi source, the host-side setpoint generator, the stop rule and the steer monitor.
 
 The FMU ``fmus/needle`` runs the C generated from :mod:`components.needle.model`.
 """
@@ -16,6 +16,7 @@ from components.needle.model import (
 )
 from components.needle.monitor import SteerMonitor
 from components.needle.setpoint import SetpointGenerator
+from components.needle.stop import StopRule
 
 __all__ = [
     "FLEXURE_DEFAULTS",
@@ -25,6 +26,7 @@ __all__ = [
     "NeedleModel",
     "SetpointGenerator",
     "SteerMonitor",
+    "StopRule",
     "simulate",
     "step_functions",
     "substep_count",

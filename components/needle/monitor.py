@@ -1,4 +1,4 @@
-"""The steer's referee: watches the true tip, applies the stopping rule, scores the steer."""
+"""The steer's referee: watches the true tip and scores it when the system stops the steer."""
 
 from __future__ import annotations
 
@@ -8,28 +8,23 @@ from typing import Any
 import numpy as np
 
 from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY, rotate_vector, split_pose
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
-
-REASON_PLANE = "target reached plane"
-REASON_MAX_INSERTION = "maximum insertion"
+from twin.component import Component, ComponentContext, PortSpec
 
 
 class SteerMonitor(Component):
-    """Ends the steer by the DESIGN stopping rule and reports the targeting error.
+    """Scores the steer: the true tip against the target at the instant the steer stops.
 
-    It watches the TRUE tip pose (not the measured one): the steer ends at the first step where
-    the target is behind the tip, ``(p_target - p_tip) . z_tip <= 0`` (the tip reached the plane
-    through the target normal to its axis), or where the insertion reaches ``max_insertion_mm``.
-    Nothing is interpolated: the targeting error is the distance from the tip position at that
-    step to the target. The monitor then raises one event ``steer_finished`` with data
-    ``reason`` ("target reached plane", or "maximum insertion" when only the limit holds),
-    ``targeting_error_mm`` and ``insertion_mm``; later steps raise nothing more. At 250 Hz and
-    5 mm/s the tip moves 0.02 mm between steps, the bound on what the missing interpolation costs.
+    A scorer (it reads the truth, :mod:`twin.truth`): it decides nothing. The steer is ended by
+    the system's own stop rule (:class:`~components.needle.stop.StopRule`, on the estimated
+    tip), whose ``stop`` output the monitor reads; at the first step where ``stop`` is 1 it
+    takes the TRUE tip and scores:
 
-    The plane rule applies only once the monitor has seen the target ahead of the tip (depth > 0)
-    at some step: the tip must *pass* the plane. Otherwise a target port still holding its
-    initial zeros at the first instant (the tip at the origin, depth 0) would end the steer at
-    once with a perfect, fake score.
+    - ``targeting_error_mm``: the distance from the true tip to the target;
+    - ``stop_depth_mm``: the target's depth along the true tip axis, ``(p_target - p_tip) .
+      z_tip``: positive, the steer stopped before the target plane; negative, after it.
+
+    Nothing is interpolated: at 250 Hz and 5 mm/s the tip moves 0.02 mm between steps. Until
+    the stop (or when the steer never stops) the errors are NaN.
 
     Inputs
     ------
@@ -38,28 +33,27 @@ class SteerMonitor(Component):
     target : Point (x_mm, y_mm, z_mm)
         Target in the tracker frame, mm.
     insertion_mm : Scalar (insertion_mm,)
-        Insertion setpoint from the setpoint generator, mm.
+        Needle insertion, mm (reported).
+    stop : Scalar (flag,), optional
+        The stop rule's ``stop``: the steer ended (0 when unconnected: nothing is scored).
 
     Outputs
     -------
     progress : SteerProgress (distance_to_target_mm, depth_to_target_plane_mm)
-        Distance from the tip to the target, and the target's depth along the tip axis
-        (positive: still ahead), mm.
+        Distance from the true tip to the target, and the target's depth along the true tip
+        axis (positive: still ahead), mm. Truth, like everything a scorer outputs.
 
     Rate
     ----
-    250 Hz (period 4 ms, set by the scenario), the plant's communication step.
-
-    Parameters
-    ----------
-    max_insertion_mm : float
-        Insertion at which the steer ends, mm (default 120, the setpoint generator's limit).
+    250 Hz (period 4 ms, set by the scenario), the plant's communication step: the stop rule's.
     """
 
+    ROLE = "scorer"
     INPUTS = (
         PortSpec("tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "true tip pose, EM frame"),
         PortSpec("target", POINT_FIELDS, "Point", None, "target point, EM frame"),
-        PortSpec("insertion_mm", ("insertion_mm",), "Scalar", None, "insertion setpoint, mm"),
+        PortSpec("insertion_mm", ("insertion_mm",), "Scalar", None, "needle insertion, mm"),
+        PortSpec("stop", ("flag",), "Scalar", (0.0,), "the stop rule's stop flag"),
     )
     OUTPUTS = (
         PortSpec(
@@ -70,9 +64,6 @@ class SteerMonitor(Component):
             "distance to the target and its depth along the tip axis, mm",
         ),
     )
-    PARAMETERS = (
-        ParamSpec("max_insertion_mm", 120.0, "float", "mm", "insertion limit", minimum=0.0),
-    )
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
@@ -80,11 +71,10 @@ class SteerMonitor(Component):
 
     def _reset(self) -> None:
         self.finished = False
-        self.reason = ""
         self.targeting_error_mm = float("nan")
+        self.stop_depth_mm = float("nan")
         self.insertion_mm = float("nan")
         self.tip_mm = np.full(3, np.nan)
-        self.target_was_ahead = False
 
     def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
         self._reset()
@@ -93,37 +83,35 @@ class SteerMonitor(Component):
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
         position, quat = split_pose(np.asarray(inputs["tip2em"], dtype=float))
         target = np.asarray(inputs["target"], dtype=float)
-        insertion = float(np.asarray(inputs["insertion_mm"], dtype=float).reshape(-1)[0])
         offset = target - position
         distance = float(np.linalg.norm(offset))
         depth = float(offset @ rotate_vector(quat, np.array([0.0, 0.0, 1.0])))
         if not self.finished:
-            self.insertion_mm = insertion
+            self.insertion_mm = float(np.asarray(inputs["insertion_mm"]).reshape(-1)[0])
             self.tip_mm = position.copy()
-            behind = self.target_was_ahead and depth <= 0.0
-            self.target_was_ahead = self.target_was_ahead or depth > 0.0
-            if behind or insertion >= self.params["max_insertion_mm"]:
+            if float(np.asarray(inputs["stop"]).reshape(-1)[0]) >= 0.5:
                 self.finished = True
-                self.reason = REASON_PLANE if behind else REASON_MAX_INSERTION
                 self.targeting_error_mm = distance
-                self.ctx.raise_event(
-                    "steer_finished",
-                    reason=self.reason,
-                    targeting_error_mm=distance,
-                    insertion_mm=insertion,
-                )
+                self.stop_depth_mm = depth
+                self.on_stop(inputs, position, quat)
         return {"progress": [distance, depth]}
 
-    def metrics(self) -> dict[str, float]:
-        """Targeting error (NaN until the steer finished), insertion and tip at the end, mm.
+    def on_stop(
+        self, inputs: Mapping[str, np.ndarray], position: np.ndarray, quat: np.ndarray
+    ) -> None:
+        """Further scores at the stop (subclasses)."""
 
-        Before the steer finished, ``insertion_mm`` and the tip are the latest seen;
-        ``steer_finished`` is 1.0 or 0.0.
+    def metrics(self) -> dict[str, float]:
+        """Targeting error and stop depth (NaN until the steer stopped), insertion and tip then.
+
+        Before the stop, ``insertion_mm`` and the tip are the latest seen; ``steer_finished``
+        is 1.0 or 0.0.
         """
         x, y, z = self.tip_mm.tolist()
         return {
             "steer_finished": 1.0 if self.finished else 0.0,
             "targeting_error_mm": self.targeting_error_mm,
+            "stop_depth_mm": self.stop_depth_mm,
             "insertion_mm": self.insertion_mm,
             "final_tip_x_mm": x,
             "final_tip_y_mm": y,

@@ -44,7 +44,7 @@ from components.registration.point import (
     principal_axes,
     register_points,
 )
-from components.registration.stage import RegisteredTarget, RegistrationStage
+from components.registration.stage import RegistrationFit, RegistrationMeasurements
 from components.registration.transforms import (
     RegistrationError,
     as_transform,
@@ -69,9 +69,9 @@ __all__ = [
     "LungMotion",
     "PrincipalAxes",
     "ProbeSetup",
-    "RegisteredTarget",
+    "RegistrationFit",
     "RegistrationError",
-    "RegistrationStage",
+    "RegistrationMeasurements",
     "as_transform",
     "calibrate_spheres_in_sensor",
     "cloud_rms_mm",

@@ -7,27 +7,24 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from components.needle.monitor import SteerMonitor
-from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY
+from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY, rotate_vector
 from twin.component import PortSpec
 
 
 class TwoFrameTargetingMonitor(SteerMonitor):
-    """Ends the steer by SteerMonitor's rule and scores it against both targets.
+    """Scores the steer in two frames when the system stops it (a scorer, as SteerMonitor).
 
-    The rule is :class:`~components.needle.monitor.SteerMonitor`'s, applied to the TRUE tip and
-    the REGISTERED target (the one the controller aims at): the steer ends at the first step
-    where, having once been ahead, the registered target is behind the tip
-    (``(p_target - p_tip) . z_tip <= 0``), or where the insertion reaches ``max_insertion_mm``.
-    It then raises ``steer_finished`` once (data ``reason``, ``targeting_error_mm``,
-    ``insertion_mm``).
-
-    Two errors at that step:
+    At the first step where ``stop`` is 1 (the system's stop rule, on its estimated tip and
+    the registered target), the TRUE tip is scored against both targets:
 
     - tracker frame, ``targeting_error_mm`` = ``targeting_error_tracker_mm``: true tip to the
       registered target, what the seed measures (the tracker sees the tip and the planned target
-      in EM; the registration's own error is invisible to it);
-    - CT frame, ``targeting_error_ct_mm``: true tip to the target's true position (the anatomy),
-      registration error included; it differs from the tracker-frame one by at most the TRE.
+      in EM; the registration's own error is invisible to it), and ``stop_depth_mm`` along the
+      true tip axis (positive: stopped before that target's plane);
+    - CT frame, ``targeting_error_ct_mm``: true tip to the target's true position (the anatomy
+      now: registration error and the tissue's motion since the registration included), and
+      ``stop_depth_ct_mm``; ``registration_offset_mm`` is the distance between the two targets
+      then.
 
     Inputs
     ------
@@ -39,20 +36,17 @@ class TwoFrameTargetingMonitor(SteerMonitor):
         Target's true position in EM, mm.
     insertion_mm : Scalar (insertion_mm,)
         Needle insertion, mm.
+    stop : Scalar (flag,)
+        The stop rule's ``stop``.
 
     Outputs
     -------
     progress : SteerProgress (distance_to_target_mm, depth_to_target_plane_mm)
-        Distance to the registered target and its depth along the tip axis, mm.
+        Distance to the registered target and its depth along the true tip axis, mm.
 
     Rate
     ----
     250 Hz (period 4 ms, set by the scenario).
-
-    Parameters
-    ----------
-    max_insertion_mm : float
-        Insertion at which the steer ends, mm (default 120).
     """
 
     INPUTS = (
@@ -60,26 +54,38 @@ class TwoFrameTargetingMonitor(SteerMonitor):
         PortSpec("target_registered", POINT_FIELDS, "Point", None, "registered target, EM"),
         PortSpec("target_true", POINT_FIELDS, "Point", None, "true target, EM"),
         PortSpec("insertion_mm", ("insertion_mm",), "Scalar", None, "needle insertion, mm"),
+        PortSpec("stop", ("flag",), "Scalar", (0.0,), "the stop rule's stop flag"),
     )
 
     def _reset(self) -> None:
         super()._reset()
         self.targeting_error_ct_mm = float("nan")
+        self.stop_depth_ct_mm = float("nan")
+        self.registration_offset_mm = float("nan")
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
-        was_finished = self.finished
-        out = super().step(t_ns, {**inputs, "target": inputs["target_registered"]})
-        if self.finished and not was_finished:
-            true = np.asarray(inputs["target_true"], dtype=float)
-            self.targeting_error_ct_mm = float(np.linalg.norm(true - self.tip_mm))
-        return out
+        return super().step(t_ns, {**inputs, "target": inputs["target_registered"]})
+
+    def on_stop(
+        self, inputs: Mapping[str, np.ndarray], position: np.ndarray, quat: np.ndarray
+    ) -> None:
+        true = np.asarray(inputs["target_true"], dtype=float)
+        registered = np.asarray(inputs["target_registered"], dtype=float)
+        self.targeting_error_ct_mm = float(np.linalg.norm(true - position))
+        self.stop_depth_ct_mm = float(
+            (true - position) @ rotate_vector(quat, np.array([0, 0, 1.0]))
+        )
+        self.registration_offset_mm = float(np.linalg.norm(true - registered))
 
     def metrics(self) -> dict[str, float]:
-        """Both targeting errors (NaN until the steer finished), inserted length, mm."""
+        """Both targeting errors and stop depths (NaN until the steer stopped), inserted length."""
         return {
             "steer_finished": 1.0 if self.finished else 0.0,
             "targeting_error_mm": self.targeting_error_mm,
             "targeting_error_tracker_mm": self.targeting_error_mm,
             "targeting_error_ct_mm": self.targeting_error_ct_mm,
+            "stop_depth_mm": self.stop_depth_mm,
+            "stop_depth_ct_mm": self.stop_depth_ct_mm,
+            "registration_offset_mm": self.registration_offset_mm,
             "trajectory_length_mm": self.insertion_mm,
         }

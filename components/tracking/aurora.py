@@ -219,6 +219,7 @@ class AuroraTracker(Component):
         Probability that a sample drops out at random, in [0, 1] (default 0).
     """
 
+    ROLE = "sensor"
     HARDWARE_ADAPTER = "components.hardware.aurora:AuroraAdapter"
     """What ``source: hardware`` swaps in: the NDI Aurora through sksurgerynditracker."""
     INPUTS = (

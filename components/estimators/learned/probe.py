@@ -62,6 +62,7 @@ class DatasetProbe(Component):
         Phases whose samples belong to the dataset (default: warmup, steer).
     """
 
+    ROLE = "scorer"
     INPUTS = (
         PortSpec("true_tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "true tip pose, EM frame"),
         PortSpec("measured5_tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "5DOF tracker pose"),
