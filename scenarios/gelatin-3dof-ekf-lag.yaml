@@ -61,10 +61,12 @@ services:
     period: 25 ms
     parameters:
       sensor: 3dof
-      measurement_std_mm: 0.5
-      radius_mm: 100
+      # robot-side parameters from the calibration bench (docs/calibration-bench.md); the lag
+      # stays unmodelled on purpose (deadband: none)
+      measurement_std_mm: {calibrated: ../calibration/tracker-noise.json, key: measurement_std_mm_3dof}
+      radius_mm: {calibrated: ../calibration/needle-radius.json}
       deadband: none
-      roll_offset_deg: 57.29577951308232
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   controller:
     class: components.controllers:SlidingModeController
     period: 25 ms

@@ -67,17 +67,21 @@ services:
     period: 25 ms
     parameters:
       sensor: 3dof
-      measurement_std_mm: 0.5
-      radius_mm: 100
+      # robot-side parameters from the calibration bench (docs/calibration-bench.md)
+      measurement_std_mm: {calibrated: ../calibration/tracker-noise.json, key: measurement_std_mm_3dof}
+      radius_mm: {calibrated: ../calibration/needle-radius.json}
       deadband: asymmetric
-      left_deg: 38.3
-      right_deg: 17.2
-      initial_hysteresis: right_edge
-      roll_offset_deg: 57.29577951308232
+      left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   rigid:
     class: components.estimators:RigidRollEstimator
     period: 25 ms
-    parameters: {axis_source: finite_difference, window: 20, roll_offset_deg: 57.29577951308232}
+    parameters:
+      axis_source: finite_difference
+      window: 20
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   lookup:
     class: components.estimators:DeadbandLookupEstimator
     period: 25 ms
@@ -85,14 +89,14 @@ services:
       axis_source: finite_difference
       window: 20
       deadband: asymmetric
-      left_deg: 38.3
-      right_deg: 17.2
-      initial_hysteresis: right_edge
-      roll_offset_deg: 57.29577951308232
+      left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   fd10:
     class: components.estimators:FiniteDifferenceAxis
     period: 25 ms
-    parameters: {window: 10, roll_offset_deg: 57.29577951308232}
+    parameters: {window: 10, roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}}
   controller:
     class: components.controllers:SlidingModeController
     period: 25 ms

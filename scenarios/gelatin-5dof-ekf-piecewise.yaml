@@ -66,24 +66,29 @@ services:
     period: 25 ms
     parameters:
       sensor: 5dof
-      radius_mm: 100
+      # robot-side parameters from the calibration bench (docs/calibration-bench.md)
+      radius_mm: {calibrated: ../calibration/needle-radius.json}
       deadband: static
-      deadband_deg: 108
-      initial_hysteresis: right_edge
-      roll_offset_deg: 57.29577951308232
+      deadband_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      measurement_std_mm: {calibrated: ../calibration/tracker-noise.json, key: measurement_std_mm_5dof}
+      measurement_std_deg: {calibrated: ../calibration/tracker-noise.json, key: measurement_std_deg_5dof}
   rigid:
     class: components.estimators:RigidRollEstimator
     period: 25 ms
-    parameters: {axis_source: measured, roll_offset_deg: 57.29577951308232}
+    parameters:
+      axis_source: measured
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   lookup:
     class: components.estimators:DeadbandLookupEstimator
     period: 25 ms
     parameters:
       axis_source: measured
       deadband: static
-      deadband_deg: 108
-      initial_hysteresis: right_edge
-      roll_offset_deg: 57.29577951308232
+      deadband_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   controller:
     class: components.controllers:PiecewiseSlidingModeController
     period: 25 ms
@@ -92,8 +97,8 @@ services:
       insertion_speed_mm_per_s: 5.0
       rotation_speed_rad_per_s: 6.283185307179586
       deadband_model: static
-      deadband_deg: 108
-      initial_twist_deg: -32
+      deadband_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_twist_deg: {calibrated: ../calibration/torsion-stick-slip.json}
 
 connections:
   - target.target -> controller.target

@@ -69,26 +69,32 @@ services:
     period: 25 ms
     parameters:
       sensor: 5dof
-      radius_mm: 100
+      # robot-side parameters from the calibration bench (docs/calibration-bench.md): the loop
+      # the tip goes through while inserting, as continuous control turns it
+      radius_mm: {calibrated: ../calibration/needle-radius.json}
       deadband: asymmetric
-      left_deg: 38.3
-      right_deg: 17.2
-      initial_hysteresis: right_edge
-      roll_offset_deg: 57.29577951308232
+      left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      measurement_std_mm: {calibrated: ../calibration/tracker-noise.json, key: measurement_std_mm_5dof}
+      measurement_std_deg: {calibrated: ../calibration/tracker-noise.json, key: measurement_std_deg_5dof}
   rigid:
     class: components.estimators:RigidRollEstimator
     period: 25 ms
-    parameters: {axis_source: measured, roll_offset_deg: 57.29577951308232}
+    parameters:
+      axis_source: measured
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   lookup:
     class: components.estimators:DeadbandLookupEstimator
     period: 25 ms
     parameters:
       axis_source: measured
       deadband: asymmetric
-      left_deg: 38.3
-      right_deg: 17.2
-      initial_hysteresis: right_edge
-      roll_offset_deg: 57.29577951308232
+      left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   controller:
     class: components.controllers:SlidingModeController
     period: 25 ms

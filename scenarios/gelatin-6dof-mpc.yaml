@@ -51,7 +51,7 @@ services:
     period: 25 ms
     parameters:
       model: unicycle
-      model_parameters: {radius_mm: 100}
+      model_parameters: {radius_mm: {calibrated: ../calibration/needle-radius.json}}
       horizon_s: 1.5
       steps: 10
       max_insertion_speed_mm_per_s: 5.0

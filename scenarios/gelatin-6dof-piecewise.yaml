@@ -55,12 +55,12 @@ services:
       segment_length_mm: 10.0
       insertion_speed_mm_per_s: 5.0
       rotation_speed_rad_per_s: 6.283185307179586
-      deadband_model: asymmetric
-      left_deg: 217.0
-      right_deg: 29.0
-      # homing turns the roll +57 deg from -1 rad to its mark and back a little: the twist
-      # starts near the right edge (25 deg of C_r 29 deg in this twin)
-      initial_twist_deg: 25.0
+      # the deadband and the twist the homing leaves, from the calibration bench run on this
+      # truth (docs/calibration-bench.md): a band of the measured full width, centred on the
+      # measured roll registration (only the band's width and the start within it matter)
+      deadband_model: static
+      deadband_deg: {calibrated: ../calibration/torsion-asymmetric.json}
+      initial_twist_deg: {calibrated: ../calibration/torsion-asymmetric.json}
       active_phases: [steer]
 
 connections:

@@ -103,7 +103,7 @@ components:
     # 2 mm of margin beyond the needle radius: the steered tip strays up to about 1.4 mm from
     # the plan (piece-wise segments, tissue motion), and with the default 1 mm the needle touched
     # a vessel in seed 3 (steered clearance -0.43 mm)
-    parameters: {margin_mm: 2.0}
+    parameters: {margin_mm: 2.0, min_radius_mm: {calibrated: ../calibration/needle-radius.json, key: radius_mm}}
   stop:
     class: components.needle.stop:StopRule
     period: 4 ms
@@ -125,12 +125,15 @@ services:
     period: 25 ms
     parameters:
       sensor: 5dof
-      radius_mm: 100
-      # the quasi-static plateau of the stick-slip truth (see the header)
+      # robot-side parameters from the calibration bench (docs/calibration-bench.md); the
+      # deadband is the quasi-static plateau the piece-wise rotations go through (the header)
+      radius_mm: {calibrated: ../calibration/needle-radius.json}
       deadband: static
-      deadband_deg: 108
-      initial_hysteresis: right_edge
-      roll_offset_deg: 57.29577951308232
+      deadband_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      measurement_std_mm: {calibrated: ../calibration/tracker-noise.json, key: measurement_std_mm_5dof}
+      measurement_std_deg: {calibrated: ../calibration/tracker-noise.json, key: measurement_std_deg_5dof}
       # between steer windows the tip rides the breathing tissue, which the EKF's process model
       # does not describe: per-step noise of the size of that motion (rms 0.07 mm, peak 0.43 mm
       # per 25 ms at the tip), so the estimate follows the tracker and starts each hold on it
@@ -146,8 +149,8 @@ services:
       insertion_speed_mm_per_s: 5.0
       rotation_speed_rad_per_s: 6.283185307179586
       deadband_model: static
-      deadband_deg: 108
-      initial_twist_deg: -32
+      deadband_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_twist_deg: {calibrated: ../calibration/torsion-stick-slip.json}
 
 connections:
   # the seeded target, fixed in tissue (tissue frame = EM at the CT volume)

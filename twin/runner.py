@@ -26,6 +26,8 @@ from twin.scenario import ComponentDecl, Scenario, load_class, load_scenario
 SERVICE_MODES = ("inprocess", "thread", "process")
 ORACLE_METADATA = "oracle_connections"
 """Key of the ``twin.run`` metadata: a JSON list of the scenario's oracle connections."""
+CALIBRATION_PREFIX = "calibration:"
+"""Keys of the ``twin.run`` metadata holding each calibration file the scenario read (its text)."""
 RESULT_KEYS = (
     "scenario",
     "seed",
@@ -211,6 +213,10 @@ class Runner:
                             "services": self.options.services,
                             "overrides": repr(dict(self.options.overrides)),
                             ORACLE_METADATA: json.dumps(list(scenario.oracle_connections)),
+                            **{
+                                CALIBRATION_PREFIX + str(f.path): f.text
+                                for f in scenario.calibrations
+                            },
                         },
                     ),
                 )

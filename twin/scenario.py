@@ -15,6 +15,7 @@ from typing import Any
 import yaml
 
 from twin.bus_security import BUS_KEYS, BusSecurity, check_bus_block
+from twin.calibrated import CalibrationFile, resolve_calibrated
 from twin.component import Interface, PortSpec, load_class, resolve_parameters
 from twin.errors import Problem, ScenarioError, TwinError
 from twin.realtime import RealtimeSpec, check_realtime
@@ -151,6 +152,8 @@ class Scenario:
     bus_security: BusSecurity | None = None
     oracle_connections: tuple[str, ...] = ()
     """Connections (and phases) marked ``oracle: true``: the truth they give a decision."""
+    calibrations: tuple[CalibrationFile, ...] = ()
+    """The calibration files its parameters were read from (:mod:`twin.calibrated`)."""
 
     def component(self, name: str) -> ComponentDecl:
         return next(c for c in self.components if c.name == name)
@@ -435,6 +438,7 @@ def _validate(
 
     decls: list[ComponentDecl] = []
     declared: set[str] = set()
+    calibrations: dict[Path, CalibrationFile] = {}
     for section, host in (("components", "master"), ("services", "service")):
         block = data.get(section, {})
         if block is None:
@@ -444,7 +448,9 @@ def _validate(
             continue
         for comp_name, spec in block.items():
             declared.add(str(comp_name))
-            decl = _component(path, section, host, comp_name, spec, overrides, problem)
+            decl = _component(
+                path, section, host, comp_name, spec, overrides, problem, calibrations
+            )
             if decl is not None:
                 if any(d.name == decl.name for d in decls):
                     problem(f"component '{comp_name}' is declared twice", section, comp_name)
@@ -531,6 +537,7 @@ def _validate(
         realtime=realtime,
         bus_security=bus_security,
         oracle_connections=oracle_connections,
+        calibrations=tuple(calibrations.values()),
     )
 
 
@@ -542,6 +549,7 @@ def _component(
     spec: Any,
     overrides: Mapping[str, Mapping[str, Any]],
     problem: Any,
+    calibrations: dict[Path, CalibrationFile],
 ) -> ComponentDecl | None:
     at = (section, name)
     if not isinstance(name, str) or not NAME_RE.match(name):
@@ -614,6 +622,15 @@ def _component(
     given = spec.get("parameters", {}) or {}
     if not isinstance(given, dict):
         problem(f"{name}.parameters: expected a mapping of name: value", *at, "parameters")
+        return None
+    bad: list[str] = []
+
+    def bad_reference(message: str, key: str) -> None:
+        bad.append(key)
+        problem(f"{name}.{key}: {message}", *at, "parameters", key)
+
+    given = resolve_calibrated(given, path.parent, bad_reference, calibrations)
+    if bad:
         return None
     merged = {**given, **overrides.get(name, {})}
     params, param_problems = resolve_parameters(interface, merged, name)

@@ -235,7 +235,9 @@ class DeadbandLookupEstimator(_AxisRollEstimator):
     def _reset(self) -> None:
         super()._reset()
         self.deadband = DeadbandModel.from_params(self.params)
-        self.hysteresis_rad = self.deadband.initial_state(self.params["initial_hysteresis"])
+        self.hysteresis_rad = self.deadband.initial_state(
+            self.params["initial_hysteresis"], self.params["initial_hysteresis_deg"]
+        )
         self.last_base_roll_rad: float | None = None
 
     def tip_roll(self, base_roll_rad: float) -> float:

@@ -15,9 +15,11 @@ turning right (positive) drags the tip ``C_r`` behind (``r = -C_r``), a base tur
 A base increment ``db`` moves ``r`` to ``clamp(r - db, -C_r, +C_l)``; the tip turns by
 ``r_new - r + db``.
 
-Calibration (:func:`calibrate_deadband`) measures the widths from a torsion FMU's behaviour, never
-from its source: a slow back-and-forth sweep of the base at a held (or steadily advancing)
-insertion, the tip roll read from the FMU each 4 ms step. Command line::
+The estimators' parameters come from the calibration bench (``components.calibration.robot``,
+``twin calibrate RUN.mcap --fit torsion``): the same sweeps, measured by a 6DOF tip sensor on
+the commanded base roll, as the real team would. :func:`calibrate_deadband` below reads the
+truth torsion FMU's noise-free tip roll instead: a check of the truth model's own plateau (it
+drives the FMU directly), not a calibration the robot could run. Command line::
 
     python -m components.estimators.deadband --fmu fmus/build/torsion.fmu --model stick_slip \\
         --insertion-mm 35 [--insertion-speed-mm-per-s 5 --rate-deg-per-s 360]
@@ -67,8 +69,11 @@ class DeadbandModel:
             return cls(-half, half)
         return cls(-math.radians(params["right_deg"]), math.radians(params["left_deg"]))
 
-    def initial_state(self, where: str) -> float:
-        """The hysteresis state ``r`` (rad) at ``where``, one of :data:`INITIAL_HYSTERESIS`."""
+    def initial_state(self, where: str, measured_deg: float = math.nan) -> float:
+        """The hysteresis state ``r`` (rad) at ``where``, one of :data:`INITIAL_HYSTERESIS`, or
+        the measured one ``measured_deg`` (clamped to the band) when it is finite."""
+        if math.isfinite(measured_deg):
+            return self.clamp(math.radians(measured_deg))
         if where == "right_edge":
             return self.lower_rad
         if where == "left_edge":
@@ -126,6 +131,13 @@ def deadband_parameters() -> tuple[ParamSpec, ...]:
             "",
             "where on the hysteresis curve the needle starts",
             choices=INITIAL_HYSTERESIS,
+        ),
+        ParamSpec(
+            "initial_hysteresis_deg",
+            math.nan,
+            "float",
+            "deg",
+            "the measured start state r (the bench's torsion calibration); NaN: initial_hysteresis",
         ),
     )
 

@@ -169,10 +169,11 @@ class TipEKF(Component):
         ``6dof``, ``5dof`` (default) or ``3dof``: which measurement form to use.
     radius_mm : float
         The unicycle's radius of curvature, mm (default 100).
-    deadband, deadband_deg, left_deg, right_deg, initial_hysteresis
+    deadband, deadband_deg, left_deg, right_deg, initial_hysteresis, initial_hysteresis_deg
         The deadband model (:func:`components.estimators.deadband.deadband_parameters`):
         ``none`` / ``static`` (2C, deg, default 30) / ``asymmetric`` (C_l, C_r, deg, defaults
-        217, 29); start ``right_edge`` (default), ``centre``, ``left_edge``.
+        217, 29); start ``right_edge`` (default), ``centre``, ``left_edge``, or the measured
+        state ``initial_hysteresis_deg`` when finite (the bench's torsion calibration).
     roll_offset_deg : float
         Registration of the roll for the prior: tip roll (EM frame) = base roll + r + offset,
         deg (default 0; the twin's scenarios: 57.2958, see ``deadband.ROLL_OFFSET``).
@@ -323,7 +324,9 @@ class TipEKF(Component):
         self.initialized = False
         self.position = np.zeros(3)
         self.quat = np.array([0.0, 0.0, 0.0, 1.0])
-        self.hysteresis_rad = self.deadband.initial_state(self.params["initial_hysteresis"])
+        self.hysteresis_rad = self.deadband.initial_state(
+            self.params["initial_hysteresis"], self.params["initial_hysteresis_deg"]
+        )
         self.cov = np.eye(7)
         self.last_insertion_mm: float | None = None
         self.last_base_roll_rad = 0.0

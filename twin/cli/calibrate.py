@@ -3,13 +3,23 @@
 Each recording is one steer that starts at rest with the hinge straight: the base sensor (6DOF,
 behind the hinge) and the tip sensor (5DOF) as ``Pose`` messages. The sensor offsets come from
 an offset-test recording (``--offsets-from``, eqs 4.31-4.32) or from the flags.
+
+``twin calibrate RUN.mcap --fit KIND --out FILE`` fits robot-side parameters instead, from one
+recording of the calibration bench (``scenarios/calibration/needle-bench.yaml``,
+:mod:`components.calibration.robot`): ``tracker-noise``, ``needle-radius`` or ``torsion``. It
+writes a calibration file that scenarios reference (``{calibrated: FILE}``,
+:mod:`twin.calibrated`), with how it was made (the bench scenario, seed and ``--set`` read from
+the recording's metadata) so that it can be made again.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import json
+import os
 import sys
+from pathlib import Path
 
 from components.calibration.flexure import (
     CALIBRATED,
@@ -19,8 +29,10 @@ from components.calibration.flexure import (
     calibrate,
 )
 from components.calibration.recorded import BASE_TOPIC, TIP_TOPIC, read_steer
+from components.calibration.robot import FITS, run_fit
 from components.calibration.splines import SPACING_UNITS
 from components.calibration.steers import SensorOffsets, calibrate_offsets
+from twin.recording import open_recording
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -28,6 +40,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "calibrate", help="calibrate the flexure-tip model on recorded steers (.mcap)"
     )
     parser.add_argument("recordings", nargs="+", help="MCAP files, one steer each")
+    parser.add_argument(
+        "--fit",
+        choices=("flexure", *FITS),
+        default="flexure",
+        help="what to fit: the flexure-tip model (default) or a robot-side calibration from a "
+        "bench recording",
+    )
+    parser.add_argument("--out", type=Path, help="with --fit KIND: the calibration file to write")
+    parser.add_argument(
+        "--tracker", help="with --fit: the 6DOF tracker to read (default: the first)"
+    )
     parser.add_argument("--base-topic", default=BASE_TOPIC, help=f"default {BASE_TOPIC}")
     parser.add_argument("--tip-topic", default=TIP_TOPIC, help=f"default {TIP_TOPIC}")
     parser.add_argument(
@@ -65,7 +88,48 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=main)
 
 
+def bench_calibration(kind: str, recording: Path, out: Path, tracker: str | None) -> dict:
+    """The calibration file's content for one fit of a bench recording."""
+    result = run_fit(kind, recording, tracker)
+    meta = open_recording(recording).metadata.get("twin.run", {})
+    scenario = meta.get("scenario_path", "")
+    made_by: dict[str, object] = {"fit": kind}
+    if scenario:
+        made_by["scenario"] = os.path.relpath(scenario, out.resolve().parent)
+    made_by["seed"] = int(meta.get("seed", "0"))
+    overrides = ast.literal_eval(meta.get("overrides", "{}") or "{}")
+    made_by["set"] = [
+        f"{comp}.{param}={json.dumps(value)}"
+        for comp, params in sorted(overrides.items())
+        for param, value in sorted(params.items())
+    ]
+    if tracker:
+        made_by["tracker"] = tracker
+    return {
+        "calibration": kind,
+        "made_by": made_by,
+        "parameters": result["parameters"],
+        "fit": result["fit"],
+    }
+
+
+def write_calibration(content: dict, out: Path) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(content, indent=2) + "\n", encoding="utf-8")
+
+
 def main(args: argparse.Namespace) -> int:
+    if args.fit != "flexure":
+        if len(args.recordings) != 1 or args.out is None:
+            raise CalibrationError(f"--fit {args.fit}: expected one recording and --out FILE")
+        content = bench_calibration(args.fit, Path(args.recordings[0]), args.out, args.tracker)
+        write_calibration(content, args.out)
+        if args.json:
+            print(json.dumps(content))
+        else:
+            values = ", ".join(f"{k} {v}" for k, v in content["parameters"].items())
+            print(f"{args.out}: {values}")
+        return 0
     records = [
         read_steer(path, base_topic=args.base_topic, tip_topic=args.tip_topic)
         for path in args.recordings
