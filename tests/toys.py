@@ -80,3 +80,66 @@ class Preset(Component):
 
     def step(self, t_ns, inputs):
         return {}
+
+
+class World(Component):
+    """A truth model: its state grows each step. Outputs: state (truth), reading (measured)."""
+
+    ROLE = "model"
+    OUTPUTS = (
+        PortSpec("state", SCALAR, "Scalar"),
+        PortSpec("reading", SCALAR, "Scalar", truth=False),
+    )
+
+    def step(self, t_ns, inputs):
+        return {"state": [t_ns / 1e9], "reading": [round(t_ns / 1e9, 1)]}
+
+
+class Gauge(Component):
+    """A sensor: reads the truth, outputs a measurement. Inputs: x. Outputs: measured."""
+
+    ROLE = "sensor"
+    INPUTS = (PortSpec("x", SCALAR, "Scalar"),)
+    OUTPUTS = (PortSpec("measured", SCALAR, "Scalar"),)
+
+    def step(self, t_ns, inputs):
+        return {"measured": [inputs["x"][0] + 0.01]}
+
+
+class Referee(Component):
+    """A scorer: reads anything, raises 'over' past a threshold. Inputs: x. Outputs: score."""
+
+    ROLE = "scorer"
+    INPUTS = (PortSpec("x", SCALAR, "Scalar"),)
+    OUTPUTS = (PortSpec("score", SCALAR, "Scalar"),)
+
+    def step(self, t_ns, inputs):
+        if inputs["x"][0] >= 0.05:
+            self.ctx.raise_event("over")
+        return {"score": [inputs["x"][0]]}
+
+
+class Shift(Component):
+    """A truth model that moves a point by ``offset_mm`` from ``at_s`` on. Inputs: point.
+    Outputs: point (truth). Parameters: offset_mm (3), at_s."""
+
+    ROLE = "model"
+    INPUTS = (PortSpec("point", ("x_mm", "y_mm", "z_mm"), "Point"),)
+    OUTPUTS = (PortSpec("point", ("x_mm", "y_mm", "z_mm"), "Point"),)
+    PARAMETERS = (
+        ParamSpec("offset_mm", [0.0, 0.0, 0.0], "list", size=3),
+        ParamSpec("at_s", 0.0),
+    )
+
+    def set_initial_inputs(self, inputs):
+        self.first = inputs["point"]
+
+    def initialize(self, start_ns):
+        return {"point": self._moved(start_ns, self.first)}
+
+    def _moved(self, t_ns, point):
+        shift = self.params["offset_mm"] if t_ns >= self.params["at_s"] * 1e9 else [0.0] * 3
+        return [p + s for p, s in zip(point, shift, strict=True)]
+
+    def step(self, t_ns, inputs):
+        return {"point": self._moved(t_ns, inputs["point"])}

@@ -46,7 +46,7 @@ def sliding_mode_command(
     -------
     insertion_speed_mm_per_s : float
         ``lambda1``, always: the end of the steer is the scenario's stop rule (the target
-        behind the true tip, see ``SteerMonitor``), so the controller never stalls the plant
+        behind the estimated tip, see ``StopRule``), so the controller never stalls the plant
         on a noisy or offset measurement that passed the target first.
     rotation_speed_rad_per_s : float
         ``lambda2 sign(e_x)``, or 0 once the target is behind the measured tip (``e_z <= 0``):

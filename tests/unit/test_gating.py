@@ -313,7 +313,23 @@ def test_a_plan_that_never_comes_is_held_at_most_max_hold_then_tried_again():
     assert "hold_limit" in names(events)
 
 
-def test_without_gating_plan_window_is_high_at_once():
+def test_without_gating_the_plan_is_still_made_in_a_hold_then_it_steers_through_breathing():
+    """The registration is made in a breath hold either way: gating off drops only the holds of
+    the steer, not the plan hold."""
     gate = make(gating=False, plan_hold=True)
+    trace, events = simulate(gate, 20.0, plan_ready_at_s=2.0)
+    assert names(events)[:4] == ["breathe", "hold_request", "plan", "release"]
+    assert names(events)[4] == "free" and "steer" not in names(events)
+    state, enable, window = trace[:, 3], trace[:, 2], trace[:, 5]
+    planning = state == STATE_CODES["plan"]
+    assert planning.any() and np.all(trace[planning, 0] == 2)
+    free = state == STATE_CODES["free"]
+    assert np.all(enable[free] == 1.0) and np.all(enable[~free] == 0.0)
+    assert np.all(trace[free, 1] == 0.0)  # no hold once free
+    assert np.all(window[planning] == 1.0)
+
+
+def test_without_gating_or_plan_hold_it_steers_at_once():
+    gate = make(gating=False)
     trace, _ = simulate(gate, 1.0)
-    assert np.all(trace[:, 5] == 1.0)
+    assert np.all(trace[:, 2] == 1.0) and np.all(trace[:, 5] == 1.0)

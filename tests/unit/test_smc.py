@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 from components.controllers import SlidingModeController, sliding_mode_command
 from components.needle.monitor import SteerMonitor
 from components.needle.setpoint import SetpointGenerator
+from components.needle.stop import StopRule
 from components.planning import TargetSource, in_reachable_workspace
 from components.tracking import AuroraTracker
 from twin.component import ComponentContext
@@ -139,7 +140,8 @@ def pose_of_transform(transform):
 
 
 def steer(seed, noise_std_mm=0.0, noise_std_deg=0.0, duration_s=40.0):
-    """One steer; returns the monitor's finish event data and the target."""
+    """One steer, stopped by the stop rule on the MEASURED tip; returns the stop rule's event
+    data, the target and the monitor's metrics (the true tip scored at the stop)."""
     source = make(TargetSource, "target", CONTROL_PERIOD_NS, seed, mode="reachable_cone")
     target = np.asarray(source.initialize(0)["target"])
     tracker = make(
@@ -153,11 +155,13 @@ def steer(seed, noise_std_mm=0.0, noise_std_deg=0.0, duration_s=40.0):
     controller = make(SlidingModeController, "controller", CONTROL_PERIOD_NS, seed)
     setpoints = make(SetpointGenerator, "setpoints", LINK_PERIOD_NS, seed)
     monitor = make(SteerMonitor, "monitor", LINK_PERIOD_NS, seed)
-    for component in (tracker, controller, setpoints, monitor):
+    stop = make(StopRule, "stop", LINK_PERIOD_NS, seed)
+    for component in (tracker, controller, setpoints, monitor, stop):
         component.initialize(0)
     transform = np.eye(4)
     true_pose = pose_of_transform(transform)
     command = np.zeros(2)
+    measured = true_pose
     insertion, roll = 0.0, 0.0
     # Exact instants of both rates (25 ms is not a multiple of 4 ms), in schedule order: the
     # controller's command at t reaches the setpoint generator at t; the plant's pose at t + h
@@ -170,8 +174,25 @@ def steer(seed, noise_std_mm=0.0, noise_std_deg=0.0, duration_s=40.0):
         if t % LINK_PERIOD_NS == 0:
             out = setpoints.step(t, {"command": command})
             new_insertion, new_roll = out["insertion_mm"][0], out["base_roll_rad"][0]
-            monitor.step(t, {"tip2em": true_pose, "target": target, "insertion_mm": [insertion]})
-            events = monitor.ctx.drain_events()
+            stopped = stop.step(
+                t,
+                {
+                    "tip2em": measured,
+                    "target": target,
+                    "insertion_mm": [new_insertion],
+                    "enable": [1.0],
+                },  # fmt: skip
+            )["stop"]
+            monitor.step(
+                t,
+                {
+                    "tip2em": true_pose,
+                    "target": target,
+                    "insertion_mm": [insertion],
+                    "stop": stopped,
+                },  # fmt: skip
+            )
+            events = stop.ctx.drain_events()
             if events:
                 assert [name for name, _ in events] == ["steer_finished"]
                 return events[0][1], target, monitor.metrics()
@@ -186,15 +207,14 @@ def test_closed_loop_reaches_sampled_targets_noise_free():
     for seed in range(10):
         finish, target, metrics = steer(seed)
         assert in_reachable_workspace(target)
-        assert finish["reason"] == "target reached plane"
-        assert metrics["targeting_error_mm"] == finish["targeting_error_mm"]
+        assert finish["reason"] == "estimated tip reached the target plane"
         assert finish["insertion_mm"] >= target[2]
-        errors.append(finish["targeting_error_mm"])
+        errors.append(metrics["targeting_error_mm"])
     assert np.mean(errors) < 0.5, errors
     assert np.max(errors) < 1.0, errors
 
 
 def test_closed_loop_with_6dof_noise_stays_under_a_millimetre():
     """The seed's figure: continuous SMC with 6DOF feedback, under 1 mm (section 3.8.1)."""
-    errors = [steer(seed, 0.1, 0.2)[0]["targeting_error_mm"] for seed in range(5)]
+    errors = [steer(seed, 0.1, 0.2)[2]["targeting_error_mm"] for seed in range(5)]
     assert np.mean(errors) < 1.0, errors

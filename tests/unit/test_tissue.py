@@ -92,6 +92,29 @@ def test_a_pure_lateral_field_moves_the_tip_but_not_the_insertion():
     assert out["tissue_slide_mm"][0] == pytest.approx(0.0, abs=1e-12)
 
 
+def test_vessels_fixed_in_tissue_move_with_it_as_material_points():
+    from components.planning.vessels import NO_VESSELS, vessels_from_vector
+
+    coupling = make(tissue2ct=[60.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], **PURE_LATERAL)
+    vessels = np.array(NO_VESSELS)
+    vessels[:7] = [0.0, -10.0, 40.0, 0.0, 10.0, 40.0, 1.5]
+    inputs = {
+        "needle_tip2tissue": np.asarray(TIP_AT_30MM),
+        "volume_ml": np.array([0.0]),
+        "insertion_mm": np.array([30.0]),
+        "vessels_tissue": vessels,
+    }
+    moved = vessels_from_vector(coupling.step(0, inputs)["vessels2em"])
+    field = LungFieldParams(**PURE_LATERAL)
+    for end, tissue_end in ((moved.starts[0], vessels[0:3]), (moved.ends[0], vessels[3:6])):
+        ct = tissue_end + [60.0, 0.0, 0.0]
+        np.testing.assert_allclose(end, ct + displacement_mm(ct[None], 0.0, field)[0], atol=1e-9)
+    assert moved.radii[0] == 1.5
+    # without vessels the output is all NaN slots
+    out = step(coupling, 0.0)
+    assert np.all(np.isnan(out["vessels2em"]))
+
+
 def test_a_pure_axial_field_at_the_entry_changes_the_effective_insertion():
     coupling = make(**PURE_AXIAL)
     # at end-expiration (V = 0, s = -1) the tissue sits 4 mm cranial (+z), forward along the shaft

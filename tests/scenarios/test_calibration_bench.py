@@ -1,0 +1,127 @@
+"""End to end: the calibration bench makes every calibration file again, and finds the truth.
+
+Each file in calibration/ says how it was made (``made_by``: the bench scenario, seed and
+``--set``); the test runs that scenario, fits the recording with the command's own function and
+finds the file's content exactly. The values are then checked against the truth they estimate
+(read here from the truth components, which the fits never read).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twin.cli.calibrate import bench_calibration
+from twin.recording import open_recording
+from twin.runner import RunOptions, run_scenario
+from twin.scenario import load_scenario, parse_overrides
+
+ROOT = Path(__file__).resolve().parents[2]
+FILES = sorted((ROOT / "calibration").glob("*.json"))
+
+
+def made_by(path):
+    content = json.loads(path.read_text())
+    made = content["made_by"]
+    scenario = (path.parent / made["scenario"]).resolve()
+    return content, (scenario, made["seed"], tuple(made["set"]))
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory):
+    """One bench run per distinct (scenario, seed, --set) among the files."""
+    out = {}
+    for path in FILES:
+        _, key = made_by(path)
+        if key not in out:
+            scenario, seed, overrides = key
+            folder = tmp_path_factory.mktemp("bench")
+            result = run_scenario(
+                scenario,
+                RunOptions(
+                    seed=seed,
+                    overrides=parse_overrides(list(overrides)),
+                    out_dir=folder,
+                    foxglove=False,
+                ),
+            )
+            assert result.status == "completed" and result.reason == "bench.schedule_done"
+            out[key] = Path(result.mcap)
+    return out
+
+
+def test_there_are_calibration_files_for_every_kind():
+    kinds = {json.loads(p.read_text())["calibration"] for p in FILES}
+    assert kinds == {"tracker-noise", "needle-radius", "torsion"}
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_each_calibration_file_is_made_again_from_its_recording(recordings, path):
+    content, key = made_by(path)
+    regenerated = bench_calibration(
+        content["calibration"], recordings[key], path, content["made_by"].get("tracker")
+    )
+    assert regenerated == content
+
+
+def truth_of(key, component):
+    scenario, seed, overrides = key
+    loaded = load_scenario(scenario, seed=seed, overrides=parse_overrides(list(overrides)))
+    return loaded.component(component).params
+
+
+def file_named(name):
+    return made_by(ROOT / "calibration" / name)
+
+
+def test_the_calibrated_values_are_near_the_truth_they_estimate(recordings):
+    noise, key = file_named("tracker-noise.json")
+    for tracker, dof in (("tracker", 6), ("tracker5", 5), ("tracker3", 3)):
+        truth = truth_of(key, tracker)
+        assert noise["parameters"][f"measurement_std_mm_{dof}dof"] == pytest.approx(
+            truth["noise_std_mm"], rel=0.1
+        )
+        if dof != 3:
+            assert noise["parameters"][f"measurement_std_deg_{dof}dof"] == pytest.approx(
+                truth["noise_std_deg"], rel=0.1
+            )
+    radius, key = file_named("needle-radius.json")
+    assert radius["parameters"]["radius_mm"] == pytest.approx(
+        truth_of(key, "needle")["radius_mm"], rel=0.01
+    )
+    torsion, key = file_named("torsion-stick-slip.json")
+    roll_offset = math.degrees(truth_of(key, "transmission")["start_offset_needle_roll"])
+    params = torsion["parameters"]
+    assert params["roll_offset_deg"] == pytest.approx(roll_offset, abs=1.0)
+    recording = open_recording(recordings[key])
+    window = {t: m["code"] for _, t, m in recording.decoded_messages(["bench/window"])}
+    rest = [t for t, code in window.items() if code == 0]
+    twist = [
+        m["value"]
+        for _, t, m in recording.decoded_messages(["torsion/twist_rad"])
+        if rest[0] <= t <= rest[-1]
+    ]
+    assert params["initial_twist_deg"] == pytest.approx(math.degrees(np.mean(twist)), abs=2.0)
+    from components.estimators.deadband import calibrate_deadband
+
+    plateau = calibrate_deadband(ROOT / "fmus/build/torsion.fmu", 35.0, model="stick_slip")
+    assert params["deadband_deg"] == pytest.approx(plateau.deadband_deg, rel=0.05)
+
+
+def test_on_another_truth_the_same_command_gives_that_truths_parameters():
+    """The asymmetric deadband (C_l 217, C_r 29 deg): a full width of about 246 deg and a
+    band centred 94 deg from the untwisted roll."""
+    asymmetric, key = file_named("torsion-asymmetric.json")
+    truth = truth_of(key, "torsion")
+    width = truth["asymmetric.left_deg"] + truth["asymmetric.right_deg"]
+    params = asymmetric["parameters"]
+    assert params["deadband_deg"] == pytest.approx(width, rel=0.03)
+    roll_offset = math.degrees(truth_of(key, "transmission")["start_offset_needle_roll"])
+    centre = roll_offset + (truth["asymmetric.left_deg"] - truth["asymmetric.right_deg"]) / 2
+    assert params["roll_offset_deg"] == pytest.approx(centre, abs=2.0)
+    stick_slip, _ = file_named("torsion-stick-slip.json")
+    assert abs(params["deadband_deg"] - stick_slip["parameters"]["deadband_deg"]) > 100.0
