@@ -14,7 +14,7 @@ def test_piecewise_smc_with_the_5dof_ekf_reaches_its_target(tmp_path):
     result = run_scenario(
         SCENARIOS / "gelatin-5dof-ekf-piecewise.yaml", RunOptions(seed=2, out_dir=tmp_path)
     )
-    assert result.status == "completed" and result.reason == "monitor.steer_finished"
+    assert result.status == "completed" and result.reason == "stop.steer_finished"
     assert result.targeting_error_mm < 4.0  # the seed's bound over ~50 mm
     assert result.metrics["controller.segments"] >= 4
     # between segments the base turns with the insertion stopped: never both at once

@@ -22,7 +22,7 @@ def angular(result, monitor):
 def test_5dof_ekf_steer_completes_and_reports_the_angular_error(tmp_path):
     result = run_scenario(FIVE_DOF, RunOptions(seed=1, out_dir=tmp_path, record=False))
     assert result.status == "completed"
-    assert result.reason == "monitor.steer_finished"
+    assert result.reason == "stop.steer_finished"
     out = result.to_json()
     assert out["mean_angular_error_deg"] == angular(result, "ekf_error")
     assert out["targeting_error_mm"] is not None

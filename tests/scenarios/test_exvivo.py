@@ -25,7 +25,7 @@ def result(tmp_path_factory):
 
 def test_completes_on_the_registered_target(result):
     assert result.status == "completed"
-    assert result.reason == "monitor.steer_finished"
+    assert result.reason == "stop.steer_finished"
     monitor = component_metrics(result, "monitor")
     assert monitor["targeting_error_mm"] == result.targeting_error_mm
     assert monitor["targeting_error_tracker_mm"] == monitor["targeting_error_mm"]
@@ -37,7 +37,7 @@ def test_ct_frame_error_differs_by_about_the_registration_error(result):
     monitor = component_metrics(result, "monitor")
     registration = component_metrics(result, "registration")
     tracker, ct = monitor["targeting_error_tracker_mm"], monitor["targeting_error_ct_mm"]
-    tre = registration["tre_true_mm"]
+    tre = monitor["registration_offset_mm"]  # the scorer's: the fit cannot know it
     assert np.isfinite(ct)
     assert tre > 0.3
     assert abs(ct - tracker) <= tre + 1e-9  # triangle inequality

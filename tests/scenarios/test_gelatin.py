@@ -31,7 +31,7 @@ def reference(tmp_path_factory):
 
 def test_steer_completes_on_target(reference):
     assert reference.status == "completed"
-    assert reference.reason == "monitor.steer_finished"
+    assert reference.reason == "stop.steer_finished"
     assert reference.targeting_error_mm is not None
     assert reference.targeting_error_mm < 1.0
     assert 5.0 < reference.sim_time_s < 30.0

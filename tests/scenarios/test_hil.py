@@ -52,7 +52,7 @@ def test_hil_steer_against_the_emulated_aurora_matches_the_simulated_run(tmp_pat
         local_copy(HIL, tmp_path), RunOptions(seed=1, out_dir=tmp_path / "hil", overrides=SHORT)
     )
     assert sim.status == hil.status == "completed"
-    assert hil.reason == "monitor.steer_finished"
+    assert hil.reason == "stop.steer_finished"
     assert sim.targeting_error_mm < 1.0 and hil.targeting_error_mm < 1.0
     assert abs(hil.targeting_error_mm - sim.targeting_error_mm) < 0.5
     # real time: the run took at least its sim time (no wall-clock upper bound is asserted)

@@ -36,7 +36,7 @@ def test_breath_hold_steer_inserts_only_during_holds(tmp_path):
             overrides={"target": {"mode": "point", "point_mm": [3.0, -2.0, 40.0]}},
         ),
     )
-    assert result.status == "completed" and result.reason == "monitor.steer_finished"
+    assert result.status == "completed" and result.reason == "stop.steer_finished"
     assert result.to_json()["breath_holds"] >= 1
     assert result.metrics["gate.breath_holds"] >= 1
     assert result.targeting_error_mm < 4.0
@@ -68,12 +68,15 @@ def test_breath_hold_steer_inserts_only_during_holds(tmp_path):
     # the target was placed by the target source and fixed in tissue
     _, first_target = next((t, m) for _, t, m in recording.decoded_messages(["target/target"]))
     assert [first_target[k] for k in ("x_mm", "y_mm", "z_mm")] == [3.0, -2.0, 40.0]
-    # the steered path kept clear of the plan's vessels (a short path may have room for none)
+    # the planner planned around the vessels the CT saw (as many as the truth placed), and the
+    # clearance is scored against the true, breathing ones (a short path may have room for none)
     assert result.metrics["planner.planned"] == 1.0
-    if result.metrics["planner.vessels"] > 0:
-        assert result.metrics["planner.steered_min_clearance_mm"] > 0.0
-    else:
-        assert "planner.steered_min_clearance_mm" not in result.metrics
+    assert result.metrics["planner.vessels"] == result.metrics["vessels.vessels"]
+    if result.metrics["vessels.vessels"] > 0:
+        assert result.metrics["clearance.steered_min_clearance_mm"] > 0.0
+    # the registered target is fixed in EM from the registration on
+    registered = [m for _, _, m in recording.decoded_messages(["registration/target_registered"])]
+    assert len(registered) == 1
 
     # the Foxglove scene draws the plan and its vessels once planned (the plain mcap reader and
     # the schemas in the file)
