@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from twin.calibrated import resolve_calibrated
 from twin.component import Component, ComponentContext, PortSpec, load_class
 from twin.errors import TwinError
 from twin.master import PHASE_TOPIC
@@ -265,6 +266,21 @@ def resolve_swap(
     return Swap(target, decl.name, class_path, params, same)
 
 
+def _calibrated(swap: Swap, scenario: Scenario, what: str) -> dict[str, Any]:
+    """The swap's parameters with calibration references (twin.calibrated) read, relative to
+    the recorded scenario's folder."""
+    problems: list[str] = []
+    params = resolve_calibrated(
+        dict(swap.params),
+        scenario.path.parent,
+        lambda message, key: problems.append(f"{swap.component}.{key}: {message}"),
+        {},
+    )
+    if problems:
+        raise CounterfactualError(f"{what}: {'; '.join(problems)}")
+    return params
+
+
 def _declared(class_path: str, params: Mapping[str, Any]) -> dict[str, Any]:
     interface = load_class(class_path).describe({"class": class_path, "parameters": {}})
     known = {p.name for p in interface.parameters}
@@ -373,11 +389,12 @@ def reestimate(
             "services (estimators, controllers); use --resimulate"
         )
     cls = load_class(swap.class_path)
-    interface = cls.describe({"class": swap.class_path, "parameters": dict(swap.params)})
+    params = _calibrated(swap, scenario, f"--swap {target}={name}")
+    interface = cls.describe({"class": swap.class_path, "parameters": params})
     old_outputs = {p.name: p for p in decl.interface.outputs}
     ctx = ComponentContext(decl.name, scenario.seed)
     try:
-        component = cls(decl.name, decl.period_ns, dict(swap.params), ctx)
+        component = cls(decl.name, decl.period_ns, params, ctx)
     except TwinError as exc:
         raise CounterfactualError(f"--swap {target}={name}: {exc}") from None
     bindings: list[tuple[str, str, int]] = []

@@ -52,10 +52,11 @@ class Bundle:
 
 
 def _referenced_files(scenario_path: Path) -> list[Path]:
-    """The scenario, its FMUs, and any string parameter naming an existing file beside it."""
+    """The scenario, its FMUs, its calibration files, and any string parameter naming an existing
+    file beside it."""
     scenario = load_scenario(scenario_path)
     base = scenario_path.parent
-    found = [scenario_path]
+    found = [scenario_path, *(c.path for c in scenario.calibrations)]
     for decl in scenario.components:
         if decl.kind == "fmu":
             found.append(Path(decl.source))

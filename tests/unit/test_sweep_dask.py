@@ -102,6 +102,16 @@ def test_bundle_runs_where_the_original_files_are_gone(tmp_path):
     assert result.targeting_error_mm == reference.targeting_error_mm
 
 
+def test_a_bundle_carries_the_calibration_files_its_scenario_reads():
+    scenario = Path(__file__).resolve().parents[2] / "scenarios" / "gelatin-5dof-ekf.yaml"
+    names = {rel for rel, _ in make_bundle(scenario).files}
+    assert {
+        "calibration/needle-radius.json",
+        "calibration/torsion-stick-slip.json",
+        "calibration/tracker-noise.json",
+    } <= names
+
+
 def test_a_bad_scheduler_address_is_named(tmp_path):
     campaign = load_campaign(write_campaign(tmp_path / "campaigns", TINY))
     with pytest.raises(DaskError, match=r"expected local-dask or a scheduler address"):

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from twin.cli import info
 from twin.cli import main as twin_main
 from twin.errors import ScenarioError
 from twin.fmu import FmuComponent
@@ -72,6 +73,9 @@ def test_an_oracle_connection_validates_and_every_summary_names_it(tmp_path, cap
     assert result.to_json()["oracle_connections"] == ["world.state -> robot.x"]
     meta = open_recording(result.mcap).metadata["twin.run"]
     assert json.loads(meta["oracle_connections"]) == ["world.state -> robot.x"]
+    described = info.describe(open_recording(result.mcap))
+    assert described["run"]["oracle_connections"] == ["world.state -> robot.x"]
+    assert "ORACLE" in info.render_text(described)
     assert twin_main(["run", str(path), "--out", str(tmp_path), "--no-foxglove"]) == 0
     summary = capsys.readouterr().out
     assert "ORACLE     the truth feeds a decision on purpose (1): world.state -> robot.x" in summary

@@ -6,6 +6,7 @@ import argparse
 import io
 import json
 import math
+from pathlib import Path
 from typing import Any
 
 from rich.console import Console, Group
@@ -61,6 +62,9 @@ def describe(recording: Recording) -> dict[str, Any]:
             **{key: run[key] for key in _RUN_KEYS if key in run},
             "versions": _prefixed(run, VERSION_PREFIX),
             "fmu_sha256": _prefixed(run, FMU_SHA256_PREFIX),
+            # what the scenario gave a decision of the truth on purpose, and its calibrations
+            "oracle_connections": json.loads(run.get("oracle_connections", "[]")),
+            "calibrations": sorted(_prefixed(run, "calibration:")),
         }
         if run
         else None,
@@ -108,6 +112,10 @@ def renderable(description: dict[str, Any]) -> Group:
                 "FMU sha256",
                 ", ".join(f"{k} {v[:SHORT_SHA256]}" for k, v in run["fmu_sha256"].items()),
             )
+        if run["oracle_connections"]:
+            grid.add_row("ORACLE", "; ".join(run["oracle_connections"]))
+        if run["calibrations"]:
+            grid.add_row("calibrations", ", ".join(Path(p).name for p in run["calibrations"]))
     result = d["result"]
     if result is not None:
         status = result.get("status", "?")
