@@ -13,7 +13,8 @@ the simulation's truth. A scenario says so with a reference in place of the valu
 the file's ``parameters`` mapping (default: the parameter's own name). A reference may stand
 inside a mapping parameter too (``model_parameters: {radius_mm: {calibrated: ...}}``). The file
 is a mapping with at least ``parameters``; the calibration commands also write how the file was
-made (``made_by``) and what the fit saw. ``--set`` still replaces a calibrated value.
+made (``made_by``) and what the fit saw. ``--set`` still replaces a calibrated value, and may
+name one (``--set "ekf.deadband_deg={calibrated: ...}"``, relative to the scenario).
 """
 
 from __future__ import annotations

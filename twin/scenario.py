@@ -629,10 +629,11 @@ def _component(
         bad.append(key)
         problem(f"{name}.{key}: {message}", *at, "parameters", key)
 
-    given = resolve_calibrated(given, path.parent, bad_reference, calibrations)
+    merged = resolve_calibrated(
+        {**given, **overrides.get(name, {})}, path.parent, bad_reference, calibrations
+    )
     if bad:
         return None
-    merged = {**given, **overrides.get(name, {})}
     params, param_problems = resolve_parameters(interface, merged, name)
     if not param_problems and cls is not None:
         param_problems = [f"{name}.{p}" for p in cls.check_parameters(params)]

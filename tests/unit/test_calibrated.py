@@ -38,11 +38,13 @@ def test_a_reference_reads_the_parameter_of_the_same_name_or_its_key(tmp_path):
     assert keyed.component("src").params["value"] == 9.5
 
 
-def test_set_still_replaces_a_calibrated_value(tmp_path):
+def test_set_still_replaces_a_calibrated_value_and_may_name_one(tmp_path):
     path = setup(tmp_path, "{calibrated: cal/bench.json}")
     assert load_scenario(path, overrides={"src": {"value": 1.0}}).component("src").params == {
         "value": 1.0
     }
+    keyed = {"src": {"value": {"calibrated": "cal/bench.json", "key": "g"}}}
+    assert load_scenario(path, overrides=keyed).component("src").params == {"value": 9.5}
 
 
 @pytest.mark.parametrize(
