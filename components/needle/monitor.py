@@ -8,13 +8,13 @@ from typing import Any
 import numpy as np
 
 from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY, rotate_vector, split_pose
-from twin.component import Component, ComponentContext, PortSpec
+from twin.core.component import Component, ComponentContext, PortSpec
 
 
 class SteerMonitor(Component):
     """Scores the steer: the true tip against the target at the instant the steer stops.
 
-    A scorer (it reads the truth, :mod:`twin.truth`): it decides nothing. The steer is ended by
+    A scorer (it reads the truth, :mod:`twin.core.truth`): it decides nothing. The steer is ended by
     the system's own stop rule (:class:`~components.needle.stop.StopRule`, on the estimated
     tip), whose ``stop`` output the monitor reads; at the first step where ``stop`` is 1 it
     takes the TRUE tip and scores:

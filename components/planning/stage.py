@@ -82,7 +82,7 @@ from components.planning.planner import (
 )
 from components.planning.vessels import EMPTY, NO_VESSELS, VESSEL_FIELDS, vessels_from_vector
 from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 
 class PlanningStage(Component):
@@ -196,11 +196,11 @@ class PlanningStage(Component):
 
     def scene_shapes(self, frame: str) -> list[Any]:
         """The plan and the vessels it avoided (as the system knows them) for 3D views
-        (:mod:`twin.foxglove`), EM frame, mm, once planned (nothing before); ``frame`` is the
-        view's scene frame (the tracker's, ``em``)."""
+        (:mod:`twin.recording.foxglove`), EM frame, mm, once planned (nothing before);
+        ``frame`` is the view's scene frame (the tracker's, ``em``)."""
         if self.result is None or self.result.trajectory is None:
             return []
-        from twin.foxglove import Lines
+        from twin.recording.foxglove import Lines
 
         shapes: list[Any] = [
             Lines("plan", frame, self.result.trajectory.positions_mm.tolist(), (0.1, 0.8, 0.3, 1.0))

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twin.cli.calibrate import bench_calibration
-from twin.recording import open_recording
-from twin.runner import RunOptions, run_scenario
-from twin.scenario import load_scenario, parse_overrides
+from components.cli.calibrate import bench_calibration
+from twin.recording.reader import open_recording
+from twin.runner.run import RunOptions, run_scenario
+from twin.scenario.load import load_scenario, parse_overrides
 
 ROOT = Path(__file__).resolve().parents[2]
 FILES = sorted((ROOT / "calibration").glob("*.json"))

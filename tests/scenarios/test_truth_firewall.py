@@ -1,4 +1,4 @@
-"""End to end: no decision reads the truth (twin.truth), on the shipped scenarios.
+"""End to end: no decision reads the truth (twin.core.truth), on the shipped scenarios.
 
 - every shipped scenario validates with no oracle connection, and a copy of the in vivo
   scenario that gives the registration the true target is refused;
@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from twin.errors import ScenarioError
-from twin.recording import open_recording
-from twin.runner import Runner, RunOptions
-from twin.scenario import load_scenario, load_scenario_text
+from twin.core.errors import ScenarioError
+from twin.recording.reader import open_recording
+from twin.runner.run import Runner, RunOptions
+from twin.scenario.load import load_scenario, load_scenario_text
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = sorted((ROOT / "scenarios").glob("**/*.yaml"))

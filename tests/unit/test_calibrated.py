@@ -1,4 +1,4 @@
-"""Parameters read from calibration files (twin.calibrated): resolved, checked, recorded."""
+"""Parameters read from calibration files (twin.scenario.calibrated): resolved and checked."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from twin.errors import ScenarioError
-from twin.scenario import load_scenario
+from twin.core.errors import ScenarioError
+from twin.scenario.load import load_scenario
 
 SCENARIO = """\
 name: calibrated

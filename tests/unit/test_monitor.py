@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from components.needle.monitor import SteerMonitor
 from components.needle.stop import StopRule
-from twin.component import ComponentContext
+from twin.core.component import ComponentContext
 
 PERIOD_NS = 4_000_000
 

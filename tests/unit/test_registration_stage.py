@@ -8,7 +8,7 @@ import pytest
 from components.planning.vessels import NO_VESSELS, vessels_from_vector
 from components.registration import RegistrationFit, RegistrationMeasurements
 from components.registration.targeting import TwoFrameTargetingMonitor
-from twin.component import ComponentContext
+from twin.core.component import ComponentContext
 
 PERIOD_NS = 4_000_000
 PLACEMENT = np.array([5.0, -4.0, 60.0])

@@ -1,4 +1,4 @@
-"""The truth firewall (twin.truth): no decision reads the truth unless a scenario says so."""
+"""The truth firewall (twin.core.truth): no decision reads the truth unless a scenario says so."""
 
 from __future__ import annotations
 
@@ -9,12 +9,12 @@ import pytest
 
 from twin.cli import info
 from twin.cli import main as twin_main
-from twin.errors import ScenarioError
-from twin.fmu import FmuComponent
-from twin.recording import open_recording
-from twin.runner import Runner, RunOptions
-from twin.scenario import load_scenario
-from twin.truth import read_fmu_firewall
+from twin.core.errors import ScenarioError
+from twin.core.truth import read_fmu_firewall
+from twin.fmu.wrapper import FmuComponent
+from twin.recording.reader import open_recording
+from twin.runner.run import Runner, RunOptions
+from twin.scenario.load import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 BASE = """\

@@ -1,6 +1,6 @@
 """``twin validate SCENARIO``: check a scenario; print every problem with its line, exit 1.
 
-The checks include the truth firewall (:mod:`twin.truth`): a truth output wired into a
+The checks include the truth firewall (:mod:`twin.core.truth`): a truth output wired into a
 decision is a problem unless the connection says ``oracle: true``; such oracle connections are
 listed. ``--roles`` prints each component's role and which of its outputs are truth."""
 
@@ -10,8 +10,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from twin.scenario import load_scenario
-from twin.truth import describe_firewall
+from twin.core.truth import describe_firewall
+from twin.scenario.load import load_scenario
 
 
 def register(sub: Any) -> None:
