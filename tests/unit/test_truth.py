@@ -103,6 +103,7 @@ def test_a_phase_ending_on_a_scorers_event_is_refused_unless_oracle(tmp_path):
     (p,) = problems_of(write(tmp_path, "  - gauge.measured -> robot.x\n" + phases))
     assert p.line == 14
     assert "phase 'steer' ends on referee.over, an event of a scorer" in p.message
+    assert "it is the last phase, so the truth would decide when the run ends" in p.message
     scenario = load_scenario(
         write(
             tmp_path,
@@ -114,6 +115,13 @@ def test_a_phase_ending_on_a_scorers_event_is_refused_unless_oracle(tmp_path):
     signal = 'phases:\n  - {name: steer, until: "world.state >= 0.05"}\n'
     (p,) = problems_of(write(tmp_path, signal))
     assert "a condition on world.state, which is truth" in p.message
+    # an earlier phase may end on the truth (a protocol), listed but not refused
+    protocol = "phases:\n  - {name: spin_up, until: referee.over}\n  - {name: loaded}\n"
+    timed = load_scenario(write(tmp_path, protocol))
+    assert timed.oracle_connections == ()
+    assert timed.truth_timed_phases == (
+        "phase spin_up until referee.over: referee.over, an event of a scorer (it reads the truth)",
+    )
     assert load_scenario(write(tmp_path, 'phases:\n  - {name: s, until: "gauge.measured >= 1"}\n'))
 
 

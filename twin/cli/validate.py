@@ -38,6 +38,8 @@ def main(args: argparse.Namespace) -> int:
         )
     else:
         print("truth firewall: no truth reaches a decision")
+    for phase in scenario.truth_timed_phases:
+        print(f"truth-timed phase (a protocol: allowed before the last phase): {phase}")
     if args.roles:
         firewalls = {c.name: c.firewall for c in scenario.components}
         outputs = {c.name: [p.name for p in c.interface.outputs] for c in scenario.components}

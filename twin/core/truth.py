@@ -19,8 +19,12 @@ it may read and what its outputs are:
     Everything else (estimators, controllers, planners, stop rules): it reads no truth.
 
 The rule, checked at validation: a connection from a truth output into an input of a decision
-is refused with its line, and so is a phase that ends on an event of a scorer or a model, or on
-a signal condition over a truth output (the phase reaches every component). An ablation that
+is refused with its line, and so is a last phase that ends on an event of a scorer or a model,
+or on a signal condition over a truth output (the truth would decide when the run ends and what
+is scored: an oracle stop). An earlier phase may end on the truth (an experiment's protocol:
+apply a load once the true speed has settled); ``twin validate`` lists such phases, since a
+decision that reads the phase would learn when the truth ended it, which the framework cannot
+see (it checks wiring, not which components read ``ctx.phase``). An ablation that
 gives a decision the truth on purpose says ``oracle: true`` on that connection (or phase); it
 then validates, and :func:`check_firewall` returns it so that every summary can name it.
 ``oracle: true`` where no truth reaches a decision is refused too (it would hide nothing).
@@ -221,6 +225,7 @@ def check_firewall(
     problems: list[Any],
     make_problem: Callable[..., Any],
     phase_lines: Sequence[int | None] = (),
+    notes: list[str] | None = None,
 ) -> tuple[str, ...]:
     """Report every way the truth reaches a decision; return the ones marked ``oracle: true``.
 
@@ -237,6 +242,10 @@ def check_firewall(
         Where problems are appended, each ``make_problem(message, line=..., where=...)``.
     phase_lines : sequence
         The line of each phase in the file.
+    notes : list, optional
+        Where the phases that end on the truth but are not the last are appended (a protocol
+        timed by the truth, e.g. a load applied once the true speed settled: allowed, and
+        listed by ``twin validate``).
 
     Returns
     -------
@@ -273,6 +282,7 @@ def check_firewall(
                 )
             )
     lines = list(phase_lines)
+    phases = list(phases)
     for i, phase in enumerate(phases):
         line = lines[i] if i < len(lines) else None
         why = _phase_reads_truth(phase, firewalls)
@@ -280,12 +290,16 @@ def check_firewall(
         oracle = getattr(phase, "oracle", False)
         if why and oracle:
             oracles.append(text)
+        elif why and i < len(phases) - 1:
+            if notes is not None:
+                notes.append(f"{text}: {why}")
         elif why:
             problems.append(
                 make_problem(
-                    f"phase '{phase.name}' ends on {why}: the phase reaches every component, "
-                    "so the truth would decide; end it on a sensor's or a decision's event, or "
-                    "mark the phase `oracle: true` for an ablation",
+                    f"phase '{phase.name}' ends on {why}: it is the last phase, so the truth "
+                    "would decide when the run ends and what is scored (an oracle stop); end it "
+                    "on a sensor's or a decision's event, or mark the phase `oracle: true` for "
+                    "an ablation",
                     line=line,
                     where=_until_text(phase),
                 )

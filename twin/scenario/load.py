@@ -229,8 +229,15 @@ def _validate(
     phases = _phases(data.get("phases"), known, problem)
     raw_phases = data.get("phases")
     phase_lines = [lines.get("phases", i) for i in range(len(phases))] if raw_phases else []
+    truth_timed: list[str] = []
     oracle_connections = check_firewall(
-        {d.name: d.firewall for d in decls}, connections, phases, problems, Problem, phase_lines
+        {d.name: d.firewall for d in decls},
+        connections,
+        phases,
+        problems,
+        Problem,
+        phase_lines,
+        truth_timed,
     )
 
     record = data.get("record", {}) or {}
@@ -287,6 +294,7 @@ def _validate(
         realtime=realtime,
         bus_security=bus_security,
         oracle_connections=oracle_connections,
+        truth_timed_phases=tuple(truth_timed),
         calibrations=tuple(calibrations.values()),
     )
 

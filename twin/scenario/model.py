@@ -111,6 +111,8 @@ class Scenario:
     bus_security: BusSecurity | None = None
     oracle_connections: tuple[str, ...] = ()
     """Connections (and phases) marked ``oracle: true``: the truth they give a decision."""
+    truth_timed_phases: tuple[str, ...] = ()
+    """Phases before the last that end on the truth (an experiment's protocol, allowed)."""
     calibrations: tuple[CalibrationFile, ...] = ()
     """The calibration files its parameters were read from (:mod:`twin.scenario.calibrated`)."""
 

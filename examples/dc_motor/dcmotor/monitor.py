@@ -42,6 +42,7 @@ class SpeedMonitor(Component):
     load_rms_error_rad_per_s, recovery_s (from the load until back in the band), peak_current_a.
     """
 
+    ROLE = "scorer"  # it reads the true shaft (twin.core.truth)
     INPUTS = (PortSpec("setpoint", SPEED, "Speed"), SHAFT)
     PARAMETERS = (
         ParamSpec("band_pct", 2.0, unit="%", minimum=0.0, description="settling band"),

@@ -63,6 +63,7 @@ class LoadTorque(Component):
         The phases in which the load acts.
     """
 
+    ROLE = "model"  # the world's load on the shaft
     OUTPUTS = (PortSpec("load", ("torque_nm",), "Torque"),)
     PARAMETERS = (
         ParamSpec("torque_nm", 0.02, unit="N m", description="load torque while active"),
@@ -100,6 +101,7 @@ class Encoder(Component):
         Chance that a step's count is off by one (edge timing at the sampling instant).
     """
 
+    ROLE = "sensor"  # the only way from the true shaft to the controller (twin.core.truth)
     INPUTS = (SHAFT,)
     OUTPUTS = (PortSpec("speed", SPEED, "Speed"),)
     PARAMETERS = (
