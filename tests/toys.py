@@ -143,3 +143,15 @@ class Shift(Component):
 
     def step(self, t_ns, inputs):
         return {"point": self._moved(t_ns, inputs["point"])}
+
+
+class Appears(Component):
+    """A point not known before ``at_s`` (NaN), then fixed. Outputs: point."""
+
+    OUTPUTS = (PortSpec("point", ("x_mm", "y_mm", "z_mm"), "Point"),)
+    PARAMETERS = (ParamSpec("at_s", 0.01),)
+
+    def step(self, t_ns, inputs):
+        if t_ns < self.params["at_s"] * 1e9:
+            return {"point": [float("nan")] * 3}
+        return {"point": [1.0, 2.0, 3.0]}

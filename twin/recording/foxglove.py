@@ -24,6 +24,7 @@ them). :class:`LiveServer` logs the same messages to foxglove-sdk's WebSocket se
 
 from __future__ import annotations
 
+import math
 import re
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
@@ -90,6 +91,18 @@ Emit = Callable[[str, Any, int], None]
 """``emit(topic, foxglove message, log_time_ns)``."""
 
 
+def _finite(message: Mapping[str, Any], fields: Sequence[str]) -> list[float] | None:
+    """The fields' values as floats, or None when one is missing or not finite (a NaN port value
+    is recorded as null)."""
+    values = []
+    for name in fields:
+        value = message.get(name)
+        if not isinstance(value, int | float) or not math.isfinite(value):
+            return None
+        values.append(float(value))
+    return values
+
+
 class FoxgloveView:
     """Turns the twin's port values into Foxglove messages and hands them to ``emit``.
 
@@ -146,7 +159,9 @@ class FoxgloveView:
         self._last_ns = max(self._last_ns, t_ns)
         if pose is not None:
             message = decode_json(payload)
-            values = [float(message[f]) for f in POSE_FIELDS]
+            values = _finite(message, POSE_FIELDS)
+            if values is None:  # a pose not known yet (NaN, recorded as null): nothing to draw
+                return
             self._emit(self.topic_for(topic), frame_transform(pose, values, t_ns), t_ns)
             pose.path.append((values[0] * MM, values[1] * MM, values[2] * MM))
             if t_ns >= pose.next_path_ns:
@@ -154,8 +169,8 @@ class FoxgloveView:
             return
         if topic in self._points:
             message = decode_json(payload)
-            point = [float(message[f]) for f in POINT_FIELDS]
-            if self._last_point.get(topic) == point:
+            point = _finite(message, POINT_FIELDS)
+            if point is None or self._last_point.get(topic) == point:
                 return
             self._last_point[topic] = point
             shape = Sphere(self._points[topic], self.scene_frame, point, 2.0)
