@@ -230,8 +230,8 @@ random:
             "volume_center_mm, volume_side_mm, edge_margin_mm, edge_noise_gain, "
             "dropout_probability)",
             "line 6: tracktor.noise_std_mm: the scenario has no component 'tracktor' "
-            "(components: target, setpoint, transmission, torsion, needle, tracker, monitor, "
-            "controller)",
+            "(components: target, setpoint, transmission, torsion, needle, tracker, stop, "
+            "monitor, controller)",
             "line 7: tracker.noise_std_mm: expected a number (mm), got 'a lot'",
             "line 8: grid: needle.radius_mm: expected a non-empty list of values, got 100",
             "line 10: random.draws: expected a positive integer, got 0",
