@@ -47,8 +47,13 @@ def cell(numbers: list[float], digits: int = 2) -> str:
     return f"{statistics.fmean(numbers):.{digits}f} ({max(numbers):.{digits}f})"
 
 
+def finished(runs: list[dict]) -> list[dict]:
+    """The runs whose steer ended (completed on the stop event, not aborted or timed out)."""
+    return [r for r in runs if r.get("status") == "completed" and "steer_finished" in r["reason"]]
+
+
 def stop_share(runs: list[dict]) -> str:
-    depths = values(runs, DEPTH)
+    depths = values(finished(runs), DEPTH)
     if not depths:
         return "-"
     before = sum(1 for d in depths if d > 0.0)
@@ -59,17 +64,16 @@ def table(before_dir: Path, after_dir: Path) -> str:
     names = sorted({p.stem for p in (*before_dir.glob("*.json"), *after_dir.glob("*.json"))})
     names = [n for n in names if ".s" not in n]  # per-seed files
     lines = [
-        "| scenario | runs before / after | tracker frame, mm: before | after | CT frame, mm: "
-        "before | after | angular error, deg: before | after | stop vs target plane: before "
-        "| after |",
+        "| scenario | steers finished, before / after | tracker frame, mm: before | after "
+        "| CT frame, mm: before | after | angular error, deg: before | after "
+        "| stop vs target plane: before | after |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name in names:
         b = rows(before_dir / f"{name}.json") if (before_dir / f"{name}.json").exists() else []
         a = rows(after_dir / f"{name}.json") if (after_dir / f"{name}.json").exists() else []
-        completed = [r for r in a if r.get("status") == "completed"]
         lines.append(
-            f"| {name} | {len(b)} / {len(a)} ({len(completed)} completed) "
+            f"| {name} | {len(finished(b))}/{len(b)} / {len(finished(a))}/{len(a)} "
             f"| {cell(values(b, 'targeting_error_mm'))} | {cell(values(a, 'targeting_error_mm'))} "
             f"| {cell(values(b, 'targeting_error_ct_mm'))} "
             f"| {cell(values(a, 'targeting_error_ct_mm'))} "

@@ -128,11 +128,15 @@ def test_swap_with_another_estimator_reports_the_difference(recorded):
     assert pose.angle_difference_deg[0] > 1.0
     (truth,) = result.truth
     assert truth.truth_topic == "needle/tip2em"
-    # The recorded EKF beats the lookup on the same data, as the run's own monitors said.
-    assert truth.swapped_angle_deg[0] > truth.recorded_angle_deg[0]
-    # A scenario component as NAME brings its class and its parameters.
+    # On the same data the lookup passes the measured position through, the EKF filters it; with
+    # both on the calibrated deadband their rolls are within a degree on this seed (lookup 6.63,
+    # EKF 6.79 deg over the run).
+    assert truth.swapped_position_mm[0] > 5.0 * truth.recorded_position_mm[0]
+    assert abs(truth.swapped_angle_deg[0] - truth.recorded_angle_deg[0]) < 1.0
+    # A scenario component as NAME brings its class and its parameters (calibrated ones too).
     as_configured = reestimate(path, "ekf", "lookup")
-    assert as_configured.swap.params["left_deg"] == 38.3
+    calibrated = {"calibrated": "../calibration/torsion-stick-slip.json"}
+    assert as_configured.swap.params["left_deg"] == calibrated
 
 
 def test_swap_in_the_learned_axangnet_reports_the_difference(recorded):
