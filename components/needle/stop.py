@@ -25,8 +25,11 @@ class StopRule(Component):
     so that it decides at the setpoint rate (4 ms) and the stop does not wait up to 25 ms
     (0.125 mm at 5 mm/s) for the next estimate. A new estimate is one whose value changed.
 
-    The steer ends at the first step where, having once been positive, the depth is <= 0, or
-    where the commanded insertion reaches ``max_insertion_mm``; the rule then raises
+    The steer ends at the first step where, having once been positive, the depth is <= 0 with
+    the estimated tip within ``near_mm`` of the target, or where the commanded insertion reaches
+    ``max_insertion_mm``. The distance gate keeps an estimate whose axis is not known yet (a
+    finite-difference axis over a chord of noise at the first millimetres) from ending the steer
+    at its start: far from the target the plane means nothing; the rule then raises
     ``steer_finished`` once (data ``reason``, ``insertion_mm``, ``estimated_depth_mm``) and
     holds ``stop`` at 1. The scenario ends the steer phase on that event; the monitor scores
     the true tip at that instant. While ``enable`` is below 0.5 (outside a breath hold) nothing
@@ -60,6 +63,9 @@ class StopRule(Component):
         Commanded insertion at which the steer ends, mm (default 120).
     dead_reckoning : bool
         Advance the depth by the insertion commanded since the estimate (default true).
+    near_mm : float
+        The plane rule applies only with the estimated tip this close to the target, mm
+        (default 10).
     """
 
     INPUTS = (
@@ -83,6 +89,7 @@ class StopRule(Component):
         ParamSpec(
             "dead_reckoning", True, "bool", "", "advance by the insertion since the estimate"
         ),
+        ParamSpec("near_mm", 10.0, "float", "mm", "plane rule only this close", minimum=0.0),
     )
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
@@ -110,6 +117,7 @@ class StopRule(Component):
             self._estimate = tip2em.copy()
             self._insertion_at_estimate = insertion
         position, quat = split_pose(tip2em)
+        near = bool(np.linalg.norm(target - position) <= self.params["near_mm"])
         depth = float((target - position) @ rotate_vector(quat, np.array([0.0, 0.0, 1.0])))
         if self.params["dead_reckoning"]:
             depth -= insertion - self._insertion_at_estimate
@@ -117,7 +125,7 @@ class StopRule(Component):
         if not self.stopped and enabled:
             self.insertion_mm = insertion
             self.depth_mm = depth
-            behind = self.target_was_ahead and depth <= 0.0
+            behind = self.target_was_ahead and depth <= 0.0 and near
             self.target_was_ahead = self.target_was_ahead or depth > 0.0
             if behind or insertion >= self.params["max_insertion_mm"]:
                 self.stopped = True

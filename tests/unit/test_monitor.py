@@ -83,13 +83,26 @@ def test_stop_rule_dead_reckons_between_estimates_on_the_commanded_insertion():
 def test_stop_rule_follows_the_estimated_axis_not_the_tracker_z():
     rule = make_stop(dead_reckoning=False)
     tilted = Rotation.from_rotvec([0.0, np.pi / 2, 0.0])  # tip z along tracker +x
-    target = np.array([10.0, 0.0, 40.0])
+    target = np.array([10.0, 0.0, 4.0])
     out = stop_step(rule, 0, pose([0.0, 0.0, 0.0], tilted), target, 40.0)
     assert out["estimated_depth_mm"] == [pytest.approx(10.0)]
     assert rule.ctx.drain_events() == []
     stop_step(rule, 1, pose([10.5, 0.0, 0.0], tilted), target, 50.0)
     [(name, data)] = rule.ctx.drain_events()
     assert data["estimated_depth_mm"] == pytest.approx(-0.5)
+
+
+def test_stop_rule_ignores_the_plane_far_from_the_target():
+    """An axis not known yet (here: pointing back) 50 mm from the target ends nothing."""
+    rule = make_stop(dead_reckoning=False)
+    backwards = Rotation.from_rotvec([np.pi, 0.0, 0.0])
+    stop_step(rule, 0, pose([0, 0, 0.0]), [0, 0, 50.0], 0.0)
+    stop_step(rule, 1, pose([0, 0, 0.5], backwards), [0, 0, 50.0], 0.5)
+    assert rule.ctx.drain_events() == [] and not rule.stopped
+    stop_step(rule, 2, pose([0, 0, 49.0]), [0, 0, 50.0], 49.0)
+    stop_step(rule, 3, pose([0, 0, 50.1]), [0, 0, 50.0], 50.1)
+    [(name, _)] = rule.ctx.drain_events()
+    assert name == "steer_finished"
 
 
 def test_stop_rule_fires_at_maximum_insertion():
