@@ -73,6 +73,7 @@ services:
       deadband: asymmetric
       left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   rigid:
@@ -91,6 +92,7 @@ services:
       deadband: asymmetric
       left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   fd10:

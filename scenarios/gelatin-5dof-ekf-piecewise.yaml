@@ -70,6 +70,7 @@ services:
       radius_mm: {calibrated: ../calibration/needle-radius.json}
       deadband: static
       deadband_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       measurement_std_mm: {calibrated: ../calibration/tracker-noise.json, key: measurement_std_mm_5dof}
@@ -87,6 +88,7 @@ services:
       axis_source: measured
       deadband: static
       deadband_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   controller:

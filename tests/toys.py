@@ -146,12 +146,47 @@ class Shift(Component):
 
 
 class Appears(Component):
-    """A point not known before ``at_s`` (NaN), then fixed. Outputs: point."""
+    """A point not known before ``at_s`` (``before``: NaN, the port's "not known", or inf),
+    then fixed. Outputs: point."""
 
-    OUTPUTS = (PortSpec("point", ("x_mm", "y_mm", "z_mm"), "Point"),)
-    PARAMETERS = (ParamSpec("at_s", 0.01),)
+    OUTPUTS = (PortSpec("point", ("x_mm", "y_mm", "z_mm"), "Point", nan_means_unknown=True),)
+    PARAMETERS = (
+        ParamSpec("at_s", 0.01),
+        ParamSpec("before", "nan", "str", choices=("nan", "inf")),
+    )
 
     def step(self, t_ns, inputs):
         if t_ns < self.params["at_s"] * 1e9:
-            return {"point": [float("nan")] * 3}
+            return {"point": [float(self.params["before"])] * 3}
         return {"point": [1.0, 2.0, 3.0]}
+
+
+class AppearsOnAPlainPort(Appears):
+    """:class:`Appears` on a port that does not say NaN means "not known". Outputs: point."""
+
+    OUTPUTS = (PortSpec("point", ("x_mm", "y_mm", "z_mm"), "Point"),)
+
+
+class Blowup(Component):
+    """Counts its steps, then outputs infinity from step ``after + 1`` on. Outputs: count."""
+
+    OUTPUTS = (PortSpec("count", SCALAR, "Scalar"),)
+    PARAMETERS = (ParamSpec("after", 3, kind="int"),)
+
+    def initialize(self, start_ns):
+        self.n = 0
+        return {}
+
+    def step(self, t_ns, inputs):
+        self.n += 1
+        return {"count": [self.n if self.n <= self.params["after"] else float("inf")]}
+
+
+class Raises(Component):
+    """A component with a bug: its first step raises ValueError. Inputs: x."""
+
+    INPUTS = (PortSpec("x", SCALAR, "Scalar"),)
+    PARAMETERS = (ParamSpec("threshold", 3.0),)
+
+    def step(self, t_ns, inputs):
+        raise ValueError(f"a bug in the component (threshold {self.params['threshold']:g})")

@@ -172,8 +172,8 @@ class TipEKF(Component):
     deadband, deadband_deg, left_deg, right_deg, initial_hysteresis, initial_hysteresis_deg
         The deadband model (:func:`components.estimators.deadband.deadband_parameters`):
         ``none`` / ``static`` (2C, deg, default 30) / ``asymmetric`` (C_l, C_r, deg, defaults
-        217, 29); start ``right_edge`` (default), ``centre``, ``left_edge``, or the measured
-        state ``initial_hysteresis_deg`` when finite (the bench's torsion calibration).
+        217, 29); start ``right_edge`` (default), ``centre``, ``left_edge``, or ``measured``:
+        the state ``initial_hysteresis_deg`` (the bench's torsion calibration).
     roll_offset_deg : float
         Registration of the roll for the prior: tip roll (EM frame) = base roll + r + offset,
         deg (default 0; the twin's scenarios: 57.2958, see ``deadband.ROLL_OFFSET``).

@@ -189,7 +189,14 @@ class TissueCoupling(Component):
             (math.nan, math.nan, math.nan),
             "target in tissue (NaN: the parameter), mm",
         ),
-        PortSpec("vessels_tissue", VESSEL_FIELDS, "Vessels", NO_VESSELS, "vessels in tissue, mm"),
+        PortSpec(
+            "vessels_tissue",
+            VESSEL_FIELDS,
+            "Vessels",
+            NO_VESSELS,
+            "vessels in tissue, mm",
+            nan_means_unknown=True,
+        ),
     )
     OUTPUTS = (
         PortSpec("tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "tip in the EM frame"),
@@ -209,7 +216,14 @@ class TissueCoupling(Component):
             None,
             "displacement of the tip's tissue, EM frame, mm",
         ),
-        PortSpec("vessels2em", VESSEL_FIELDS, "Vessels", NO_VESSELS, "vessels now, EM frame"),
+        PortSpec(
+            "vessels2em",
+            VESSEL_FIELDS,
+            "Vessels",
+            NO_VESSELS,
+            "vessels now, EM frame",
+            nan_means_unknown=True,
+        ),
     )
     PARAMETERS = (
         ParamSpec("tissue2ct", list(POSE_IDENTITY), "list", "mm", "tissue frame in CT", size=7),

@@ -70,7 +70,14 @@ class StopRule(Component):
 
     INPUTS = (
         PortSpec("tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "estimated tip pose, EM frame"),
-        PortSpec("target", POINT_FIELDS, "Point", None, "the system's target, EM frame, mm"),
+        PortSpec(
+            "target",
+            POINT_FIELDS,
+            "Point",
+            None,
+            "the system's target, EM frame, mm (NaN: not known yet)",
+            nan_means_unknown=True,
+        ),
         PortSpec("insertion_mm", ("insertion_mm",), "Scalar", None, "commanded insertion, mm"),
         PortSpec("enable", ("enable",), "Scalar", (1.0,), "below 0.5: wait"),
     )
@@ -81,7 +88,8 @@ class StopRule(Component):
             ("depth_mm",),
             "Scalar",
             None,
-            "target depth along the estimated axis, mm",
+            "target depth along the estimated axis, mm (NaN: no target yet)",
+            nan_means_unknown=True,
         ),
     )
     PARAMETERS = (

@@ -175,11 +175,23 @@ class VesselAnatomy(Component):
     ROLE = "model"
     INPUTS = (
         PortSpec(
-            "target", POINT_FIELDS, "Point", (math.nan,) * 3, "target in tissue (NaN: target_mm)"
+            "target",
+            POINT_FIELDS,
+            "Point",
+            (math.nan,) * 3,
+            "target in tissue (NaN: target_mm)",
+            nan_means_unknown=True,
         ),
     )
     OUTPUTS = (
-        PortSpec("vessels", VESSEL_FIELDS, "Vessels", NO_VESSELS, "true vessels, tissue frame"),
+        PortSpec(
+            "vessels",
+            VESSEL_FIELDS,
+            "Vessels",
+            NO_VESSELS,
+            "true vessels, tissue frame",
+            nan_means_unknown=True,
+        ),
     )
     PARAMETERS = (
         ParamSpec("n_vessels", 2, "int", "", "crossing vessels", minimum=0),
@@ -297,9 +309,25 @@ class ClearanceMonitor(Component):
     ROLE = "scorer"
     INPUTS = (
         PortSpec("tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "true tip pose, EM frame"),
-        PortSpec("vessels", VESSEL_FIELDS, "Vessels", NO_VESSELS, "true vessels, EM frame"),
+        PortSpec(
+            "vessels",
+            VESSEL_FIELDS,
+            "Vessels",
+            NO_VESSELS,
+            "true vessels, EM frame",
+            nan_means_unknown=True,
+        ),
     )
-    OUTPUTS = (PortSpec("clearance_mm", ("clearance_mm",), "Scalar", None, "tip clearance, mm"),)
+    OUTPUTS = (
+        PortSpec(
+            "clearance_mm",
+            ("clearance_mm",),
+            "Scalar",
+            None,
+            "tip clearance, mm",
+            nan_means_unknown=True,
+        ),
+    )
     PARAMETERS = (
         ParamSpec("needle_radius_mm", 0.6, "float", "mm", "needle radius", minimum=0.0),
         ParamSpec("active_phases", [], "names", "", "phases scored"),

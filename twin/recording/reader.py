@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import zstandard
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
@@ -37,8 +38,21 @@ RESULT_METADATA = "twin.result"
 VERSION_PREFIX = "version."
 FMU_SHA256_PREFIX = "fmu_sha256."
 
-# What a damaged data section can raise while it is parsed record by record.
-_DAMAGE_ERRORS = (McapError, struct.error, ValueError, UnicodeDecodeError)
+# What a damaged data section can raise while it is parsed record by record: mcap's own errors,
+# short or wrong bytes, zstd and lz4 (RuntimeError) errors on a damaged chunk, and the
+# allocation (or the index) a damaged size field asks for.
+DAMAGE_ERRORS = (
+    McapError,
+    struct.error,
+    ValueError,
+    UnicodeDecodeError,
+    IndexError,
+    KeyError,
+    zstandard.ZstdError,
+    RuntimeError,
+    MemoryError,
+    OverflowError,
+)
 
 
 class RecordingError(TwinError):
@@ -191,7 +205,7 @@ def _read_summary(stream: Any) -> Any:
     """The summary section of a finished file, or None for a file without one."""
     try:
         return make_reader(stream).get_summary()
-    except (*_DAMAGE_ERRORS, OSError):
+    except (*DAMAGE_ERRORS, OSError):
         return None
 
 
@@ -207,7 +221,7 @@ def _from_summary(path: Path, size: int, stream: Any, summary: Any) -> Recording
     try:
         for record in make_reader(stream).iter_metadata():
             metadata[record.name] = dict(record.metadata)
-    except _DAMAGE_ERRORS as exc:
+    except DAMAGE_ERRORS as exc:
         raise RecordingError(f"{path}: damaged metadata section ({exc})") from exc
     has_messages = message_count > 0 and stats is not None
     return Recording(
@@ -258,6 +272,44 @@ def _from_scan(path: Path, size: int, stream: Any) -> Recording:
     )
 
 
+def channel_schemas(recording: Recording) -> dict[int, tuple[str, str, str, bytes, str]]:
+    """``channel id -> (topic, schema name, schema encoding, schema bytes, message encoding)``,
+    from the summary of a finished file or a scan of a recovered one.
+
+    Raises
+    ------
+    RecordingError
+        The file cannot be read again (it changed or vanished since it was opened).
+    """
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    try:
+        with recording.path.open("rb") as stream:
+            summary = _read_summary(stream) if recording.complete else None
+            if summary is not None:
+                schemas, channels = dict(summary.schemas), dict(summary.channels)
+            else:
+                stream.seek(0)
+                for record in _Scan(stream).records():
+                    if isinstance(record, Channel):
+                        channels[record.id] = record
+                    elif isinstance(record, Schema):
+                        schemas[record.id] = record
+    except OSError as exc:
+        raise RecordingError(f"cannot read {recording.path}: {exc.strerror or exc}") from None
+    out = {}
+    for channel_id, channel in sorted(channels.items()):
+        schema = schemas.get(channel.schema_id)
+        out[channel_id] = (
+            channel.topic,
+            schema.name if schema else "",
+            schema.encoding if schema else "",
+            bytes(schema.data) if schema else b"",
+            channel.message_encoding,
+        )
+    return out
+
+
 def _channel_info(channel: Channel, schema: Schema | None, count: int) -> ChannelInfo:
     return ChannelInfo(
         channel_id=channel.id,
@@ -283,7 +335,7 @@ class _Scan:
             yield from reader.records
         except EndOfFile:
             self.stop_note = f"truncated record at byte {self.stream.tell()}"
-        except _DAMAGE_ERRORS as exc:
+        except DAMAGE_ERRORS as exc:
             self.stop_note = f"damaged record before byte {self.stream.tell()} ({exc})"
 
 

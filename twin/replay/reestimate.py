@@ -40,6 +40,7 @@ from twin.recording.reader import (
     RESULT_METADATA,
     RUN_METADATA,
     Recording,
+    channel_schemas,
     open_recording,
 )
 from twin.recording.recorder import Recorder
@@ -225,7 +226,7 @@ def reestimate(
             if writer is not None:
                 writer.copy(topic, log_time, payload)
             if topic == PHASE_TOPIC:
-                phase = str(decode_json(payload)["phase"])
+                phase = _phase(payload, recording.path, log_time)
                 continue
             history = histories.get(topic)
             if history is not None:
@@ -281,6 +282,16 @@ def reestimate(
         swap, Path(out_path) if out_path else None, steps, differences, truth_errors, tuple(events)
     )
     return result
+
+
+def _phase(payload: bytes, path: Path, log_time: int) -> str:
+    try:
+        return str(decode_json(payload)["phase"])
+    except (ValueError, TypeError, KeyError, IndexError):
+        raise CounterfactualError(
+            f"{path}: {PHASE_TOPIC} at {log_time / 1e9:.3f} s: expected a phase message, got "
+            f"{bytes(payload[:60])!r}"
+        ) from None
 
 
 def _as_value(interface: Any, name: str, value: Any, owner: str) -> np.ndarray:
@@ -394,7 +405,9 @@ class _CopyWriter:
         metadata = dict(recording.metadata.get(RUN_METADATA, {}))
         self.recorder = Recorder(out_path, metadata=metadata)
         self.channels: dict[str, int] = {}
-        for topic, schema_name, encoding, data, message_encoding in _schemas(recording).values():
+        for topic, schema_name, encoding, data, message_encoding in channel_schemas(
+            recording
+        ).values():
             self.channels[topic] = self.recorder.add_channel(
                 topic, schema_name, data, message_encoding, schema_encoding=encoding
             )
@@ -431,27 +444,6 @@ class _CopyWriter:
 
     def close(self) -> None:
         self.recorder.close()
-
-
-def _schemas(recording: Recording) -> dict[int, tuple[str, str, str, bytes, str]]:
-    """``channel id -> (topic, schema name, schema encoding, schema bytes, message encoding)``."""
-    from mcap.reader import make_reader
-
-    with recording.path.open("rb") as stream:
-        summary = make_reader(stream).get_summary()
-    if summary is None:
-        raise CounterfactualError(f"{recording.path}: expected a finished recording")
-    out = {}
-    for channel_id, channel in sorted(summary.channels.items()):
-        schema = summary.schemas.get(channel.schema_id)
-        out[channel_id] = (
-            channel.topic,
-            schema.name if schema else "",
-            schema.encoding if schema else "",
-            schema.data if schema else b"",
-            channel.message_encoding,
-        )
-    return out
 
 
 def format_reestimate(result: ReestimateResult) -> str:

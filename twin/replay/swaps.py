@@ -83,10 +83,15 @@ def recorded_scenario(
         )
     path = Path(run.get("scenario_path", "scenario.yaml"))
     merged = recorded_overrides(recording) if overrides is None else overrides
+    seed = run.get("seed", "")
+    if not seed.isdigit():
+        raise CounterfactualError(
+            f"{recording.path}: metadata seed: expected a non-negative integer, got {seed!r}"
+        )
     return load_scenario_text(
         run["scenario_text"] if text is None else text,
         path,
-        seed=int(run["seed"]),
+        seed=int(seed),
         overrides=merged,
     )
 
@@ -95,9 +100,12 @@ def recorded_overrides(recording: Recording) -> dict[str, dict[str, Any]]:
     raw = recording.metadata.get(RUN_METADATA, {}).get("overrides", "{}")
     try:
         value = ast.literal_eval(raw)
-    except (ValueError, SyntaxError):
+        if not isinstance(value, dict) or not all(isinstance(v, dict) for v in value.values()):
+            raise ValueError(value)
+    except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
         raise CounterfactualError(
-            f"{recording.path}: metadata overrides: expected a dict literal, got {raw!r}"
+            f"{recording.path}: metadata overrides: expected a dict literal "
+            f"{{component: {{parameter: value}}}}, got {raw[:80]!r}"
         ) from None
     return {str(k): dict(v) for k, v in value.items()}
 
