@@ -342,6 +342,7 @@ class Inputs:
         for name in BASE_SCENARIOS:
             text = (ROOT / "scenarios" / f"{name}.yaml").read_text(encoding="utf-8")
             text = text.replace("../fmus/", f"{ROOT}/fmus/")
+            text = text.replace("../calibration/", f"{ROOT}/calibration/")
             self.scenarios[name] = re.sub(
                 r"(?m)^duration:.*$", f"duration: {RUN_DURATION}", text, count=1
             )

@@ -42,9 +42,9 @@ def recordings(built_fmus, tmp_path_factory) -> dict[str, Path]:
     fuzz = _fuzz_tool()
     folder = tmp_path_factory.mktemp("recordings")
     text = (ROOT / "scenarios/gelatin-5dof-ekf.yaml").read_text()
-    text = re.sub(r"(?m)^duration:.*$", "duration: 1.5 s", text).replace(
-        "../fmus/", f"{ROOT}/fmus/"
-    )
+    text = re.sub(r"(?m)^duration:.*$", "duration: 1.5 s", text)
+    text = text.replace("../fmus/", f"{ROOT}/fmus/")
+    text = text.replace("../calibration/", f"{ROOT}/calibration/")
     scenario = folder / "ekf.yaml"
     scenario.write_text(text)
     complete = Path(run_scenario(scenario, RunOptions(out_dir=folder / "runs")).mcap)
