@@ -28,10 +28,12 @@ TICK = 25_000_000
 
 
 def local_copy(path: Path, tmp_path: Path, **replace: str) -> Path:
-    """The scenario, with absolute FMU paths, written to tmp_path; ``replace`` edits its text.
+    """The scenario, with absolute FMU and calibration paths, written to tmp_path; ``replace``
+    edits its text.
 
     Tests never assert wall-clock figures, so a copy of the HIL scenario is best effort."""
     text = path.read_text().replace("../fmus/build/", f"{ROOT}/fmus/build/")
+    text = text.replace("../calibration/", f"{ROOT}/calibration/")
     text = text.replace("policy: hard_limit", "policy: best_effort")
     # a loaded CI machine can stall the emulator's frame loop past the 0.1 s stale-frame
     # watchdog; a killed device is caught by the serial error, not by this watchdog
