@@ -15,7 +15,8 @@ def test_piecewise_smc_with_the_5dof_ekf_reaches_its_target(tmp_path):
         SCENARIOS / "gelatin-5dof-ekf-piecewise.yaml", RunOptions(seed=2, out_dir=tmp_path)
     )
     assert result.status == "completed" and result.reason == "stop.steer_finished"
-    assert result.targeting_error_mm < 4.0  # the seed's bound over ~50 mm
+    # seed 2: 0.491 mm; seeds 1-10 0.397 mm mean, sd 0.230: seed 2 + 2 sd
+    assert result.targeting_error_mm < 0.95
     assert result.metrics["controller.segments"] >= 4
     # between segments the base turns with the insertion stopped: never both at once
     commands = [
@@ -28,7 +29,8 @@ def test_piecewise_smc_with_the_5dof_ekf_reaches_its_target(tmp_path):
 
 def test_mpc_steers_with_bounded_commands_and_reports_solve_times(tmp_path):
     result = run_scenario(SCENARIOS / "gelatin-6dof-mpc.yaml", RunOptions(seed=2, out_dir=tmp_path))
-    assert result.status == "completed" and result.targeting_error_mm < 1.0
+    # seed 2: 0.112 mm; seeds 1-10 0.132 mm mean, sd 0.029: seed 2 + 2 sd
+    assert result.status == "completed" and result.targeting_error_mm < 0.17
     assert result.metrics["controller.solves"] > 100
     assert result.metrics["controller.solve_ms_mean"] > 0
     commands = [

@@ -29,7 +29,8 @@ def test_completes_on_the_registered_target(result):
     monitor = component_metrics(result, "monitor")
     assert monitor["targeting_error_mm"] == result.targeting_error_mm
     assert monitor["targeting_error_tracker_mm"] == monitor["targeting_error_mm"]
-    assert monitor["targeting_error_mm"] < 3.0
+    # seed 2: 0.133 mm; seeds 1-10 0.376 mm mean, sd 0.241: seed 2 + 2 sd
+    assert monitor["targeting_error_mm"] < 0.62
     assert 40.0 < monitor["trajectory_length_mm"] < 70.0
 
 
@@ -42,5 +43,6 @@ def test_ct_frame_error_differs_by_about_the_registration_error(result):
     assert tre > 0.3
     assert abs(ct - tracker) <= tre + 1e-9  # triangle inequality
     assert ct != pytest.approx(tracker, abs=1e-3)
-    assert 2.0 < registration["fre_mm"] < 5.0
+    # seed 2: 4.446 mm; seeds 1-10 2.42-4.45 mm, sd 0.63: seed 2 +- 2 sd
+    assert 3.18 < registration["fre_mm"] < 5.71
     assert registration["icp_rms_after_mm"] < registration["icp_rms_before_mm"]

@@ -33,7 +33,8 @@ def test_steer_completes_on_target(reference):
     assert reference.status == "completed"
     assert reference.reason == "stop.steer_finished"
     assert reference.targeting_error_mm is not None
-    assert reference.targeting_error_mm < 1.0
+    # seed 3: 0.128 mm; seeds 1-10 0.125 mm mean, sd 0.058: the bound is seed 3 + 2 sd
+    assert reference.targeting_error_mm < 0.25
     assert 5.0 < reference.sim_time_s < 30.0
     rec = open_recording(reference.mcap)
     assert rec.complete

@@ -39,11 +39,13 @@ def test_breath_hold_steer_inserts_only_during_holds(tmp_path):
     assert result.status == "completed" and result.reason == "stop.steer_finished"
     assert result.to_json()["breath_holds"] >= 1
     assert result.metrics["gate.breath_holds"] >= 1
-    assert result.targeting_error_mm < 4.0
+    # this target, seed 1: 0.499 mm tracker, 0.517 mm CT, FRE 3.315 mm; seeds 1-10 of the
+    # scenario: sd 0.207 / 0.218 / 0.630 mm. Bounds: the figure + 2 sd (FRE: +- 2 sd).
+    assert result.targeting_error_mm < 0.91
     # registration in the loop: the CT-frame error and the FRE are headline metrics
     summary = result.to_json()
-    assert 0.0 < summary["fre_mm"] < 6.0
-    assert 0.0 < summary["targeting_error_ct_mm"] < 5.0
+    assert 2.05 < summary["fre_mm"] < 4.58
+    assert 0.0 < summary["targeting_error_ct_mm"] < 0.95
     assert summary["targeting_error_tracker_mm"] == result.targeting_error_mm
 
     recording = open_recording(result.mcap)

@@ -29,7 +29,8 @@ def test_axangnet_steers_as_a_bus_service_and_beats_the_ekf(tmp_path):
         SCENARIOS / "gelatin-5dof-ekf.yaml", RunOptions(seed=1, record=False, overrides=SHORT)
     )
     assert out["mean_angular_error_deg"] < ekf.to_json()["mean_angular_error_deg"]
-    assert out["targeting_error_mm"] < 1.0
+    # this target, seed 1: 0.177 mm; seeds 1-10 of the scenario: sd 0.058 mm: + 2 sd
+    assert out["targeting_error_mm"] < 0.29
     # The uncertainty is published and recorded at 40 Hz beside the pose.
     recording = open_recording(out["mcap"])
     stds = [m["roll_std_deg"] for _, _, m in recording.decoded_messages(["axangnet/uncertainty"])]
@@ -43,7 +44,8 @@ def test_quatnet3d_steers_with_3dof_positions(tmp_path):
     )
     assert result.status == "completed", result.reason
     assert math.isfinite(result.to_json()["mean_angular_error_deg"])
-    assert result.targeting_error_mm < 3.0
+    # this target, seed 2: 0.767 mm; seeds 1-10 of the scenario: sd 0.884 mm: + 2 sd
+    assert result.targeting_error_mm < 2.54
 
 
 def test_fd_scenario_validates_with_both_windows():
