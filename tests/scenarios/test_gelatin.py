@@ -77,7 +77,8 @@ def test_noise_off_is_more_accurate_and_other_seed_differs(reference, tmp_path):
         ),
     )
     assert quiet.status == "completed"
-    assert quiet.targeting_error_mm < 0.5
+    # seed 3 without noise: 0.054 mm; seeds 1-20 0.043 mm mean, sd 0.023: + 2 sd
+    assert quiet.targeting_error_mm < 0.10
     assert messages(quiet.mcap) != messages(reference.mcap)
 
 
