@@ -39,6 +39,10 @@ components:
     class: components.tracking:AuroraTracker
     period: 25 ms
     parameters: {sensor: 6dof, noise_std_mm: 0.1, noise_std_deg: 0.2}
+  stop:
+    # the steer ends on what the system knows: the tip it estimates passing its target's plane
+    class: components.needle.stop:StopRule
+    period: 4 ms
   monitor:
     class: components.needle.monitor:SteerMonitor
     period: 4 ms
@@ -51,12 +55,12 @@ services:
       segment_length_mm: 10.0
       insertion_speed_mm_per_s: 5.0
       rotation_speed_rad_per_s: 6.283185307179586
-      deadband_model: asymmetric
-      left_deg: 217.0
-      right_deg: 29.0
-      # homing turns the roll +57 deg from -1 rad to its mark and back a little: the twist
-      # starts near the right edge (25 deg of C_r 29 deg in this twin)
-      initial_twist_deg: 25.0
+      # the deadband and the twist the homing leaves, from the calibration bench run on this
+      # truth (docs/calibration-bench.md): a band of the measured full width, centred on the
+      # measured roll registration (only the band's width and the start within it matter)
+      deadband_model: static
+      deadband_deg: {calibrated: ../calibration/torsion-asymmetric.json}
+      initial_twist_deg: {calibrated: ../calibration/torsion-asymmetric.json}
       active_phases: [steer]
 
 connections:
@@ -74,9 +78,13 @@ connections:
   - needle.tip2em -> monitor.tip2em
   - target.target -> monitor.target
   - transmission.needle_insertion_mm -> monitor.insertion_mm
+  - tracker.measured_tip2em -> stop.tip2em
+  - target.target -> stop.target
+  - setpoint.insertion_mm -> stop.insertion_mm
+  - stop.stop -> monitor.stop
 
 phases:
   - {name: homing, until: "transmission.homed >= 1"}
-  - {name: steer, until: monitor.steer_finished}
+  - {name: steer, until: stop.steer_finished}
 
 record: {path: "runs/{name}-{seed}.mcap"}

@@ -119,13 +119,19 @@ def decode_value(port: PortSpec, payload: bytes) -> tuple[int, np.ndarray]:
     ------
     PortError
         The payload is not such a message (damaged, or of another type), or holds a value that
-        is not a finite number.
+        is not a finite number (a null is NaN on a port whose NaN means "not known",
+        ``PortSpec.nan_means_unknown``).
     """
     try:
         message = _decoder.decode(payload)
         stamp = message["stamp_ns"]
-        values = [float(message[f]) for f in port.fields]
-        if type(stamp) is not int or not all(math.isfinite(v) for v in values):
+        if port.nan_means_unknown:
+            values = [math.nan if message[f] is None else float(message[f]) for f in port.fields]
+            finite = not any(math.isinf(v) for v in values)
+        else:
+            values = [float(message[f]) for f in port.fields]
+            finite = all(math.isfinite(v) for v in values)
+        if type(stamp) is not int or not finite:
             raise ValueError("expected an integer stamp_ns and finite numbers")
     except (ValueError, TypeError, KeyError, IndexError) as exc:
         raise PortError(

@@ -24,6 +24,7 @@ them). :class:`LiveServer` logs the same messages to foxglove-sdk's WebSocket se
 
 from __future__ import annotations
 
+import math
 import re
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
@@ -167,7 +168,9 @@ class FoxgloveView:
         """A recorded port value (the twin's JSON payload) of a declared signal."""
         message = decode_json(payload)
         fields = POSE_FIELDS if topic in self._poses else POINT_FIELDS
-        self.on_floats(topic, t_ns, [float(message[f]) for f in fields])
+        # a value not known yet is NaN, recorded as null (PortSpec.nan_means_unknown)
+        values = [math.nan if message[f] is None else float(message[f]) for f in fields]
+        self.on_floats(topic, t_ns, values)
 
     def on_floats(self, topic: str, t_ns: int, values: list[float]) -> None:
         """A port value of a declared signal as floats in its fields' order (what
@@ -176,6 +179,8 @@ class FoxgloveView:
         if t_ns > self._last_ns:
             self._last_ns = t_ns
         if pose is not None:
+            if not all(map(math.isfinite, values[:7])):
+                return  # a pose not known yet (NaN, recorded as null): nothing to draw
             x, y, z = values[0] * MM, values[1] * MM, values[2] * MM
             message = FrameTransformMessage(
                 t_ns, pose.parent, pose.child, (x, y, z), values[3:7], pose.frames
@@ -188,7 +193,7 @@ class FoxgloveView:
         name = self._points.get(topic)
         if name is not None:
             point = values[:3]
-            if self._last_point.get(topic) == point:
+            if not all(map(math.isfinite, point)) or self._last_point.get(topic) == point:
                 return
             self._last_point[topic] = point
             frame = self.scene_frame

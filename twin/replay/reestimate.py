@@ -46,6 +46,7 @@ from twin.recording.reader import (
 from twin.recording.recorder import Recorder
 from twin.replay.bus_replay import iter_messages
 from twin.replay.swaps import CounterfactualError, Swap, recorded_scenario, resolve_swap
+from twin.scenario.calibrated import resolve_calibrated
 from twin.scenario.model import ComponentDecl, Scenario
 
 SWAP_METADATA = "twin.swap"
@@ -117,6 +118,21 @@ class ReestimateResult:
         return all(d.identical == d.samples and d.samples > 0 for d in self.differences)
 
 
+def _calibrated(swap: Swap, scenario: Scenario, what: str) -> dict[str, Any]:
+    """The swap's parameters with calibration references (:mod:`twin.scenario.calibrated`)
+    read, relative to the recorded scenario's folder."""
+    problems: list[str] = []
+    params = resolve_calibrated(
+        dict(swap.params),
+        scenario.path.parent,
+        lambda message, key: problems.append(f"{swap.component}.{key}: {message}"),
+        {},
+    )
+    if problems:
+        raise CounterfactualError(f"{what}: {'; '.join(problems)}")
+    return params
+
+
 def reestimate(
     path: str | Path,
     target: str,
@@ -156,11 +172,12 @@ def reestimate(
             "services (estimators, controllers); use --resimulate"
         )
     cls = load_class(swap.class_path)
-    interface = cls.describe({"class": swap.class_path, "parameters": dict(swap.params)})
+    params = _calibrated(swap, scenario, f"--swap {target}={name}")
+    interface = cls.describe({"class": swap.class_path, "parameters": params})
     old_outputs = {p.name: p for p in decl.interface.outputs}
     ctx = ComponentContext(decl.name, scenario.seed)
     try:
-        component = cls(decl.name, decl.period_ns, dict(swap.params), ctx)
+        component = cls(decl.name, decl.period_ns, params, ctx)
     except TwinError as exc:
         raise CounterfactualError(f"--swap {target}={name}: {exc}") from None
     bindings: list[tuple[str, str, int]] = []

@@ -7,6 +7,7 @@ finalizes the recording: on completion, on abort, on an exception and on Ctrl-C.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 import uuid
@@ -31,6 +32,10 @@ from twin.scenario.load import load_scenario
 from twin.scenario.model import ComponentDecl, Scenario
 
 SERVICE_MODES = ("inprocess", "thread", "process")
+ORACLE_METADATA = "oracle_connections"
+"""Key of the ``twin.run`` metadata: a JSON list of the scenario's oracle connections."""
+CALIBRATION_PREFIX = "calibration:"
+"""Keys of the ``twin.run`` metadata holding each calibration file the scenario read (its text)."""
 RESULT_KEYS = (
     "scenario",
     "seed",
@@ -40,6 +45,7 @@ RESULT_KEYS = (
     "sim_time_s",
     "wall_time_s",
     "mcap",
+    "oracle_connections",
 )
 
 
@@ -94,6 +100,9 @@ class RunResult:
     run_id: str
     metrics: Mapping[str, float]
     steps: int
+    oracle_connections: tuple[str, ...] = ()
+    """What the scenario gives a decision of the truth on purpose (``oracle: true``,
+    :mod:`twin.core.truth`)."""
 
     @property
     def real_time_factor(self) -> float:
@@ -101,6 +110,7 @@ class RunResult:
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {key: getattr(self, key) for key in RESULT_KEYS}
+        out["oracle_connections"] = list(self.oracle_connections)
         out.update(
             run_id=self.run_id,
             real_time_factor=_json_number(self.real_time_factor),
@@ -210,6 +220,11 @@ class Runner:
                             "scenario_path": str(scenario.path),
                             "services": self.options.services,
                             "overrides": repr(dict(self.options.overrides)),
+                            ORACLE_METADATA: json.dumps(list(scenario.oracle_connections)),
+                            **{
+                                CALIBRATION_PREFIX + str(f.path): f.text
+                                for f in scenario.calibrations
+                            },
                         },
                     ),
                 )
@@ -306,6 +321,7 @@ class Runner:
             run_id=self.run_id,
             metrics=metrics,
             steps=outcome.steps,
+            oracle_connections=scenario.oracle_connections,
         )
 
     def _start_services(self, services: list[ComponentDecl]) -> tuple[Any, list[Any]]:

@@ -17,10 +17,13 @@ from twin.core.component import Interface, load_class, resolve_parameters
 from twin.core.errors import Problem, ScenarioError, TwinError
 from twin.core.limits import MAX_DURATION_NS, MIN_PERIOD_NS, describe_ns
 from twin.core.timebase import parse_duration
+from twin.core.truth import SCENARIO_KEYS as FIREWALL_KEYS
+from twin.core.truth import check_firewall, resolve_firewall
 from twin.core.yamlfile import _Lines, decode_text, parse_yaml, read_yaml_file
 from twin.fmu.wrapper import FmuComponent
 from twin.hardware.realtime import check_realtime
 from twin.hardware.sources import check_source
+from twin.scenario.calibrated import CalibrationFile, resolve_calibrated
 from twin.scenario.graph import find_loop, ports_compatible, topological_order
 from twin.scenario.model import ComponentDecl, Connection, PhaseDecl, Scenario, SignalCondition
 
@@ -54,6 +57,7 @@ COMPONENT_KEYS = (
     "source",
     "hardware",
     "replay",
+    *FIREWALL_KEYS,
 )
 DEFAULT_DEADLINE_NS = parse_duration("5 s")
 CONDITION_RE = re.compile(
@@ -217,6 +221,7 @@ def _validate(
 
     decls: list[ComponentDecl] = []
     declared: set[str] = set()
+    calibrations: dict[Path, CalibrationFile] = {}
     for section, host in (("components", "master"), ("services", "service")):
         block = data.get(section, {})
         if block is None:
@@ -226,7 +231,9 @@ def _validate(
             continue
         for comp_name, spec in block.items():
             declared.add(str(comp_name))
-            decl = _component(path, section, host, comp_name, spec, overrides, problem)
+            decl = _component(
+                path, section, host, comp_name, spec, overrides, problem, calibrations
+            )
             if decl is not None and not _fits_duration(decl, duration_ns, section, problem):
                 decl = None
             if decl is not None:
@@ -255,6 +262,18 @@ def _validate(
         )
 
     phases = _phases(data.get("phases"), known, declared, problem)
+    raw_phases = data.get("phases")
+    phase_lines = [lines.get("phases", i) for i in range(len(phases))] if raw_phases else []
+    truth_timed: list[str] = []
+    oracle_connections = check_firewall(
+        {d.name: d.firewall for d in decls},
+        connections,
+        phases,
+        problems,
+        Problem,
+        phase_lines,
+        truth_timed,
+    )
 
     record = data.get("record", {}) or {}
     record_path = "runs/{name}-{seed}.mcap"
@@ -322,6 +341,9 @@ def _validate(
         order=order,
         realtime=realtime,
         bus_security=bus_security,
+        oracle_connections=oracle_connections,
+        truth_timed_phases=tuple(truth_timed),
+        calibrations=tuple(calibrations.values()),
     )
 
 
@@ -391,6 +413,7 @@ def _component(
     spec: Any,
     overrides: Mapping[str, Mapping[str, Any]],
     problem: Any,
+    calibrations: dict[Path, CalibrationFile],
 ) -> ComponentDecl | None:
     at = (section, name)
     if not isinstance(name, str) or not NAME_RE.match(name):
@@ -464,7 +487,17 @@ def _component(
     if not isinstance(given, dict):
         problem(f"{name}.parameters: expected a mapping of name: value", *at, "parameters")
         return None
-    merged = {**given, **overrides.get(name, {})}
+    bad: list[str] = []
+
+    def bad_reference(message: str, key: str) -> None:
+        bad.append(key)
+        problem(f"{name}.{key}: {message}", *at, "parameters", key)
+
+    merged = resolve_calibrated(
+        {**given, **overrides.get(name, {})}, path.parent, bad_reference, calibrations
+    )
+    if bad:
+        return None
     params, param_problems = resolve_parameters(interface, merged, name)
     if not param_problems and cls is not None:
         param_problems = [f"{name}.{p}" for p in cls.check_parameters(params)]
@@ -476,6 +509,9 @@ def _component(
         return None
     origin, interface = check_source(path, name, spec, kind, cls, interface, problem, at)
     if origin is None:
+        return None
+    firewall = resolve_firewall(name, interface, spec, problem, at)
+    if firewall is None:
         return None
     if origin.origin == "remote":
         host = "service"
@@ -489,6 +525,7 @@ def _component(
         params=params,
         interface=interface,
         origin=origin,
+        firewall=firewall,
     )
 
 
@@ -524,8 +561,12 @@ def _connections(
             problem(f"'{text}': expected options like {{delay: 1 ms}}, got {options!r}", *at)
             continue
         for key in options:
-            if key != "delay":
-                problem(f"'{text}': unknown option '{key}' (expected: delay)", *at)
+            if key not in ("delay", "oracle"):
+                problem(f"'{text}': unknown option '{key}' (expected: delay, oracle)", *at)
+        oracle = options.get("oracle", False)
+        if not isinstance(oracle, bool):
+            problem(f"'{text}': oracle: expected true or false, got {oracle!r}", *at)
+            oracle = False
         if "delay" in options:
             try:
                 delay_ns = parse_duration(options["delay"])
@@ -573,7 +614,9 @@ def _connections(
         if why:
             problem(f"ports do not fit: {why}", *at, where=text.strip())
             continue
-        connection = Connection(src, src_port, dst, dst_port, delay_ns, line=lines.get(*at))
+        connection = Connection(
+            src, src_port, dst, dst_port, delay_ns, line=lines.get(*at), oracle=oracle
+        )
         if (dst, dst_port) in fed:
             problem(
                 f"input {dst}.{dst_port} is already fed by '{fed[(dst, dst_port)].text}'",
@@ -604,8 +647,12 @@ def _phases(
             problem("a phase needs a 'name' (and optionally 'until: component.event')", *at)
             continue
         for key in item:
-            if key not in ("name", "until"):
-                problem(f"phase: unknown key '{key}' (expected: name, until)", *at, key)
+            if key not in ("name", "until", "oracle"):
+                problem(f"phase: unknown key '{key}' (expected: name, until, oracle)", *at, key)
+        oracle = item.get("oracle", False)
+        if not isinstance(oracle, bool):
+            problem(f"phase oracle: expected true or false, got {oracle!r}", *at, "oracle")
+            oracle = False
         until = item.get("until")
         parsed: tuple[str, str] | None = None
         condition: SignalCondition | None = None
@@ -646,5 +693,5 @@ def _phases(
                     problem(f"phase until: unknown component '{comp}'", *at, "until", where=text)
                 else:
                     parsed = (comp, event)
-        phases.append(PhaseDecl(item["name"], parsed, condition))
+        phases.append(PhaseDecl(item["name"], parsed, condition, oracle))
     return tuple(phases) or (PhaseDecl("run"),)

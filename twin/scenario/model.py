@@ -12,8 +12,10 @@ from typing import Any
 
 from twin.bus.security import BusSecurity
 from twin.core.component import Interface
+from twin.core.truth import Firewall
 from twin.hardware.realtime import RealtimeSpec
 from twin.hardware.sources import SourceSpec
+from twin.scenario.calibrated import CalibrationFile
 
 
 @dataclass(frozen=True)
@@ -30,11 +32,14 @@ class ComponentDecl:
     interface: Interface
     # Where its samples come from (twin.hardware.sources): fmu, class, remote, hardware or replay.
     origin: SourceSpec = field(default_factory=lambda: SourceSpec("class"))
+    # Its role in the truth firewall and which outputs are truth (twin.core.truth).
+    firewall: Firewall = field(default_factory=Firewall)
 
 
 @dataclass(frozen=True)
 class Connection:
-    """``src.port -> dst.port`` with an optional delay (ns)."""
+    """``src.port -> dst.port`` with an optional delay (ns); ``oracle``: it gives a decision
+    the truth on purpose (an ablation, :mod:`twin.core.truth`)."""
 
     src: str
     src_port: str
@@ -42,6 +47,7 @@ class Connection:
     dst_port: str
     delay_ns: int = 0
     line: int | None = None
+    oracle: bool = False
 
     @property
     def text(self) -> str:
@@ -82,6 +88,7 @@ class PhaseDecl:
     name: str
     until: tuple[str, str] | None = None
     until_signal: SignalCondition | None = None
+    oracle: bool = False
 
 
 @dataclass(frozen=True)
@@ -102,6 +109,12 @@ class Scenario:
     order: tuple[str, ...] = field(default=())
     realtime: RealtimeSpec | None = None
     bus_security: BusSecurity | None = None
+    oracle_connections: tuple[str, ...] = ()
+    """Connections (and phases) marked ``oracle: true``: the truth they give a decision."""
+    truth_timed_phases: tuple[str, ...] = ()
+    """Phases before the last that end on the truth (an experiment's protocol, allowed)."""
+    calibrations: tuple[CalibrationFile, ...] = ()
+    """The calibration files its parameters were read from (:mod:`twin.scenario.calibrated`)."""
 
     def component(self, name: str) -> ComponentDecl:
         return next(c for c in self.components if c.name == name)
