@@ -25,7 +25,9 @@ Each step, for the tip at ``X`` (T's pose in C applied to the FMU's tip position
   and ``a`` the shaft direction there (tissue moving forward along the shaft, ``d . a > 0``,
   uncovers needle); it is clamped at 0 (the tip cannot leave the tissue backwards: with the
   tissue ahead of it, the tip waits at the scope);
-- the target is a material point: ``X_t + d(X_t, V)``.
+- the target is a material point: ``X_t + d(X_t, V)``, and so is each end of a vessel
+  (``vessels_tissue``): the vessels move with the tissue as two material points each (a
+  straight segment between its moved ends: the field is smooth over a vessel's length).
 
 Approximations: the field is evaluated at the material points' CT positions, the small
 displacement reading of a Lagrangian field; the shaft between the scope and the entry is
@@ -48,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from components.lung.field import FIELD_PARAMETERS, LungFieldError, field_params_from
+from components.planning.vessels import NO_VESSELS, VESSEL_FIELDS
 from components.rotations import (
     POINT_FIELDS,
     POSE_FIELDS,
@@ -127,6 +130,9 @@ class TissueCoupling(Component):
     target_tissue : Point (x_mm, y_mm, z_mm), optional
         The target in the tissue frame, mm (a seeded ``TargetSource``); while unconnected or NaN
         the parameter ``target_tissue_mm`` holds.
+    vessels_tissue : Vessels (components.planning.vessels.VESSEL_FIELDS), optional
+        Vessels fixed in tissue, tissue frame, mm (``VesselAnatomy.vessels``); none when
+        unconnected.
 
     Outputs
     -------
@@ -140,6 +146,11 @@ class TissueCoupling(Component):
         Tissue displacement along the shaft at the entry, ``d(E, V) . a``, mm.
     tip_displacement_mm : Displacement (x_mm, y_mm, z_mm)
         Displacement of the tip's tissue, EM frame, mm.
+    vessels2em : Vessels (components.planning.vessels.VESSEL_FIELDS)
+        The tissue-fixed vessels in the EM frame now, mm (NaN slots without vessels).
+
+    Every output is truth (the component is a truth model, :mod:`twin.core.truth`): the robot sees
+    the tip through the tracker, the target and the vessels through the CT and the registration.
 
     Rate
     ----
@@ -171,6 +182,7 @@ class TissueCoupling(Component):
         units and defaults as :class:`components.lung.field.TissueMotion`'s.
     """
 
+    ROLE = "model"
     INPUTS = (
         PortSpec("needle_tip2tissue", POSE_FIELDS, "Pose", POSE_IDENTITY, "tip, tissue frame"),
         PortSpec("volume_ml", ("volume_ml",), "Scalar", None, "lung volume above PEEP, mL"),
@@ -181,6 +193,14 @@ class TissueCoupling(Component):
             "Point",
             (math.nan, math.nan, math.nan),
             "target in tissue (NaN: the parameter), mm",
+        ),
+        PortSpec(
+            "vessels_tissue",
+            VESSEL_FIELDS,
+            "Vessels",
+            NO_VESSELS,
+            "vessels in tissue, mm",
+            nan_means_unknown=True,
         ),
     )
     OUTPUTS = (
@@ -200,6 +220,14 @@ class TissueCoupling(Component):
             "Displacement",
             None,
             "displacement of the tip's tissue, EM frame, mm",
+        ),
+        PortSpec(
+            "vessels2em",
+            VESSEL_FIELDS,
+            "Vessels",
+            NO_VESSELS,
+            "vessels now, EM frame",
+            nan_means_unknown=True,
         ),
     )
     PARAMETERS = (
@@ -289,11 +317,15 @@ class TissueCoupling(Component):
         if target_tissue.shape == (3,) and all(map(math.isfinite, target_tissue.tolist())):
             self.target_ct = _transform(self.tissue2ct, target_tissue)
         tip_ct = _transform(self.tissue2ct, position_t)
-        points = np.empty((9, 3))
-        points[0] = tip_ct
-        points[1] = self.target_ct
-        points[2] = self.entry_ct
-        np.add(tip_ct, self._offsets, out=points[3:])
+        vessels = np.asarray(inputs.get("vessels_tissue", NO_VESSELS), dtype=float)
+        rows = vessels.reshape(-1, 7)
+        used = np.isfinite(rows[:, 6])
+        ends_ct = [
+            _transform(self.tissue2ct, point) for point in (*rows[used, 0:3], *rows[used, 3:6])
+        ]
+        points = np.vstack(
+            [tip_ct, self.target_ct, self.entry_ct, tip_ct + self._offsets, *ends_ct]
+        )
         displacement = np.asarray(self.field(points, volume, self.field_params), dtype=float)
         if displacement.shape != points.shape or not np.isfinite(displacement).all():
             raise LungFieldError(
@@ -302,6 +334,15 @@ class TissueCoupling(Component):
             )
         step = self.params["jacobian_step_mm"]
         jacobian = (displacement[3:6] - displacement[6:9]).T / (2.0 * step)
+        moved = rows.copy()
+        if ends_ct:
+            ends_em = [
+                _transform(self.ct2em, end + d)
+                for end, d in zip(ends_ct, displacement[9:], strict=True)
+            ]
+            n = int(np.sum(used))
+            moved[used, 0:3] = ends_em[:n]
+            moved[used, 3:6] = ends_em[n:]
         turn = quat_from_matrix(polar_rotation(np.eye(3) + jacobian))
         quat_tip2ct = quat_multiply(turn, quat_multiply(self.tissue2ct[3:], quat_t))
         quat_ct2em = self.ct2em[3:]
@@ -316,6 +357,7 @@ class TissueCoupling(Component):
             "target2em": _transform(self.ct2em, self.target_ct + displacement[1]),
             "tissue_slide_mm": np.array([slide]),
             "tip_displacement_mm": rotate_vector(quat_ct2em, displacement[0]),
+            "vessels2em": moved.reshape(-1),
         }
 
     def metrics(self) -> dict[str, float]:

@@ -166,7 +166,8 @@ def decode_value(port: PortSpec, payload: bytes) -> tuple[int, np.ndarray]:
     ------
     PortError
         The payload is not such a message (damaged, or of another type), or holds a value that
-        is not a finite number (or, in a string field, not a string).
+        is not a finite number (a null is NaN on a port whose NaN means "not known",
+        ``PortSpec.nan_means_unknown``; in a string field, not a string).
     """
     try:
         message = _decoder.decode(payload)
@@ -184,7 +185,14 @@ def decode_value(port: PortSpec, payload: bytes) -> tuple[int, np.ndarray]:
                 else:
                     value[i] = _finite(x)
             return stamp, value
-        values = [_finite(message[f]) for f in port.fields]
+        if port.nan_means_unknown:
+            values = [math.nan if message[f] is None else float(message[f]) for f in port.fields]
+            finite = not any(math.isinf(v) for v in values)
+        else:
+            values = [float(message[f]) for f in port.fields]
+            finite = all(math.isfinite(v) for v in values)
+        if not finite:
+            raise ValueError("expected finite numbers")
     except (ValueError, TypeError, KeyError, IndexError) as exc:
         raise PortError(
             f"{port.name}: expected a message with stamp_ns and {', '.join(port.fields)}, got "

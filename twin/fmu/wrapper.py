@@ -21,6 +21,8 @@ works as well as ours:
   points they expect.
 - The FMU is a ``.fmu`` file or an extracted FMU folder (``modelDescription.xml`` and the binary
   for this platform); a model description alone describes an interface but cannot run.
+- Its role in the truth firewall (:mod:`twin.core.truth`): a ``model`` with every output truth,
+  unless a ``<VendorAnnotations><Tool name="twin"><Firewall .../>`` says otherwise.
 
 FMI's camelCase names stay inside this module. Every FMI call goes through one status check that
 raises :class:`~twin.core.errors.FmuError` naming the component and the call, with the FMU's last
@@ -62,6 +64,7 @@ from twin.core.component import (
 )
 from twin.core.errors import FmuError
 from twin.core.messages import infer_msg_type
+from twin.core.truth import FmuFirewall, apply_fmu_firewall, read_fmu_firewall
 from twin.fmu.build import ensure_built, fmu_sha256
 
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
@@ -143,14 +146,16 @@ class _Description:
     read_only: tuple[str, ...] = ()
     log_categories: tuple[str, ...] = ()
     can_save_state: bool = False
+    firewall: FmuFirewall = FmuFirewall()
 
     def interface(self) -> Interface:
-        return Interface(
+        plain = Interface(
             inputs=tuple(p.spec for p in self.inputs),
             outputs=tuple(p.spec for p in self.outputs),
             parameters=tuple(p.spec for p in self.parameters),
             output_delay_periods=1,
         )
+        return apply_fmu_firewall(plain, self.firewall, self.source)
 
     @property
     def real_only(self) -> bool:
@@ -378,6 +383,7 @@ def _describe_file(path: Path) -> _Description:
         read_only=tuple(v.name for v in variables if v.causality == "calculatedParameter"),
         log_categories=_log_categories(md),
         can_save_state=bool(cs.canGetAndSetFMUstate and cs.canSerializeFMUstate),
+        firewall=read_fmu_firewall(path),
     )
     _DESCRIPTIONS[key] = description
     return description

@@ -215,7 +215,8 @@ class RemoteNode(Node):
 
 def _check_finite(owner: str, stamp_ns: int, values: list[tuple[PortSpec, np.ndarray]]) -> None:
     """Abort the run at the first non-finite value, before anyone reads or records it (a sum
-    that overflowed to infinity from finite values is no reason)."""
+    that overflowed to infinity from finite values is no reason). NaN passes on a port that
+    declares it its "not known" (``PortSpec.nan_means_unknown``); an infinity never does."""
     for port, value in values:
         if value.dtype == object:  # a port with string fields: its numbers
             kinds = port.field_kinds
@@ -224,7 +225,7 @@ def _check_finite(owner: str, stamp_ns: int, values: list[tuple[PortSpec, np.nda
                 dtype=int,
             )
         else:
-            bad = np.flatnonzero(~np.isfinite(value))
+            bad = np.flatnonzero(np.isinf(value) if port.nan_means_unknown else ~np.isfinite(value))
         if bad.size:
             field = port.fields[int(bad[0])] if bad[0] < len(port.fields) else str(bad[0])
             raise RunAborted(
