@@ -81,6 +81,7 @@
     <!-- 37 --><ScalarVariable name="b" valueReference="36" causality="parameter" variability="fixed" description="Flexure: rotational damping of the tissue (eqs 4.12, 4.19); c_n r sin(theta_max) for r = 110 mm (eq 4.17)"><Real unit="N.m.s/rad" start="3.76" min="0"/></ScalarVariable>
     <!-- 38 --><ScalarVariable name="beta" valueReference="37" causality="parameter" variability="fixed" description="Flexure: steepness of the hinge-limit barrier (eq 4.24)"><Real unit="N.m" start="0.1"/></ScalarVariable>
     <!-- 39 --><ScalarVariable name="theta_max_rad" valueReference="38" causality="parameter" variability="fixed" description="Flexure: hinge hard-stop angle; a sub-step that ends past it is an error (never clamped)"><Real unit="rad" start="0.3490658503988659" min="0" max="1.5707963267948966"/></ScalarVariable>
+    <!-- 40 --><ScalarVariable name="curvature_scale" valueReference="39" causality="input" variability="continuous" description="Tissue scale of the needle's curvature, held over each step (1: the parameters as given): unicycle, bicycle and kinked curve at radius / scale; flexure: the tissue torque gains c_n, c_b, c_t are multiplied by it (the settled curvature with the hinge at its stop scales with it)"><Real unit="1" start="1"/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>

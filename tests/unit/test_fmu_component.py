@@ -27,6 +27,7 @@ def test_ports_and_parameters_come_from_the_model_description(built_fmus):
     assert [(p.name, p.fields) for p in interface.inputs] == [
         ("insertion_mm", ("value",)),
         ("roll_rad", ("value",)),
+        ("curvature_scale", ("value",)),
     ]
     pose = ("x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw")
     assert [(p.name, p.fields) for p in interface.outputs] == [
@@ -280,7 +281,8 @@ def test_unknown_parameter_and_input_raise_fmu_error(built_fmus):
     try:
         fmu.initialize(0)
         with pytest.raises(
-            FmuError, match=r"needle has no input 'foo' \(inputs: insertion_mm, roll_rad\)"
+            FmuError, match=r"needle has no input 'foo' \(inputs: insertion_mm, roll_rad, "
+            r"curvature_scale\)"
         ):
             fmu.step(0, {"foo": np.array([1.0])})
         with pytest.raises(FmuError, match="needle has no variable 'tip2em.w'"):

@@ -31,11 +31,12 @@ enum {
     VR_KINKED_RADIUS = 28,
     VR_KINK_DEG = 29,
     VR_FLEXURE = 30, /* 30..38: c_p, c_n, c_b, c_t, k_x, k_y, b, beta, theta_max_rad */
-    N_REAL = 39
+    VR_CURVATURE_SCALE = 39,
+    N_REAL = 40
 };
 enum { VR_MODEL = 19 }; /* Enumeration NeedleModel via fmi2Set/GetInteger */
 enum { UNICYCLE = 0, BICYCLE = 1, KINKED = 2, FLEXURE = 3 };
-enum { FLEX_C_P = 0, FLEX_B = 6, FLEX_THETA_MAX = 8, N_FLEX = 9 };
+enum { FLEX_C_P = 0, FLEX_C_N = 1, FLEX_C_B = 2, FLEX_C_T = 3, FLEX_B = 6, FLEX_THETA_MAX = 8, N_FLEX = 9 };
 enum { N_STATE = 11, N_OUT = 15 };
 
 
@@ -49,6 +50,10 @@ typedef struct {
 
 static const double FLEXURE_DEFAULTS[N_FLEX] = {0.4, 100.0, 200.0, 150.0, 1.0,
                                                 10.0, 3.76, 0.1, 0.3490658503988659};
+
+static int is_input(fmi2ValueReference r) {
+    return r == VR_INSERTION || r == VR_ROLL || r == VR_CURVATURE_SCALE;
+}
 
 static int is_output(fmi2ValueReference r) {
     return (r >= VR_TIP_X && r < VR_TIP_X + 7) || (r >= VR_BASE_X && r <= VR_HINGE);
@@ -67,30 +72,39 @@ static void set_defaults(Needle *n) {
     n->r[VR_START_X + 6] = 1.0;
     n->r[VR_KINKED_RADIUS] = 110.0;
     n->r[VR_KINK_DEG] = 20.0;
+    n->r[VR_CURVATURE_SCALE] = 1.0;
     memcpy(&n->r[VR_FLEXURE], FLEXURE_DEFAULTS, sizeof FLEXURE_DEFAULTS);
     n->model = UNICYCLE;
     n->base.time = 0.0;
 }
 
-/* The parameter vector of the model's CasADi functions (see PARAM_NAMES in model.py). */
-static const double *model_params(Needle *n, double pair[2]) {
+/* The parameter vector of the model's CasADi functions (see PARAM_NAMES in model.py), with the
+ * curvature_scale input applied: radius / scale, or the flexure's tissue gains times scale. At
+ * scale 1 the parameters are used as given, bit for bit. buffer holds N_FLEX values. */
+static const double *model_params(Needle *n, double buffer[N_FLEX]) {
+    double scale = n->r[VR_CURVATURE_SCALE];
     switch (n->model) {
     case KINKED:
-        pair[0] = n->r[VR_KINKED_RADIUS];
-        pair[1] = n->r[VR_KINK_DEG];
-        return pair;
+        buffer[0] = scale == 1.0 ? n->r[VR_KINKED_RADIUS] : n->r[VR_KINKED_RADIUS] / scale;
+        buffer[1] = n->r[VR_KINK_DEG];
+        return buffer;
     case FLEXURE:
-        return &n->r[VR_FLEXURE];
+        if (scale == 1.0) return &n->r[VR_FLEXURE];
+        memcpy(buffer, &n->r[VR_FLEXURE], N_FLEX * sizeof buffer[0]);
+        buffer[FLEX_C_N] *= scale;
+        buffer[FLEX_C_B] *= scale;
+        buffer[FLEX_C_T] *= scale;
+        return buffer;
     default:
-        pair[0] = n->r[VR_RADIUS];
-        pair[1] = n->r[VR_LENGTH];
-        return pair;
+        buffer[0] = scale == 1.0 ? n->r[VR_RADIUS] : n->r[VR_RADIUS] / scale;
+        buffer[1] = n->r[VR_LENGTH];
+        return buffer;
     }
 }
 
 /* Tip pose, base pose and hinge angle of the current state into the output variables. */
 static void update_outputs(Needle *n) {
-    double pair[2], y[N_OUT];
+    double pair[N_FLEX], y[N_OUT];
     const casadi_real *arg[2];
     casadi_real *res[1];
     int i;
@@ -178,7 +192,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         fmi2ValueReference r = vr[i];
         if (r >= N_REAL || r == VR_MODEL || is_output(r))
             return fail(n, "%s %g", "setReal: not an input or parameter: value reference", r);
-        if (r > VR_ROLL && !configuring)
+        if (!is_input(r) && !configuring)
             return fail(n, "%s %g", "setReal: fixed parameter after initialization, vr", r);
         n->r[r] = value[i];
     }
@@ -193,7 +207,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     Needle *n = (Needle *)c;
-    double u[2], pair[2], h, h_sub, x_next[N_STATE], y[N_OUT];
+    double u[2], pair[N_FLEX], h, h_sub, x_next[N_STATE], y[N_OUT];
     const casadi_real *arg[4], *out_arg[2];
     casadi_real *res[1], *out_res[1];
     long k, steps;
@@ -202,6 +216,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     if (n->base.mode != FMU_STEP) return fail(n, "%s%g", "doStep: not initialized", 0);
     h = communicationStepSize;
     if (!(h > 0.0)) return fail(n, "%s, got %g", "doStep: expected a step size > 0", h);
+    if (!(n->r[VR_CURVATURE_SCALE] > 0.0) || !isfinite(n->r[VR_CURVATURE_SCALE]))
+        return fail(n, "%s, got %g", "doStep: curvature_scale: expected a finite value > 0",
+                    n->r[VR_CURVATURE_SCALE]);
     u[0] = (n->r[VR_INSERTION] - n->u_prev[0]) / h;
     u[1] = (n->r[VR_ROLL] - n->u_prev[1]) / h;
     steps = (long)ceil(h / n->r[VR_MAX_STEP] * (1.0 - 1e-9));

@@ -20,6 +20,14 @@
  *   torque is Tk r w / sqrt(v^2 + (r w)^2) and stored twist releases during insertion (the
  *   "torsional release" of section 2.3.3). Backward Euler on sub-steps: unconditionally stable
  *   for the stiff shaft, exact sticking (Moreau-type time stepping), deterministic.
+ * helical (5): the helical lung needle's truth (seed sections 2.3.3, 3.1.3, Fig 3.4; Reed et al.,
+ *   IEEE TBME 2009). The same lumped tip on the shaft's spring with static / kinetic friction,
+ *   in units of twist (torques over the stiffness), but: the spring's rest twist is offset by
+ *   the helix, (C_r - C_l)/2, so the break-away twists are -C_l and +C_r (asymmetric); the
+ *   friction and the offset grow with the inserted length, (1 + g s) / (1 + g s_ref); and the
+ *   contact is anisotropic: the axial sliding velocity counts at a fraction eps in the
+ *   direction of the friction force, Tk r w / sqrt((eps v)^2 + (r w)^2), so windup persists while
+ *   the needle inserts and releases only slowly (eps = 1 is stick_slip's isotropic contact).
  */
 #include <math.h>
 #include <string.h>
@@ -53,10 +61,28 @@ enum {
     VR_SS_KINETIC_RATIO = 16,
     VR_SS_RADIUS = 17,
     VR_SS_MAX_SUBSTEP = 18,
-    N_REAL = 19
+    VR_HX_LEFT = 19,
+    VR_HX_RIGHT = 20,
+    VR_HX_REFERENCE = 21,
+    VR_HX_GROWTH = 22,
+    VR_HX_KINETIC_RATIO = 23,
+    VR_HX_AXIAL = 24,
+    VR_HX_RADIUS = 25,
+    VR_HX_FREQUENCY = 26,
+    VR_HX_DAMPING = 27,
+    VR_HX_MAX_SUBSTEP = 28,
+    N_REAL = 29
 };
 enum { VR_MODEL = 3 }; /* Enumeration TorsionModel, via fmi2Set/GetInteger */
-enum { M_RIGID = 0, M_DEADBAND = 1, M_ASYMMETRIC = 2, M_GROWING = 3, M_STICK_SLIP = 4, N_MODELS };
+enum {
+    M_RIGID = 0,
+    M_DEADBAND = 1,
+    M_ASYMMETRIC = 2,
+    M_GROWING = 3,
+    M_STICK_SLIP = 4,
+    M_HELICAL = 5,
+    N_MODELS
+};
 
 
 typedef struct {
@@ -65,7 +91,7 @@ typedef struct {
     fmi2Integer model;
     /* Inputs at the previous communication point: the step's rates come from their change. */
     double last_base_rad, last_insertion_mm;
-    double tip_rate_rad_per_s; /* stick_slip state, with r[VR_TIP] */
+    double tip_rate_rad_per_s; /* stick_slip and helical state, with r[VR_TIP] */
 } Torsion;
 
 static int is_real_input(fmi2ValueReference r) { return r == VR_BASE || r == VR_INSERTION; }
@@ -91,6 +117,16 @@ static void set_defaults(Torsion *n) {
     n->r[VR_SS_KINETIC_RATIO] = 0.9;
     n->r[VR_SS_RADIUS] = 0.62;
     n->r[VR_SS_MAX_SUBSTEP] = 5e-5;
+    n->r[VR_HX_LEFT] = 217.0;
+    n->r[VR_HX_RIGHT] = 29.0;
+    n->r[VR_HX_REFERENCE] = 35.0;
+    n->r[VR_HX_GROWTH] = 0.011666666666666667;
+    n->r[VR_HX_KINETIC_RATIO] = 0.9;
+    n->r[VR_HX_AXIAL] = 0.02;
+    n->r[VR_HX_RADIUS] = 0.34;
+    n->r[VR_HX_FREQUENCY] = 400.0;
+    n->r[VR_HX_DAMPING] = 0.2;
+    n->r[VR_HX_MAX_SUBSTEP] = 5e-5;
     n->model = M_RIGID;
     n->base.time = 0.0;
     n->last_base_rad = 0.0;
@@ -119,10 +155,13 @@ static double sliding_rate(double a, double b, double hf, double r, double v, do
         double q = sqrt(v * v + r * r * w * w);
         double f = a * w + hf * r * w / q - b;
         double next;
+        /* An exact root: stop here (bisecting from it would leave the root; a small axial speed
+         * makes the friction's direction steep enough for Newton to land on one). */
+        if (f == 0.0) break;
         if (f > 0.0) hi = w; else lo = w;
         next = w - f / (a + hf * r * v * v / (q * q * q));
         if (!(next > lo && next < hi)) next = 0.5 * (lo + hi);
-        if (fabs(next - w) <= 1e-13 * fabs(next) || f == 0.0) {
+        if (fabs(next - w) <= 1e-13 * fabs(next)) {
             w = next;
             break;
         }
@@ -172,6 +211,53 @@ static void stick_slip_step(Torsion *n, double h_s) {
     n->tip_rate_rad_per_s = w;
 }
 
+/* Advance the helical model over one communication step of h_s seconds (see the file header).
+ * The equation is stick_slip's divided by the stiffness: with J' = 1/wn^2 and c' = 2 zeta/wn,
+ *   J' w' = (base - tip - rest(s)) + c' (base_rate - w) - f,   |f| <= H(s) stuck, f = kappa H(s)
+ * sliding (with axial sliding: kappa H g(w), g(w) = r w / sqrt((eps v)^2 + (r w)^2)),
+ *   H(s) = (C_l + C_r)/2 G(s), rest(s) = (C_r - C_l)/2 G(s), G(s) = (1 + g s)/(1 + g s_ref). */
+static void helical_step(Torsion *n, double h_s) {
+    const double *p = n->r;
+    double wn = TWO_PI * p[VR_HX_FREQUENCY];
+    double inertia = 1.0 / (wn * wn);
+    double damping = 2.0 * p[VR_HX_DAMPING] / wn;
+    double half0 = 0.5 * (p[VR_HX_LEFT] + p[VR_HX_RIGHT]) * DEG2RAD;
+    double rest0 = 0.5 * (p[VR_HX_RIGHT] - p[VR_HX_LEFT]) * DEG2RAD;
+    double growth = p[VR_HX_GROWTH], reference = 1.0 + growth * p[VR_HX_REFERENCE];
+    double base0 = n->last_base_rad, base1 = p[VR_BASE];
+    double ins0 = n->last_insertion_mm, ins1 = p[VR_INSERTION];
+    double base_rate = (base1 - base0) / h_s;
+    double axial_mm_per_s = fabs(ins1 - ins0) / h_s;
+    double effective_axial = axial_mm_per_s >= AXIAL_SLIDING_MIN_MM_PER_S
+                                 ? p[VR_HX_AXIAL] * axial_mm_per_s
+                                 : 0.0;
+    int m = (int)ceil(h_s / p[VR_HX_MAX_SUBSTEP] * (1.0 - 1e-12));
+    double h, a, tip = p[VR_TIP], w = n->tip_rate_rad_per_s;
+    int i;
+    if (m < 1) m = 1;
+    h = h_s / m;
+    a = inertia + h * damping + h * h;
+    for (i = 1; i <= m; i++) {
+        double frac = (double)i / m;
+        double base = base0 + frac * (base1 - base0);
+        double inserted = fmax(ins0 + frac * (ins1 - ins0), 0.0);
+        double scale = (1.0 + growth * inserted) / reference;
+        double t_static = half0 * scale;
+        double t_kinetic = p[VR_HX_KINETIC_RATIO] * t_static;
+        double b = inertia * w + h * ((base - tip - rest0 * scale) + damping * base_rate);
+        if (effective_axial > 0.0) {
+            w = sliding_rate(a, b, h * t_kinetic, p[VR_HX_RADIUS], effective_axial, w);
+        } else if (fabs(b) <= h * t_static) {
+            w = 0.0;
+        } else {
+            w = (b - (b > 0.0 ? h * t_kinetic : -h * t_kinetic)) / a;
+        }
+        tip += h * w;
+    }
+    n->r[VR_TIP] = tip;
+    n->tip_rate_rad_per_s = w;
+}
+
 /* Parameters that must be > 0 and those that must be >= 0, with their names for the log. */
 static const struct {
     int vr;
@@ -192,6 +278,16 @@ static const struct {
     {VR_SS_KINETIC_RATIO, 0, "stick_slip.kinetic_ratio: expected >= 0"},
     {VR_SS_RADIUS, 1, "stick_slip.contact_radius_mm: expected > 0"},
     {VR_SS_MAX_SUBSTEP, 1, "stick_slip.max_substep_s: expected > 0"},
+    {VR_HX_LEFT, 0, "helical.left_deg: expected >= 0"},
+    {VR_HX_RIGHT, 0, "helical.right_deg: expected >= 0"},
+    {VR_HX_REFERENCE, 0, "helical.reference_insertion_mm: expected >= 0"},
+    {VR_HX_GROWTH, 0, "helical.growth_per_mm: expected >= 0"},
+    {VR_HX_KINETIC_RATIO, 0, "helical.kinetic_ratio: expected >= 0"},
+    {VR_HX_AXIAL, 0, "helical.axial_coupling: expected >= 0"},
+    {VR_HX_RADIUS, 1, "helical.contact_radius_mm: expected > 0"},
+    {VR_HX_FREQUENCY, 1, "helical.frequency_hz: expected > 0"},
+    {VR_HX_DAMPING, 0, "helical.damping_ratio: expected >= 0"},
+    {VR_HX_MAX_SUBSTEP, 1, "helical.max_substep_s: expected > 0"},
 };
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
@@ -200,8 +296,8 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     if (n->base.mode != FMU_INIT) return fail(n, "%s%g", "exitInitializationMode: wrong state", 0);
     if (n->model < 0 || n->model >= N_MODELS)
         return fail(n, "%s, got %g",
-                    "model: expected 0 (rigid), 1 (deadband), 2 (asymmetric), 3 (growing) or "
-                    "4 (stick_slip)",
+                    "model: expected 0 (rigid), 1 (deadband), 2 (asymmetric), 3 (growing), "
+                    "4 (stick_slip) or 5 (helical)",
                     n->model);
     for (i = 0; i < sizeof CHECKS / sizeof CHECKS[0]; i++) {
         double v = n->r[CHECKS[i].vr];
@@ -211,6 +307,9 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     if (!(n->r[VR_SS_KINETIC_RATIO] <= 1.0))
         return fail(n, "%s, got %g", "stick_slip.kinetic_ratio: expected <= 1",
                     n->r[VR_SS_KINETIC_RATIO]);
+    if (!(n->r[VR_HX_KINETIC_RATIO] <= 1.0))
+        return fail(n, "%s, got %g", "helical.kinetic_ratio: expected <= 1",
+                    n->r[VR_HX_KINETIC_RATIO]);
     n->r[VR_TIP] = n->r[VR_BASE];
     n->r[VR_TWIST] = 0.0;
     n->last_base_rad = n->r[VR_BASE];
@@ -289,8 +388,12 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         half = 0.5 * growing_width_rad(n, n->r[VR_INSERTION]);
         tip = clamp(tip, base - half, base + half);
         break;
-    default:
+    case M_STICK_SLIP:
         stick_slip_step(n, communicationStepSize);
+        tip = n->r[VR_TIP];
+        break;
+    default:
+        helical_step(n, communicationStepSize);
         tip = n->r[VR_TIP];
         break;
     }
