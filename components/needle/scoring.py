@@ -48,6 +48,8 @@ class MeasuredTargetingScorer(Component):
     sample), what the seed reports as the targeting error.
     """
 
+    ROLE = "scorer"
+
     INPUTS = (
         PortSpec("measured_tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "tracked tip, EM frame"),
         PortSpec("status", STATUS_FIELDS, "TrackerStatus", (0.0, 1.0, 6.0), "tracker status"),

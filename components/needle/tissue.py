@@ -72,6 +72,8 @@ class TissueCurvature(Component):
         Length of the drawn profile, mm (default 200).
     """
 
+    ROLE = "model"
+
     INPUTS = (PortSpec("insertion_mm", ("value",), "Scalar", (0.0,), "inserted length, mm"),)
     OUTPUTS = (
         PortSpec("curvature_scale", ("value",), "Scalar", (1.0,), "tissue scale of curvature"),

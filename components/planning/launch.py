@@ -70,6 +70,8 @@ class LaunchJoint(Component):
         The planned launch pose in the output frame (default identity).
     """
 
+    ROLE = "model"
+
     INPUTS = (
         PortSpec("tip2launch", POSE_FIELDS, "Pose", POSE_IDENTITY, "tip in the launch frame"),
     )
