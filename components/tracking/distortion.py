@@ -20,8 +20,11 @@ static error fields added to the sensor's true pose before it is measured:
   scope tip moves with the breathing), ``d_ref`` = ``metal_reference_mm`` and ``u`` a unit
   direction drawn once per run (orientation alike with ``metal_error_deg``).
 
-The fields are drawn once per run from a child of ``ctx.rng`` (so the jitter and dropout streams
-of :class:`AuroraTracker` are unchanged) and are functions of the sensor's position only: a 5DOF
+The fields are drawn once per run from their own stream, ``SeedSequence([run seed,
+sha256(field_stream + "/field")])`` (``field_stream`` defaults to the component's name; trackers
+that read the same physical coil, e.g. a 6DOF coil also read as 5DOF, name the same stream and
+share the field), so the jitter and dropout streams of :class:`AuroraTracker` are unchanged. The
+fields are functions of the sensor's position only: a 5DOF
 sensor's report stays roll-blind (the orientation error is a rotation in the EM frame, which
 moves the coil axis as a function of the axis, then the base class rounds and measures it).
 
@@ -38,7 +41,7 @@ import numpy as np
 
 from components.rotations import POINT_FIELDS, quat_from_rotvec, quat_multiply, quat_normalize
 from components.tracking.aurora import AuroraTracker
-from twin.component import ComponentContext, ParamSpec, PortSpec
+from twin.component import ComponentContext, ParamSpec, PortSpec, stream_seed
 from twin.errors import Problem, ScenarioError
 
 N_MODES = 12
@@ -107,6 +110,8 @@ class DistortedAuroraTracker(AuroraTracker):
         at the EM origin).
     metal_moves : bool
         Read the metal's position from ``metal2em`` (default false).
+    field_stream : str
+        Name of the field's random stream (default: empty, the component's name).
     """
 
     INPUTS = (
@@ -123,6 +128,7 @@ class DistortedAuroraTracker(AuroraTracker):
         ParamSpec("metal_reference_mm", 10.0, "float", "mm", "full-size distance", minimum=0.0),
         ParamSpec("metal_center_mm", [0.0, 0.0, -5.0], "list", "mm", "metal position", size=3),
         ParamSpec("metal_moves", False, "bool", "", "read the metal's position from metal2em"),
+        ParamSpec("field_stream", "", "str", "", "random stream of the fields (default: name)"),
     )
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
@@ -134,7 +140,7 @@ class DistortedAuroraTracker(AuroraTracker):
                     f"component {name}",
                     [Problem(f"{name}.{key}: expected a number > 0 (mm), got {p[key]!r}")],
                 )
-        rng = ctx.rng.spawn(1)[0]
+        rng = np.random.default_rng(stream_seed(ctx.seed, f"{p['field_stream'] or name}/field"))
         wavelength = p["field_wavelength_mm"]
         self._position_field = SmoothField(rng, p["field_error_mm"], wavelength)
         self._rotation_field = SmoothField(rng, math.radians(p["field_error_deg"]), wavelength)

@@ -284,6 +284,24 @@ def test_no_distortion_is_the_plain_tracker_bit_for_bit():
         np.testing.assert_array_equal(a, b)
 
 
+def test_trackers_of_one_coil_share_its_field_error():
+    a = DistortedAuroraTracker(
+        "tracker", 25_000_000, {"field_error_mm": 0.7}, ComponentContext("tracker", 4)
+    )
+    b = DistortedAuroraTracker(
+        "tracker5",
+        25_000_000,
+        {"field_error_mm": 0.7, "sensor": "5dof", "field_stream": "tracker"},
+        ComponentContext("tracker5", 4),
+    )
+    other = DistortedAuroraTracker(
+        "tracker5", 25_000_000, {"field_error_mm": 0.7}, ComponentContext("tracker5", 4)
+    )
+    p = np.array([10.0, -20.0, 40.0])
+    np.testing.assert_array_equal(a.static_error(p)[0], b.static_error(p)[0])
+    assert np.linalg.norm(a.static_error(p)[0] - other.static_error(p)[0]) > 1e-3
+
+
 # --- the launch joint ----------------------------------------------------------------------------
 
 
