@@ -37,6 +37,10 @@ components:
     class: components.tracking:AuroraTracker
     period: 25 ms
     parameters: {sensor: 3dof, noise_std_mm: 0.5}
+  stop:
+    # the steer ends on what the system knows: the tip it estimates passing its target's plane
+    class: components.needle.stop:StopRule
+    period: 4 ms
   monitor:
     class: components.needle.monitor:SteerMonitor
     period: 4 ms
@@ -63,17 +67,21 @@ services:
     period: 25 ms
     parameters:
       sensor: 3dof
-      measurement_std_mm: 0.5
-      radius_mm: 100
+      # robot-side parameters from the calibration bench (docs/calibration-bench.md)
+      measurement_std_mm: {calibrated: ../calibration/tracker-noise.json, key: measurement_std_mm_3dof}
+      radius_mm: {calibrated: ../calibration/needle-radius.json}
       deadband: asymmetric
-      left_deg: 38.3
-      right_deg: 17.2
-      initial_hysteresis: right_edge
-      roll_offset_deg: 57.29577951308232
+      left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   rigid:
     class: components.estimators:RigidRollEstimator
     period: 25 ms
-    parameters: {axis_source: finite_difference, window: 20, roll_offset_deg: 57.29577951308232}
+    parameters:
+      axis_source: finite_difference
+      window: 20
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   lookup:
     class: components.estimators:DeadbandLookupEstimator
     period: 25 ms
@@ -81,14 +89,14 @@ services:
       axis_source: finite_difference
       window: 20
       deadband: asymmetric
-      left_deg: 38.3
-      right_deg: 17.2
-      initial_hysteresis: right_edge
-      roll_offset_deg: 57.29577951308232
+      left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   fd10:
     class: components.estimators:FiniteDifferenceAxis
     period: 25 ms
-    parameters: {window: 10, roll_offset_deg: 57.29577951308232}
+    parameters: {window: 10, roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}}
   controller:
     class: components.controllers:SlidingModeController
     period: 25 ms
@@ -125,6 +133,10 @@ connections:
   - needle.tip2em -> monitor.tip2em
   - target.target -> monitor.target
   - transmission.needle_insertion_mm -> monitor.insertion_mm
+  - ekf.estimated_tip2em -> stop.tip2em
+  - target.target -> stop.target
+  - setpoint.insertion_mm -> stop.insertion_mm
+  - stop.stop -> monitor.stop
   - needle.tip2em -> ekf_error.true_tip2em
   - ekf.estimated_tip2em -> ekf_error.estimated_tip2em
   - needle.tip2em -> rigid_error.true_tip2em
@@ -136,6 +148,6 @@ connections:
 
 phases:
   - {name: homing, until: "transmission.homed >= 1"}
-  - {name: steer, until: monitor.steer_finished}
+  - {name: steer, until: stop.steer_finished}
 
 record: {path: "runs/{name}-{seed}.mcap"}

@@ -40,6 +40,10 @@ components:
     class: components.tracking:AuroraTracker
     period: 25 ms
     parameters: {sensor: 5dof, noise_std_mm: 0.1, noise_std_deg: 0.2}
+  stop:
+    # the steer ends on what the system knows: the tip it estimates passing its target's plane
+    class: components.needle.stop:StopRule
+    period: 4 ms
   monitor:
     class: components.needle.monitor:SteerMonitor
     period: 4 ms
@@ -62,24 +66,29 @@ services:
     period: 25 ms
     parameters:
       sensor: 5dof
-      radius_mm: 100
+      # robot-side parameters from the calibration bench (docs/calibration-bench.md)
+      radius_mm: {calibrated: ../calibration/needle-radius.json}
       deadband: static
-      deadband_deg: 108
-      initial_hysteresis: right_edge
-      roll_offset_deg: 57.29577951308232
+      deadband_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      measurement_std_mm: {calibrated: ../calibration/tracker-noise.json, key: measurement_std_mm_5dof}
+      measurement_std_deg: {calibrated: ../calibration/tracker-noise.json, key: measurement_std_deg_5dof}
   rigid:
     class: components.estimators:RigidRollEstimator
     period: 25 ms
-    parameters: {axis_source: measured, roll_offset_deg: 57.29577951308232}
+    parameters:
+      axis_source: measured
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   lookup:
     class: components.estimators:DeadbandLookupEstimator
     period: 25 ms
     parameters:
       axis_source: measured
       deadband: static
-      deadband_deg: 108
-      initial_hysteresis: right_edge
-      roll_offset_deg: 57.29577951308232
+      deadband_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   controller:
     class: components.controllers:PiecewiseSlidingModeController
     period: 25 ms
@@ -88,8 +97,8 @@ services:
       insertion_speed_mm_per_s: 5.0
       rotation_speed_rad_per_s: 6.283185307179586
       deadband_model: static
-      deadband_deg: 108
-      initial_twist_deg: -32
+      deadband_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_twist_deg: {calibrated: ../calibration/torsion-stick-slip.json}
 
 connections:
   - target.target -> controller.target
@@ -119,6 +128,10 @@ connections:
   - needle.tip2em -> monitor.tip2em
   - target.target -> monitor.target
   - transmission.needle_insertion_mm -> monitor.insertion_mm
+  - ekf.estimated_tip2em -> stop.tip2em
+  - target.target -> stop.target
+  - setpoint.insertion_mm -> stop.insertion_mm
+  - stop.stop -> monitor.stop
   - needle.tip2em -> ekf_error.true_tip2em
   - ekf.estimated_tip2em -> ekf_error.estimated_tip2em
   - needle.tip2em -> rigid_error.true_tip2em
@@ -128,6 +141,6 @@ connections:
 
 phases:
   - {name: homing, until: "transmission.homed >= 1"}
-  - {name: steer, until: monitor.steer_finished}
+  - {name: steer, until: stop.steer_finished}
 
 record: {path: "runs/{name}-{seed}.mcap"}

@@ -15,11 +15,14 @@ from typing import Any
 import yaml
 
 from twin.bus_security import BUS_KEYS, BusSecurity, check_bus_block
+from twin.calibrated import CalibrationFile, resolve_calibrated
 from twin.component import Interface, PortSpec, load_class, resolve_parameters
 from twin.errors import Problem, ScenarioError, TwinError
 from twin.realtime import RealtimeSpec, check_realtime
 from twin.sources import SourceSpec, check_source
 from twin.timebase import parse_duration
+from twin.truth import SCENARIO_KEYS as FIREWALL_KEYS
+from twin.truth import Firewall, check_firewall, resolve_firewall
 
 NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 CONNECTION_RE = re.compile(
@@ -48,6 +51,7 @@ COMPONENT_KEYS = (
     "source",
     "hardware",
     "replay",
+    *FIREWALL_KEYS,
 )
 DEFAULT_DEADLINE_NS = parse_duration("5 s")
 
@@ -66,11 +70,14 @@ class ComponentDecl:
     interface: Interface
     # Where its samples come from (twin.sources): fmu, class, remote, hardware or replay.
     origin: SourceSpec = field(default_factory=lambda: SourceSpec("class"))
+    # Its role in the truth firewall and which outputs are truth (twin.truth).
+    firewall: Firewall = field(default_factory=Firewall)
 
 
 @dataclass(frozen=True)
 class Connection:
-    """``src.port -> dst.port`` with an optional delay (ns)."""
+    """``src.port -> dst.port`` with an optional delay (ns); ``oracle``: it gives a decision
+    the truth on purpose (an ablation, :mod:`twin.truth`)."""
 
     src: str
     src_port: str
@@ -78,6 +85,7 @@ class Connection:
     dst_port: str
     delay_ns: int = 0
     line: int | None = None
+    oracle: bool = False
 
     @property
     def text(self) -> str:
@@ -121,6 +129,7 @@ class PhaseDecl:
     name: str
     until: tuple[str, str] | None = None
     until_signal: SignalCondition | None = None
+    oracle: bool = False
 
 
 @dataclass(frozen=True)
@@ -141,6 +150,10 @@ class Scenario:
     order: tuple[str, ...] = field(default=())
     realtime: RealtimeSpec | None = None
     bus_security: BusSecurity | None = None
+    oracle_connections: tuple[str, ...] = ()
+    """Connections (and phases) marked ``oracle: true``: the truth they give a decision."""
+    calibrations: tuple[CalibrationFile, ...] = ()
+    """The calibration files its parameters were read from (:mod:`twin.calibrated`)."""
 
     def component(self, name: str) -> ComponentDecl:
         return next(c for c in self.components if c.name == name)
@@ -425,6 +438,7 @@ def _validate(
 
     decls: list[ComponentDecl] = []
     declared: set[str] = set()
+    calibrations: dict[Path, CalibrationFile] = {}
     for section, host in (("components", "master"), ("services", "service")):
         block = data.get(section, {})
         if block is None:
@@ -434,7 +448,9 @@ def _validate(
             continue
         for comp_name, spec in block.items():
             declared.add(str(comp_name))
-            decl = _component(path, section, host, comp_name, spec, overrides, problem)
+            decl = _component(
+                path, section, host, comp_name, spec, overrides, problem, calibrations
+            )
             if decl is not None:
                 if any(d.name == decl.name for d in decls):
                     problem(f"component '{comp_name}' is declared twice", section, comp_name)
@@ -461,6 +477,11 @@ def _validate(
         )
 
     phases = _phases(data.get("phases"), known, problem)
+    raw_phases = data.get("phases")
+    phase_lines = [lines.get("phases", i) for i in range(len(phases))] if raw_phases else []
+    oracle_connections = check_firewall(
+        {d.name: d.firewall for d in decls}, connections, phases, problems, Problem, phase_lines
+    )
 
     record = data.get("record", {}) or {}
     record_path = "runs/{name}-{seed}.mcap"
@@ -515,6 +536,8 @@ def _validate(
         order=order,
         realtime=realtime,
         bus_security=bus_security,
+        oracle_connections=oracle_connections,
+        calibrations=tuple(calibrations.values()),
     )
 
 
@@ -526,6 +549,7 @@ def _component(
     spec: Any,
     overrides: Mapping[str, Mapping[str, Any]],
     problem: Any,
+    calibrations: dict[Path, CalibrationFile],
 ) -> ComponentDecl | None:
     at = (section, name)
     if not isinstance(name, str) or not NAME_RE.match(name):
@@ -599,6 +623,15 @@ def _component(
     if not isinstance(given, dict):
         problem(f"{name}.parameters: expected a mapping of name: value", *at, "parameters")
         return None
+    bad: list[str] = []
+
+    def bad_reference(message: str, key: str) -> None:
+        bad.append(key)
+        problem(f"{name}.{key}: {message}", *at, "parameters", key)
+
+    given = resolve_calibrated(given, path.parent, bad_reference, calibrations)
+    if bad:
+        return None
     merged = {**given, **overrides.get(name, {})}
     params, param_problems = resolve_parameters(interface, merged, name)
     if not param_problems and cls is not None:
@@ -612,6 +645,9 @@ def _component(
     origin, interface = check_source(path, name, spec, kind, cls, interface, problem, at)
     if origin is None:
         return None
+    firewall = resolve_firewall(name, interface, spec, problem, at)
+    if firewall is None:
+        return None
     if origin.origin == "remote":
         host = "service"
     return ComponentDecl(
@@ -624,6 +660,7 @@ def _component(
         params=params,
         interface=interface,
         origin=origin,
+        firewall=firewall,
     )
 
 
@@ -659,8 +696,12 @@ def _connections(
             problem(f"'{text}': expected options like {{delay: 1 ms}}, got {options!r}", *at)
             continue
         for key in options:
-            if key != "delay":
-                problem(f"'{text}': unknown option '{key}' (expected: delay)", *at)
+            if key not in ("delay", "oracle"):
+                problem(f"'{text}': unknown option '{key}' (expected: delay, oracle)", *at)
+        oracle = options.get("oracle", False)
+        if not isinstance(oracle, bool):
+            problem(f"'{text}': oracle: expected true or false, got {oracle!r}", *at)
+            oracle = False
         if "delay" in options:
             try:
                 delay_ns = parse_duration(options["delay"])
@@ -701,7 +742,9 @@ def _connections(
         if why:
             problem(f"ports do not fit: {why}", *at, where=text.strip())
             continue
-        connection = Connection(src, src_port, dst, dst_port, delay_ns, line=lines.get(*at))
+        connection = Connection(
+            src, src_port, dst, dst_port, delay_ns, line=lines.get(*at), oracle=oracle
+        )
         if (dst, dst_port) in fed:
             problem(
                 f"input {dst}.{dst_port} is already fed by '{fed[(dst, dst_port)].text}'",
@@ -729,8 +772,12 @@ def _phases(raw: Any, known: Mapping[str, ComponentDecl], problem: Any) -> tuple
             problem("a phase needs a 'name' (and optionally 'until: component.event')", *at)
             continue
         for key in item:
-            if key not in ("name", "until"):
-                problem(f"phase: unknown key '{key}' (expected: name, until)", *at, key)
+            if key not in ("name", "until", "oracle"):
+                problem(f"phase: unknown key '{key}' (expected: name, until, oracle)", *at, key)
+        oracle = item.get("oracle", False)
+        if not isinstance(oracle, bool):
+            problem(f"phase oracle: expected true or false, got {oracle!r}", *at, "oracle")
+            oracle = False
         until = item.get("until")
         parsed: tuple[str, str] | None = None
         condition: SignalCondition | None = None
@@ -769,5 +816,5 @@ def _phases(raw: Any, known: Mapping[str, ComponentDecl], problem: Any) -> tuple
                     problem(f"phase until: unknown component '{comp}'", *at, "until", where=text)
                 else:
                     parsed = (comp, event)
-        phases.append(PhaseDecl(item["name"], parsed, condition))
+        phases.append(PhaseDecl(item["name"], parsed, condition, oracle))
     return tuple(phases) or (PhaseDecl("run"),)
