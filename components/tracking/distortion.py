@@ -107,9 +107,9 @@ class DistortedAuroraTracker(AuroraTracker):
         The distance within which the metal's distortion is at its full size, mm (default 10).
     metal_center_mm : list of 3 floats
         The metal's position, EM frame (default [0, 0, -5]: just behind the needle's launch point
-        at the EM origin).
+        at the EM origin); with ``metal_moves``, its offset from ``metal2em``.
     metal_moves : bool
-        Read the metal's position from ``metal2em`` (default false).
+        The metal sits at ``metal2em + metal_center_mm`` (default false).
     field_stream : str
         Name of the field's random stream (default: empty, the component's name).
     """
@@ -146,7 +146,8 @@ class DistortedAuroraTracker(AuroraTracker):
         self._rotation_field = SmoothField(rng, math.radians(p["field_error_deg"]), wavelength)
         self._metal_direction = _unit(rng)
         self._metal_axis = _unit(rng)
-        self._metal_mm = np.asarray(p["metal_center_mm"], dtype=float)
+        self._metal_offset = np.asarray(p["metal_center_mm"], dtype=float)
+        self._metal_mm = self._metal_offset.copy()
         self._metal_rad = math.radians(p["metal_error_deg"])
         self._distorted = any(
             p[k] > 0.0
@@ -156,7 +157,7 @@ class DistortedAuroraTracker(AuroraTracker):
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
         if self.params["metal_moves"]:
-            self._metal_mm = np.asarray(inputs["metal2em"], dtype=float)
+            self._metal_mm = np.asarray(inputs["metal2em"], dtype=float) + self._metal_offset
         return super().step(t_ns, inputs)
 
     def static_error(self, position_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

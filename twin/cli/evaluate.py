@@ -5,6 +5,10 @@ with ``--plot``. MODEL is ``axangnet``, ``quatnet3d`` (the shipped models) or a 
 
 With ``--json`` the last stdout line is one object: ``mean_angular_error_deg`` (the model's),
 ``n_steers``, ``split``, ``kind`` and ``methods`` (each method's mean, median, p90, steps).
+
+``--calibrate-uncertainty SPLIT`` first scales AxangNet's ensemble spread so that its 2-sigma
+band covers 95 % of SPLIT's steps (write it into the model's metadata; calibrate on ``val``,
+score on ``test``). ``--baseline-scenario FILE`` takes the 5DOF baselines from that scenario.
 """
 
 from __future__ import annotations
@@ -30,14 +34,39 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--mc-dropout", type=int, default=0, metavar="N", help="also MC-dropout with N passes"
     )
+    p.add_argument(
+        "--baseline-scenario",
+        default=None,
+        help="scenario file in scenarios/ whose rigid, lookup and ekf services are the baselines",
+    )
+    p.add_argument(
+        "--calibrate-uncertainty",
+        default=None,
+        metavar="SPLIT",
+        help="first calibrate the ensemble's band on SPLIT (AxangNet; writes the model's metadata)",
+    )
     p.add_argument("--plot", type=Path, help="write the histograms (PNG) here")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
-    from components.estimators.learned.evaluate import LABELS, evaluate, plot_histograms
+    from components.estimators.learned.evaluate import (
+        LABELS,
+        calibrate_uncertainty,
+        evaluate,
+        plot_histograms,
+    )
 
+    calibration = None
+    if args.calibrate_uncertainty:
+        calibration = calibrate_uncertainty(args.model, args.dataset, args.calibrate_uncertainty)
+        print(
+            f"calibrated on {calibration['split']}: raw 2-sigma coverage "
+            f"{100 * calibration['raw_coverage_2sigma']:.1f} %, spread scaled by "
+            f"{calibration['std_scale']:.3f} to cover {100 * calibration['target_coverage']:.0f} %",
+            file=sys.stderr,
+        )
     report = evaluate(
         args.model,
         args.dataset,
@@ -46,6 +75,7 @@ def main(args: argparse.Namespace) -> int:
         baselines=not args.no_baselines,
         mc_dropout_samples=args.mc_dropout,
         progress=lambda line: print(line, file=sys.stderr, flush=True),
+        baseline_scenario=args.baseline_scenario,
     )
     if args.plot is not None:
         plot_histograms([report], args.plot)
@@ -60,6 +90,8 @@ def main(args: argparse.Namespace) -> int:
     out["methods"] = methods
     if "uncertainty" in report:
         out["uncertainty"] = report["uncertainty"]
+    if calibration is not None:
+        out["uncertainty_calibration"] = calibration
     if args.plot is not None:
         out["plot"] = str(args.plot)
     out["mean_angular_error_deg"] = report["mean_angular_error_deg"]

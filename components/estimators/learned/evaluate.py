@@ -17,6 +17,7 @@ ekf_3dof         the deadband EKF on 3DOF positions (gelatin-3dof-ekf ``ekf``)
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -87,8 +88,13 @@ def evaluate(
     baselines: bool = True,
     mc_dropout_samples: int = 0,
     progress: Progress | None = None,
+    baseline_scenario: str | None = None,
 ) -> dict[str, Any]:
     """Score a model and the baselines on one split.
+
+    ``baseline_scenario`` (a file in ``scenarios/``) takes the 5DOF baselines (``rigid``,
+    ``lookup``, ``ekf``) from that scenario's services instead, and leaves out the 3DOF ones:
+    the baselines of a realistic dataset are the realistic scenario's, with its calibrations.
 
     Returns ``{"model", "kind", "split", "n_steers", "mean_angular_error_deg" (the model's),
     "methods": {name: summary}, "errors_deg": {name: per-step errors over every steer}}`` and,
@@ -124,7 +130,7 @@ def evaluate(
             poses, out = quatnet3d_poses(model, rows)
         errors.setdefault(model.kind, []).append(_errors_deg(poses, rows))
         if baselines:
-            for name, scenario, service, sensor in BASELINES:
+            for name, scenario, service, sensor in _baselines(baseline_scenario):
                 decl = _service_decl(scenario, service)
                 out_b = replay(load_class(decl.source), decl.params, rows, sensor, service)
                 errors.setdefault(name, []).append(_errors_deg(out_b["estimated_tip2em"], rows))
@@ -162,6 +168,60 @@ def evaluate(
 
 
 _DECLS: dict[tuple[str, str], Any] = {}
+
+
+def _baselines(scenario: str | None) -> tuple[tuple[str, str, str, str], ...]:
+    if scenario is None:
+        return BASELINES
+    return tuple(
+        (name, scenario, service, "5dof")
+        for name, _, service, sensor in BASELINES
+        if sensor == "5dof"
+    )
+
+
+def calibrate_uncertainty(
+    model_path: str | Path,
+    dataset_dir: str | Path,
+    split: str = "val",
+    target_coverage: float = 0.95,
+) -> dict[str, Any]:
+    """Scale AxangNet's ensemble spread so that its 2-sigma band covers ``target_coverage`` of
+    the steer steps of ``split``, and write the scale into the model's metadata.
+
+    The scale is the ``target_coverage`` quantile of ``|miss| / (2 std)`` over every steer-phase
+    step of the split (``std`` the members' raw spread): with it, exactly that share of the
+    split's steps lies inside the band. Calibrate on the validation split, check on the test.
+
+    Returns ``{"std_scale", "split", "target_coverage", "raw_coverage_2sigma", "steps"}``, also
+    stored as the metadata's ``uncertainty``.
+    """
+    model = load_model(model_path)
+    if model.kind != "axangnet":
+        raise ValueError(f"Expected an AxangNet ensemble, got a {model.kind} model")
+    if not 0.0 < target_coverage < 1.0:
+        raise ValueError(f"Expected a coverage in (0, 1), got {target_coverage!r}")
+    model.metadata.pop("uncertainty", None)
+    ratios = []
+    for rows in load_split(dataset_dir, split).steers():
+        mask = steer_mask(rows)
+        _, out = axangnet_poses(model, rows, "measured")
+        truth = roll_about_axis(true_poses(rows)[:, 3:])
+        miss = np.abs(np.angle(np.exp(1j * (out["theta_rad"] - truth))))[mask]
+        ratios.append(miss / np.maximum(2.0 * out["theta_std_rad"][mask], 1e-12))
+    ratio = np.concatenate(ratios)
+    calibration = {
+        "std_scale": float(np.quantile(ratio, target_coverage)),
+        "split": split,
+        "target_coverage": target_coverage,
+        "raw_coverage_2sigma": float(np.mean(ratio <= 1.0)),
+        "steps": int(ratio.size),
+    }
+    meta_path = model.path.with_suffix(".json")
+    metadata = json.loads(meta_path.read_text(encoding="utf-8"))
+    metadata["uncertainty"] = calibration
+    meta_path.write_text(json.dumps(metadata, indent=1) + "\n", encoding="utf-8")
+    return calibration
 
 
 def _service_decl(scenario: str, service: str) -> Any:

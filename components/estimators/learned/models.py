@@ -127,6 +127,15 @@ class LoadedModel:
     def features(self) -> tuple[str, ...]:
         return FEATURES[self.kind]
 
+    @property
+    def std_scale(self) -> float:
+        """The factor on the ensemble's spread that calibrates its band (1 until calibrated).
+
+        Written by :func:`components.estimators.learned.evaluate.calibrate_uncertainty` into
+        the metadata's ``uncertainty.std_scale``: the members agree more than their error
+        warrants, so their raw 2-sigma band covers too few steps."""
+        return float(self.metadata.get("uncertainty", {}).get("std_scale", 1.0))
+
     def reset(self) -> None:
         """Forget the LSTM state: the next :meth:`step` starts a sequence."""
         self.state = []
@@ -183,7 +192,11 @@ class LoadedModel:
             sincos = np.stack([r[0][0].numpy().astype(float) for r in results])  # (M, T, 2)
             thetas = np.arctan2(sincos[..., 0], sincos[..., 1])
             theta, std = circular_stats(thetas, axis=0)
-            return {"theta_rad": theta, "theta_std_rad": std, "member_theta_rad": thetas}
+            return {
+                "theta_rad": theta,
+                "theta_std_rad": std * self.std_scale,
+                "member_theta_rad": thetas,
+            }
         quat = results[0][0][0].numpy().astype(float)
         gap = results[0][1][0].numpy().astype(float)
         quat = quat * np.where(quat[:, 3:4] < 0.0, -1.0, 1.0)
@@ -276,9 +289,10 @@ def save_model(
 
 
 def resolve_model_path(name_or_path: str | Path) -> Path:
-    """``axangnet`` / ``quatnet3d`` name the shipped models; anything else is a path."""
+    """``axangnet`` / ``quatnet3d`` (and any other name of a file in the shipped models' folder,
+    such as ``realistic-axangnet``) name the shipped models; anything else is a path."""
     text = str(name_or_path)
-    if text in KINDS:
+    if text in KINDS or ("/" not in text and (MODELS_DIR / f"{text}.pt").is_file()):
         return MODELS_DIR / f"{text}.pt"
     return Path(text).with_suffix(".pt")
 
