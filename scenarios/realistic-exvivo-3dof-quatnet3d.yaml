@@ -114,6 +114,7 @@ components:
       metal_reference_mm: 10.0
       metal_center_mm: [0.0, 0.0, -14.0]
       dropout_probability: 0.005
+      latency_frames: 1
       field_stream: coil
   coil:
     class: components.tracking.distortion:DistortedAuroraTracker
@@ -131,6 +132,7 @@ components:
       metal_reference_mm: 10.0
       metal_center_mm: [0.0, 0.0, -14.0]
       dropout_probability: 0.005
+      latency_frames: 1
   stop:
     class: components.needle.stop:StopRule
     period: 4 ms
@@ -181,8 +183,8 @@ connections:
   - scan.cloud_em -> registration.cloud_em
   - scan.measured -> registration.measured
   - planner.waypoint -> controller.target
-  - tracker.measured_tip2em -> quatnet3d.measured_tip2em: {delay: 25 ms}
-  - tracker.status -> quatnet3d.status: {delay: 25 ms}
+  - tracker.measured_tip2em -> quatnet3d.measured_tip2em
+  - tracker.status -> quatnet3d.status
   - setpoint.insertion_mm -> quatnet3d.insertion_mm
   - setpoint.base_roll_rad -> quatnet3d.base_roll_rad
   - quatnet3d.estimated_tip2em -> controller.tip2em

@@ -113,6 +113,7 @@ components:
       metal_reference_mm: 10.0
       metal_center_mm: [0.0, 0.0, -14.0]
       dropout_probability: 0.005
+      latency_frames: 1
   stop:
     class: components.needle.stop:StopRule
     period: 4 ms
@@ -200,17 +201,17 @@ connections:
   - scan.cloud_em -> registration.cloud_em
   - scan.measured -> registration.measured
   - planner.waypoint -> controller.target
-  - tracker.measured_tip2em -> ekf.measured_tip2em: {delay: 25 ms}
-  - tracker.status -> ekf.status: {delay: 25 ms}
+  - tracker.measured_tip2em -> ekf.measured_tip2em
+  - tracker.status -> ekf.status
   - setpoint.insertion_mm -> ekf.insertion_mm
   - setpoint.base_roll_rad -> ekf.base_roll_rad
   - ekf.estimated_tip2em -> controller.tip2em
-  - tracker.measured_tip2em -> rigid.measured_tip2em: {delay: 25 ms}
-  - tracker.status -> rigid.status: {delay: 25 ms}
+  - tracker.measured_tip2em -> rigid.measured_tip2em
+  - tracker.status -> rigid.status
   - setpoint.insertion_mm -> rigid.insertion_mm
   - setpoint.base_roll_rad -> rigid.base_roll_rad
-  - tracker.measured_tip2em -> lookup.measured_tip2em: {delay: 25 ms}
-  - tracker.status -> lookup.status: {delay: 25 ms}
+  - tracker.measured_tip2em -> lookup.measured_tip2em
+  - tracker.status -> lookup.status
   - setpoint.insertion_mm -> lookup.insertion_mm
   - setpoint.base_roll_rad -> lookup.base_roll_rad
   - controller.command -> setpoint.command: {delay: 1 ms}

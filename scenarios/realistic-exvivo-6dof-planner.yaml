@@ -111,6 +111,7 @@ components:
       metal_reference_mm: 10.0
       metal_center_mm: [0.0, 0.0, -14.0]
       dropout_probability: 0.005
+      latency_frames: 1
   stop:
     class: components.needle.stop:StopRule
     period: 4 ms
@@ -173,9 +174,9 @@ connections:
   - tracker.status -> scorer.status
   - registration.target_registered -> scorer.target
   - needle.tip2em -> launch.tip2launch
-  - tracker.measured_tip2em -> controller.tip2em: {delay: 25 ms}
-  - tracker.measured_tip2em -> stop.tip2em: {delay: 25 ms}
-  - tracker.measured_tip2em -> planner.launch2em: {delay: 25 ms}
+  - tracker.measured_tip2em -> controller.tip2em
+  - tracker.measured_tip2em -> stop.tip2em
+  - tracker.measured_tip2em -> planner.launch2em
 
 phases:
   - {name: homing, until: "transmission.homed >= 1"}

@@ -83,6 +83,7 @@ components:
       metal_reference_mm: 10.0
       metal_center_mm: [0.0, 0.0, -14.0]
       dropout_probability: 0.005
+      latency_frames: 1
       field_stream: coil
   coil:
     class: components.tracking.distortion:DistortedAuroraTracker
@@ -100,6 +101,7 @@ components:
       metal_reference_mm: 10.0
       metal_center_mm: [0.0, 0.0, -14.0]
       dropout_probability: 0.005
+      latency_frames: 1
   stop:
     # the steer ends on what the system knows: the tip it estimates passing its target's plane
     class: components.needle.stop:StopRule
@@ -128,8 +130,8 @@ services:
 
 connections:
   - target.target -> controller.target
-  - tracker.measured_tip2em -> quatnet3d.measured_tip2em: {delay: 25 ms}
-  - tracker.status -> quatnet3d.status: {delay: 25 ms}
+  - tracker.measured_tip2em -> quatnet3d.measured_tip2em
+  - tracker.status -> quatnet3d.status
   - setpoint.insertion_mm -> quatnet3d.insertion_mm
   - setpoint.base_roll_rad -> quatnet3d.base_roll_rad
   - quatnet3d.estimated_tip2em -> controller.tip2em

@@ -83,6 +83,7 @@ components:
       metal_reference_mm: 10.0
       metal_center_mm: [0.0, 0.0, -14.0]
       dropout_probability: 0.005
+      latency_frames: 1
   stop:
     # the steer ends on what the system knows: the tip it estimates passing its target's plane
     class: components.needle.stop:StopRule
@@ -111,8 +112,8 @@ services:
 
 connections:
   - target.target -> controller.target
-  - tracker.measured_tip2em -> axangnet.measured_tip2em: {delay: 25 ms}
-  - tracker.status -> axangnet.status: {delay: 25 ms}
+  - tracker.measured_tip2em -> axangnet.measured_tip2em
+  - tracker.status -> axangnet.status
   - setpoint.insertion_mm -> axangnet.insertion_mm
   - setpoint.base_roll_rad -> axangnet.base_roll_rad
   - axangnet.estimated_tip2em -> controller.tip2em

@@ -79,6 +79,7 @@ components:
       metal_reference_mm: 10.0
       metal_center_mm: [0.0, 0.0, -14.0]
       dropout_probability: 0.005
+      latency_frames: 1
   stop:
     # the steer ends on what the system knows: the tip it estimates passing its target's plane
     class: components.needle.stop:StopRule
@@ -145,17 +146,17 @@ services:
 
 connections:
   - target.target -> controller.target
-  - tracker.measured_tip2em -> ekf.measured_tip2em: {delay: 25 ms}
-  - tracker.status -> ekf.status: {delay: 25 ms}
+  - tracker.measured_tip2em -> ekf.measured_tip2em
+  - tracker.status -> ekf.status
   - setpoint.insertion_mm -> ekf.insertion_mm
   - setpoint.base_roll_rad -> ekf.base_roll_rad
   - ekf.estimated_tip2em -> controller.tip2em
-  - tracker.measured_tip2em -> rigid.measured_tip2em: {delay: 25 ms}
-  - tracker.status -> rigid.status: {delay: 25 ms}
+  - tracker.measured_tip2em -> rigid.measured_tip2em
+  - tracker.status -> rigid.status
   - setpoint.insertion_mm -> rigid.insertion_mm
   - setpoint.base_roll_rad -> rigid.base_roll_rad
-  - tracker.measured_tip2em -> lookup.measured_tip2em: {delay: 25 ms}
-  - tracker.status -> lookup.status: {delay: 25 ms}
+  - tracker.measured_tip2em -> lookup.measured_tip2em
+  - tracker.status -> lookup.status
   - setpoint.insertion_mm -> lookup.insertion_mm
   - setpoint.base_roll_rad -> lookup.base_roll_rad
   - controller.command -> setpoint.command: {delay: 1 ms}

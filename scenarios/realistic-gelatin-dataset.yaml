@@ -86,6 +86,7 @@ components:
       metal_reference_mm: 10.0
       metal_center_mm: [0.0, 0.0, -14.0]
       dropout_probability: 0.005
+      latency_frames: 1
   tracker5:
     class: components.tracking.distortion:DistortedAuroraTracker
     period: 25 ms
@@ -102,6 +103,7 @@ components:
       metal_reference_mm: 10.0
       metal_center_mm: [0.0, 0.0, -14.0]
       dropout_probability: 0.005
+      latency_frames: 1
       field_stream: tracker
   tracker3:
     class: components.tracking.distortion:DistortedAuroraTracker
@@ -118,6 +120,7 @@ components:
       metal_reference_mm: 10.0
       metal_center_mm: [0.0, 0.0, -14.0]
       dropout_probability: 0.005
+      latency_frames: 1
       field_stream: tracker
   controller:
     class: components.controllers:SlidingModeController
@@ -140,7 +143,7 @@ components:
     period: 25 ms
 connections:
   - target.target -> controller.target
-  - tracker.measured_tip2em -> controller.tip2em: {delay: 25 ms}
+  - tracker.measured_tip2em -> controller.tip2em
   - controller.command -> setpoint.command: {delay: 1 ms}
   - setpoint.insertion_mm -> transmission.needle_insertion_setpoint_mm
   - setpoint.base_roll_rad -> transmission.needle_roll_setpoint_rad
@@ -155,16 +158,16 @@ connections:
   - needle.tip2em -> tracker5.true_tip2em
   - needle.tip2em -> tracker3.true_tip2em
   - needle.tip2em -> probe.true_tip2em
-  - tracker5.measured_tip2em -> probe.measured5_tip2em: {delay: 25 ms}
-  - tracker5.status -> probe.status5: {delay: 25 ms}
-  - tracker3.measured_tip2em -> probe.measured3_tip2em: {delay: 25 ms}
-  - tracker3.status -> probe.status3: {delay: 25 ms}
+  - tracker5.measured_tip2em -> probe.measured5_tip2em
+  - tracker5.status -> probe.status5
+  - tracker3.measured_tip2em -> probe.measured3_tip2em
+  - tracker3.status -> probe.status3
   - setpoint.insertion_mm -> probe.insertion_mm
   - setpoint.base_roll_rad -> probe.base_roll_rad
   - needle.tip2em -> monitor.tip2em
   - target.target -> monitor.target
   - transmission.needle_insertion_mm -> monitor.insertion_mm
-  - tracker.measured_tip2em -> stop.tip2em: {delay: 25 ms}
+  - tracker.measured_tip2em -> stop.tip2em
   - target.target -> stop.target
   - setpoint.insertion_mm -> stop.insertion_mm
   - stop.stop -> monitor.stop

@@ -114,6 +114,7 @@ components:
       metal_center_mm: [0.0, 0.0, -14.0]
       metal_moves: true
       dropout_probability: 0.005
+      latency_frames: 1
   scan:
     class: components.registration.stage:RegistrationMeasurements
     period: 4 ms
@@ -237,8 +238,8 @@ connections:
   - tissue.tip2em -> clearance.tip2em
   - tissue.vessels2em -> clearance.vessels
   # estimation and control (as gelatin-5dof-ekf-piecewise)
-  - tracker.measured_tip2em -> ekf.measured_tip2em: {delay: 25 ms}
-  - tracker.status -> ekf.status: {delay: 25 ms}
+  - tracker.measured_tip2em -> ekf.measured_tip2em
+  - tracker.status -> ekf.status
   - setpoint.insertion_mm -> ekf.insertion_mm
   - setpoint.base_roll_rad -> ekf.base_roll_rad
   - ekf.estimated_tip2em -> controller.tip2em

@@ -105,17 +105,6 @@ def calibrations(text, needle):
     return text
 
 
-def delay_tracker(text, tracker, estimators):
-    for est in estimators:
-        for port in ("measured_tip2em", "status"):
-            old = f"  - {tracker}.{port} -> {est}.{port}\n"
-            if old in text:
-                text = text.replace(
-                    old, f"  - {tracker}.{port} -> {est}.{port}: {{delay: {S.TRACKER_LATENCY}}}\n"
-                )
-    return text
-
-
 def header(title, lines):
     return "# " + title + "\n" + "".join(f"# {line}\n" if line else "#\n" for line in lines)
 
@@ -177,7 +166,6 @@ def make(
         + f"  - {m.group(1)} -> curvature.insertion_mm\n"
         + "  - curvature.curvature_scale -> needle.curvature_scale\n",
     )
-    text = delay_tracker(text, tracker, estimators)
     text = text.replace(
         "\nphases:",
         f"  - {tracker}.measured_tip2em -> scorer.measured_tip2em\n"
@@ -201,28 +189,6 @@ def make(
     )
     head = header(title, [*notes, *[c.replace("NEEDLE", needle) for c in COMMON]])
     (OUT / f"{name}.yaml").write_text(head + text)
-
-
-# ---------------------------------------------------------------- the dataset (chapter 3 needle)
-def dataset_extra(text):
-    text = text.replace(
-        "  - tracker.measured_tip2em -> controller.tip2em\n",
-        f"  - tracker.measured_tip2em -> controller.tip2em: {{delay: {S.TRACKER_LATENCY}}}\n",
-    )
-    text = text.replace(
-        "  - tracker.measured_tip2em -> stop.tip2em\n",
-        f"  - tracker.measured_tip2em -> stop.tip2em: {{delay: {S.TRACKER_LATENCY}}}\n",
-    )
-    for a, b in (
-        ("tracker5.measured_tip2em", "probe.measured5_tip2em"),
-        ("tracker5.status", "probe.status5"),
-        ("tracker3.measured_tip2em", "probe.measured3_tip2em"),
-        ("tracker3.status", "probe.status3"),
-    ):
-        text = text.replace(
-            f"  - {a} -> {b}\n", f"  - {a} -> {b}: {{delay: {S.TRACKER_LATENCY}}}\n"
-        )
-    return text
 
 
 # ------------------------------------------------------------------ planner in the static lung
@@ -425,9 +391,9 @@ def exvivo_variant(
         text = text.replace("  - setpoint.base_roll_rad -> controller.base_roll_rad\n", "")
         text = add_connections(
             text,
-            f"  - tracker.measured_tip2em -> controller.tip2em: {{delay: {S.TRACKER_LATENCY}}}\n"
-            f"  - tracker.measured_tip2em -> stop.tip2em: {{delay: {S.TRACKER_LATENCY}}}\n"
-            f"  - tracker.measured_tip2em -> planner.launch2em: {{delay: {S.TRACKER_LATENCY}}}\n",
+            "  - tracker.measured_tip2em -> controller.tip2em\n"
+            "  - tracker.measured_tip2em -> stop.tip2em\n"
+            "  - tracker.measured_tip2em -> planner.launch2em\n",
         )
     else:
         text = to_continuous(text, est_block, estimator, None)
@@ -630,7 +596,6 @@ def generate(out: Path) -> list[Path]:
             ("tracker5", "5dof", {"field_stream": "tracker"}),
             ("tracker3", "3dof", {"field_stream": "tracker"}),
         ),
-        extra=dataset_extra,
     )
     make(
         "exvivo-lung-5dof-piecewise.yaml",

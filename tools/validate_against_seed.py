@@ -202,6 +202,7 @@ def run_experiment(
     scheduler: str | None,
     overrides: dict | None = None,
     label: str | None = None,
+    restart: bool = False,
 ) -> list[dict[str, Any]]:
     """Run (or resume) one experiment's campaign; its table rows."""
     name = label or experiment.name
@@ -219,7 +220,9 @@ def run_experiment(
                 flush=True,
             )
 
-    result = run_campaign(campaign, out / name / "sweep", jobs, progress, scheduler=scheduler)
+    result = run_campaign(
+        campaign, out / name / "sweep", jobs, progress, scheduler=scheduler, restart=restart
+    )
     return list(result.rows)
 
 
@@ -354,6 +357,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=None, help="seeds per experiment")
     parser.add_argument("--only", default="", help="comma-separated experiment names")
     parser.add_argument("--no-central", action="store_true", help="skip the central finding")
+    parser.add_argument(
+        "--restart", action="store_true", help="discard earlier results (a changed scenario)"
+    )
     parser.add_argument("--doc", type=Path, default=None, help="write the markdown table here")
     parser.add_argument("--plot", type=Path, default=None, help="write the interval plot here")
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
@@ -369,7 +375,7 @@ def main(argv: list[str] | None = None) -> int:
         seeds = args.seeds or experiment.seeds
         print(f"{experiment.name}: {seeds} seeds ({experiment.section})", file=sys.stderr)
         rows[experiment.name] = run_experiment(
-            args.out, experiment, seeds, args.jobs, args.scheduler
+            args.out, experiment, seeds, args.jobs, args.scheduler, restart=args.restart
         )
     entries = [summarize(e, rows[e.name]) for e in selected]
     print_table(entries)

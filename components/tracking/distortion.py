@@ -28,12 +28,15 @@ fields are functions of the sensor's position only: a 5DOF
 sensor's report stays roll-blind (the orientation error is a rotation in the EM frame, which
 moves the coil axis as a function of the axis, then the base class rounds and measures it).
 
-Latency (the Aurora's acquisition and serial transfer) is the scenario connection's ``delay:``.
+**Latency** (the Aurora's acquisition, processing and serial transfer): with
+``latency_frames: n`` every output is the one measured ``n`` frames earlier (before that, the
+initial values), so whatever reads the tracker sees the tip where it was ``n`` periods ago.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -112,6 +115,8 @@ class DistortedAuroraTracker(AuroraTracker):
         The metal sits at ``metal2em + metal_center_mm`` (default false).
     field_stream : str
         Name of the field's random stream (default: empty, the component's name).
+    latency_frames : int
+        Frames between the measurement and its output (default 0).
     """
 
     INPUTS = (
@@ -129,6 +134,7 @@ class DistortedAuroraTracker(AuroraTracker):
         ParamSpec("metal_center_mm", [0.0, 0.0, -5.0], "list", "mm", "metal position", size=3),
         ParamSpec("metal_moves", False, "bool", "", "read the metal's position from metal2em"),
         ParamSpec("field_stream", "", "str", "", "random stream of the fields (default: name)"),
+        ParamSpec("latency_frames", 0, "int", "", "frames of latency", minimum=0),
     )
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
@@ -154,11 +160,23 @@ class DistortedAuroraTracker(AuroraTracker):
             for k in ("field_error_mm", "field_error_deg", "metal_error_mm", "metal_error_deg")
         )
         self.largest_error_mm = 0.0
+        self._pending: deque[Mapping[str, Any]] = deque()
+
+    def initialize(self, start_ns: int) -> Mapping[str, np.ndarray]:
+        self._pending.clear()
+        return super().initialize(start_ns)
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
         if self.params["metal_moves"]:
             self._metal_mm = np.asarray(inputs["metal2em"], dtype=float) + self._metal_offset
-        return super().step(t_ns, inputs)
+        outputs = super().step(t_ns, inputs)
+        frames = self.params["latency_frames"]
+        if frames == 0:
+            return outputs
+        self._pending.append({k: np.array(v, dtype=float) for k, v in outputs.items()})
+        if len(self._pending) <= frames:
+            return {}
+        return self._pending.popleft()
 
     def static_error(self, position_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The static error at a sensor position: (position error mm, rotation vector rad), EM."""

@@ -169,7 +169,7 @@ SOURCES: tuple[Source, ...] = (
         "tracker_timing",
         "tracker latency and dropouts",
         "tracker",
-        "one 25 ms frame between the measurement and the estimator (assumed; the Aurora streams "
+        "one 25 ms frame between the measurement and its output (assumed; the Aurora streams "
         "at 40 Hz, section 2.2.1); 0.5 % of samples dropped (assumed)",
     ),
     Source(
@@ -245,11 +245,9 @@ def tracker_parameters(sensor: str) -> dict[str, Any]:
         "metal_reference_mm": 10.0,
         "metal_center_mm": [0.0, 0.0, -14.0],
         "dropout_probability": 0.005,
+        "latency_frames": 1,
     }
 
-
-TRACKER_LATENCY = "25 ms"
-"""The ``delay:`` of every connection from the tip tracker into an estimator."""
 
 LAUNCH_PARAMETERS = {"launch_tilt_std_deg": 3.0, "piercing_std_mm": 1.0}
 """:class:`~components.planning.launch.LaunchJoint`'s parameters (lung experiments)."""
