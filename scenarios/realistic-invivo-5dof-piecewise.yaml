@@ -118,7 +118,8 @@ components:
   scan:
     class: components.registration.stage:RegistrationMeasurements
     period: 4 ms
-    parameters: {target_mode: leaf, noise: live}
+    # the lung moved against the chest wall since the CT (ICP from 7.3 mm, section 2.3.5)
+    parameters: {target_mode: leaf, noise: live, lung_motion: true}
   registration:
     class: components.registration.stage:RegistrationFit
     period: 4 ms

@@ -248,6 +248,12 @@ def invivo_extra(text):
     )
     assert "BeatingTissueCoupling" in text
     text = text.replace(
+        "    parameters: {target_mode: leaf, noise: live}\n",
+        "    # the lung moved against the chest wall since the CT (ICP from 7.3 mm, section 2.3.5)\n"
+        "    parameters: {target_mode: leaf, noise: live, lung_motion: true}\n",
+    )
+    assert "lung_motion: true" in text
+    text = text.replace(
         "      metal_center_mm: [0.0, 0.0, -14.0]\n",
         "      metal_center_mm: [0.0, 0.0, -14.0]\n      metal_moves: true\n",
         1,

@@ -194,6 +194,14 @@ SOURCES: tuple[Source, ...] = (
         "half of the tissue's motion at the entry (assumed)",
     ),
     Source(
+        "ct_shift",
+        "the lung's rigid and non-rigid shift between the CT and the procedure (ICP from 7.3 mm)",
+        "scan",
+        "the registration model's lung motion (6.5 mm / 4.5 deg rigid, 1.5 mm non-rigid), pinned "
+        "so that ICP takes the probe cloud from 7.3 to 3.3 mm RMS as the seed's (Fig 2.12, "
+        "section 2.3.5)",
+    ),
+    Source(
         "ct_volume",
         "CT at another lung volume (in vivo)",
         "tissue",
@@ -261,3 +269,39 @@ INVIVO_TISSUE_PARAMETERS = {
     "reference_volume_ml": 525.0,
 }
 """:class:`~components.lung.cardiac.BeatingTissueCoupling`'s parameters (in vivo)."""
+
+
+def off_overrides(key: str, needle: str, robot_radius_mm: float) -> dict[str, Any]:
+    """The ``--set`` overrides that switch one source off: the truth then equals the robot's
+    model for it (the idealised truth), so the difference is what the source costs.
+
+    ``torsion`` off keeps the helix's static asymmetric band at the reference insertion (what
+    the robot calibrates) as a pure backlash: no stick-slip, no growth, no release. ``needle``
+    off is the unicycle at the robot's calibrated radius (``robot_radius_mm``). The others turn
+    their magnitudes to zero (``ct_volume``: the CT at the procedure's volume)."""
+    torsion = torsion_parameters(needle)
+    table: dict[str, dict[str, Any]] = {
+        "torsion": {
+            "torsion.model": "asymmetric",
+            "torsion.asymmetric.left_deg": torsion["helical.left_deg"],
+            "torsion.asymmetric.right_deg": torsion["helical.right_deg"],
+        },
+        "needle": {"needle.model": "unicycle", "needle.radius_mm": robot_radius_mm},
+        "curvature": {
+            "curvature.mean_scale": 1.0,
+            "curvature.per_insertion_std": 0.0,
+            "curvature.layer_length_mm": 0.0,
+            "curvature.septum_spacing_mm": [0.0, 0.0],
+        },
+        "tracker_field": {"tracker.field_error_mm": 0.0, "tracker.field_error_deg": 0.0},
+        "tracker_metal": {"tracker.metal_error_mm": 0.0, "tracker.metal_error_deg": 0.0},
+        "tracker_timing": {"tracker.latency_frames": 0, "tracker.dropout_probability": 0.0},
+        "launch": {"launch.launch_tilt_std_deg": 0.0, "launch.piercing_std_mm": 0.0},
+        "cardiac": {"tissue.cardiac_amplitude_mm": 0.0},
+        "scope": {"tissue.scope_follow": 0.0},
+        "ct_shift": {"scan.lung_motion": False},
+        "ct_volume": {"tissue.reference_volume_ml": 750.0},
+    }
+    if key not in table:
+        raise ValueError(f"Expected a source in {', '.join(table)}, got {key!r}")
+    return table[key]
