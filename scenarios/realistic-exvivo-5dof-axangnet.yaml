@@ -61,8 +61,9 @@ components:
   torsion:
     fmu: ../fmus/build/torsion.fmu
     period: 4 ms
-    # truth: the helical torsion, components.truth.setting.torsion_parameters('ch3')
+    # truth: the helical torsion, components.truth.setting.torsion_parameters('ch3', 'exvivo')
     parameters:
+      helical.channel_factor: 1.874
       model: helical
       helical.reference_insertion_mm: 35.0
       helical.growth_per_mm: 0.011666666666666667

@@ -63,6 +63,8 @@ def experiment_sources(scenario_text: str) -> list[str]:
             continue
         if source.key == "ct_shift" and "lung_motion: true" not in scenario_text:
             continue
+        if source.key == "channel" and "helical.channel_factor: 1.0\n" in scenario_text:
+            continue
         present.append(source.key)
     return present
 

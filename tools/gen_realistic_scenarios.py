@@ -42,11 +42,12 @@ def replace_component(text, name, new_block):
     return text[: m.start()] + new_block + text[m.end() :]
 
 
-def torsion_block(needle):
+def torsion_block(needle, tissue):
     return (
         "  torsion:\n    fmu: ../fmus/build/torsion.fmu\n    period: 4 ms\n"
-        f"    # truth: the helical torsion, components.truth.setting.torsion_parameters({needle!r})\n"
-        "    parameters:\n" + block(S.torsion_parameters(needle)) + "\n"
+        "    # truth: the helical torsion, components.truth.setting"
+        f".torsion_parameters({needle!r}, {tissue!r})\n"
+        "    parameters:\n" + block(S.torsion_parameters(needle, tissue)) + "\n"
     )
 
 
@@ -148,7 +149,7 @@ def make(
     text = re.sub(r"^description: .*$", f"description: {description}", text, count=1, flags=re.M)
     if duration:
         text = re.sub(r"^duration: .*$", f"duration: {duration}", text, count=1, flags=re.M)
-    text = replace_component(text, "torsion", torsion_block(needle))
+    text = replace_component(text, "torsion", torsion_block(needle, tissue))
     text = replace_component(text, "needle", needle_block(tissue))
     text = replace_component(text, tracker, tracker_block(tracker, sensor))
     for tname, tsensor, tparams in extra_trackers:
@@ -364,7 +365,7 @@ def exvivo_variant(
     text = re.sub(r"^name: .*$", f"name: {name}", text, count=1, flags=re.M)
     text = re.sub(r"^description: .*$", f"description: {description}", text, count=1, flags=re.M)
     text = re.sub(r"^duration: .*$", "duration: 60 s", text, count=1, flags=re.M)
-    text = replace_component(text, "torsion", torsion_block(needle))
+    text = replace_component(text, "torsion", torsion_block(needle, "exvivo"))
     text = text.replace("realistic-lung5dof-", f"realistic-{needle}-")
     text = sensor_block_fn(text)
     if estimator is None:
@@ -537,6 +538,56 @@ def ekf_ch3(text):
         "-> ekf_error.", "-> estimate_error."
     )
     return text
+
+
+# ------------------------------------------------------- the calibration benches, on the truth
+def bench(needle, note):
+    text = (ROOT / "scenarios" / "calibration" / "needle-bench.yaml").read_text()
+    text = strip_header(text)
+    text = text.replace("name: needle-bench", f"name: realistic-needle-bench-{needle}")
+    text = re.sub(
+        r"^description: .*$",
+        f"description: Calibration bench on the realistic truth, {needle} needle in gelatin, scripted motion",
+        text,
+        count=1,
+        flags=re.M,
+    )
+    text = replace_component(text, "torsion", torsion_block(needle, "gelatin"))
+    text = replace_component(text, "needle", needle_block("gelatin"))
+    text = text.replace("../fmus/build/torsion.fmu", "../../fmus/build/torsion.fmu")
+    text = text.replace("../fmus/build/needle.fmu", "../../fmus/build/needle.fmu")
+    text = replace_component(text, "tracker", tracker_block("tracker", "6dof"))
+    text = replace_component(
+        text, "tracker5", tracker_block("tracker5", "5dof", {"field_stream": "tracker"})
+    )
+    text = replace_component(
+        text, "tracker3", tracker_block("tracker3", "3dof", {"field_stream": "tracker"})
+    )
+    m = re.search(r"^  - (\S+) -> needle\.insertion_mm\n", text, re.M)
+    text = text.replace(
+        m.group(0),
+        m.group(0)
+        + f"  - {m.group(1)} -> curvature.insertion_mm\n"
+        + "  - curvature.curvature_scale -> needle.curvature_scale\n",
+    )
+    head = header(
+        "The calibration bench of needle-bench.yaml (docs/calibration-bench.md) on the realistic truth",
+        [
+            f"world (components.truth.setting, docs/truth-world.md): {note}, the flexure-tip",
+            "needle in gelatin, the helical torsion truth, Aurora coils with their static field error,",
+            "the bronchoscope's distortion and latency. Its recording calibrates every robot-side",
+            "parameter of the realistic scenarios that use this needle, as the real team would on the bench:",
+            f"  twin run scenarios/calibration/realistic-needle-bench-{needle}.yaml --out runs/",
+            f"  twin calibrate runs/realistic-needle-bench-{needle}-1.mcap --fit torsion \\",
+            f"      --out calibration/realistic-{needle}-torsion.json",
+            f"  twin calibrate runs/realistic-needle-bench-{needle}-1.mcap --fit needle-radius \\",
+            f"      --out calibration/realistic-{needle}-needle-radius.json",
+            f"  twin calibrate runs/realistic-needle-bench-{needle}-1.mcap --fit tracker-noise \\",
+            f"      --out calibration/realistic-{needle}-tracker-noise.json",
+        ],
+    )
+    (OUT / "calibration").mkdir(parents=True, exist_ok=True)
+    (OUT / "calibration" / f"realistic-needle-bench-{needle}.yaml").write_text(head + text)
 
 
 def generate(out: Path) -> list[Path]:
@@ -740,7 +791,12 @@ def generate(out: Path) -> list[Path]:
         "target.target",
         extra=ekf_ch3,
     )
-    return sorted(OUT.glob("realistic-*.yaml"))
+    bench(
+        "lung5dof",
+        "the 0.68 mm helical lung needle (5DOF in use; the bench reads its tip roll with a 6DOF coil)",
+    )
+    bench("ch3", "the 1.24 mm helical needle of chapter 3 (a 6DOF coil in its tip)")
+    return sorted([*OUT.glob("realistic-*.yaml"), *OUT.glob("calibration/realistic-*.yaml")])
 
 
 def main(argv: list[str] | None = None) -> int:

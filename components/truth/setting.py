@@ -61,9 +61,25 @@ _CH3_BAND = _band_at_reference(80.0)
 _HELIX_LEFT_SHARE = 217.0 / 246.0
 
 
-def torsion_parameters(needle: str) -> dict[str, Any]:
-    """The torsion FMU's parameters for a needle of :data:`NEEDLES`."""
-    common = {
+CHANNEL_FRICTION_COEFFICIENT = 0.2
+"""mu of the needle on the bronchoscope's working channel (assumed: nitinol on a polymer lining)."""
+CHANNEL_BEND_RAD = math.pi
+"""Total bend of the bronchoscope along the airways to a peripheral site (assumed: trachea,
+main, lobar and segmental bronchi and the tip's deflection, about 180 deg)."""
+LUNG_CHANNEL_FACTOR = round(math.exp(CHANNEL_FRICTION_COEFFICIENT * CHANNEL_BEND_RAD), 3)
+"""The capstan factor exp(mu Theta) on the working channel's friction in the lung, against the
+straight bronchoscope of the gelatin bench (the seed's Fig 3.4 caption names path curvature and
+shaft interactions outside the tissue among the lag's causes; section 2.3.2 the endoscope)."""
+
+
+def torsion_parameters(needle: str, tissue: str = "gelatin") -> dict[str, Any]:
+    """The torsion FMU's parameters for a needle of :data:`NEEDLES` in a tissue of
+    :data:`TISSUES` (in the lung the bronchoscope bends along the airways: the channel's
+    friction grows by :data:`LUNG_CHANNEL_FACTOR`)."""
+    if tissue not in TISSUES:
+        raise ValueError(f"Expected a tissue in {TISSUES}, got {tissue!r}")
+    channel = {"helical.channel_factor": 1.0 if tissue == "gelatin" else LUNG_CHANNEL_FACTOR}
+    common = channel | {
         "model": "helical",
         "helical.reference_insertion_mm": REFERENCE_INSERTION_MM,
         "helical.growth_per_mm": GROWTH_PER_MM,
@@ -131,6 +147,14 @@ SOURCES: tuple[Source, ...] = (
             "ch3": f"C_l {torsion_parameters('ch3')['helical.left_deg']}, "
             f"C_r {torsion_parameters('ch3')['helical.right_deg']} deg at 35 mm",
         },
+    ),
+    Source(
+        "channel",
+        "the bronchoscope bent along the airways (lung): more friction in its working channel",
+        "torsion",
+        f"capstan factor exp(mu Theta) = {LUNG_CHANNEL_FACTOR} on the channel's friction (the "
+        "band at 0 mm), mu 0.2 and Theta 180 deg assumed; the seed's Fig 3.4 caption names path "
+        "curvature and shaft interactions outside the tissue among the lag's causes",
     ),
     Source(
         "needle",
@@ -281,6 +305,7 @@ def off_overrides(key: str, needle: str, robot_radius_mm: float) -> dict[str, An
     their magnitudes to zero (``ct_volume``: the CT at the procedure's volume)."""
     torsion = torsion_parameters(needle)
     table: dict[str, dict[str, Any]] = {
+        "channel": {"torsion.helical.channel_factor": 1.0},
         "torsion": {
             "torsion.model": "asymmetric",
             "torsion.asymmetric.left_deg": torsion["helical.left_deg"],

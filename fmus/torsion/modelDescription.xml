@@ -74,6 +74,7 @@
     <!-- 27 --><ScalarVariable name="helical.frequency_hz" valueReference="26" causality="parameter" variability="fixed" description="helical: natural frequency of the lumped tip on the shaft (fixed-free tube first torsion mode)"><Real unit="Hz" start="400" min="0"/></ScalarVariable>
     <!-- 28 --><ScalarVariable name="helical.damping_ratio" valueReference="27" causality="parameter" variability="fixed" description="helical: damping ratio of the shaft torsion mode"><Real unit="1" start="0.2" min="0"/></ScalarVariable>
     <!-- 29 --><ScalarVariable name="helical.max_substep_s" valueReference="28" causality="parameter" variability="fixed" description="helical: longest backward-Euler sub-step"><Real unit="s" start="5e-05" min="0"/></ScalarVariable>
+    <!-- 30 --><ScalarVariable name="helical.channel_factor" valueReference="29" causality="parameter" variability="fixed" description="helical: factor on the working channel's friction (the band at 0 mm): the capstan factor exp(mu Theta) of a bronchoscope bent by Theta along the airways (1: straight, as on the bench)"><Real unit="1" start="1" min="0"/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>

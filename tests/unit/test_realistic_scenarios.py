@@ -12,15 +12,21 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 import gen_realistic_scenarios  # noqa: E402
 
-SCENARIOS = sorted((ROOT / "scenarios").glob("realistic-*.yaml"))
+SCENARIOS = sorted(
+    [
+        *(ROOT / "scenarios").glob("realistic-*.yaml"),
+        *(ROOT / "scenarios").glob("calibration/realistic-*.yaml"),
+    ]
+)
 
 
 def test_the_realistic_scenarios_are_what_the_setting_generates(tmp_path):
     generated = gen_realistic_scenarios.generate(tmp_path)
-    assert [p.name for p in generated] == [p.name for p in SCENARIOS]
-    for path in generated:
-        assert path.read_text() == (ROOT / "scenarios" / path.name).read_text(), (
-            f"scenarios/{path.name} is stale: run python tools/gen_realistic_scenarios.py"
+    relative = [p.relative_to(tmp_path) for p in generated]
+    assert relative == [p.relative_to(ROOT / "scenarios") for p in SCENARIOS]
+    for name in relative:
+        assert (tmp_path / name).read_text() == (ROOT / "scenarios" / name).read_text(), (
+            f"scenarios/{name} is stale: run python tools/gen_realistic_scenarios.py"
         )
 
 

@@ -71,7 +71,8 @@ enum {
     VR_HX_FREQUENCY = 26,
     VR_HX_DAMPING = 27,
     VR_HX_MAX_SUBSTEP = 28,
-    N_REAL = 29
+    VR_HX_CHANNEL = 29,
+    N_REAL = 30
 };
 enum { VR_MODEL = 3 }; /* Enumeration TorsionModel, via fmi2Set/GetInteger */
 enum {
@@ -127,6 +128,7 @@ static void set_defaults(Torsion *n) {
     n->r[VR_HX_FREQUENCY] = 400.0;
     n->r[VR_HX_DAMPING] = 0.2;
     n->r[VR_HX_MAX_SUBSTEP] = 5e-5;
+    n->r[VR_HX_CHANNEL] = 1.0;
     n->model = M_RIGID;
     n->base.time = 0.0;
     n->last_base_rad = 0.0;
@@ -215,7 +217,9 @@ static void stick_slip_step(Torsion *n, double h_s) {
  * The equation is stick_slip's divided by the stiffness: with J' = 1/wn^2 and c' = 2 zeta/wn,
  *   J' w' = (base - tip - rest(s)) + c' (base_rate - w) - f,   |f| <= H(s) stuck, f = kappa H(s)
  * sliding (with axial sliding: kappa H g(w), g(w) = r w / sqrt((eps v)^2 + (r w)^2)),
- *   H(s) = (C_l + C_r)/2 G(s), rest(s) = (C_r - C_l)/2 G(s), G(s) = (1 + g s)/(1 + g s_ref). */
+ *   H(s) = (C_l + C_r)/2 G(s), rest(s) = (C_r - C_l)/2 G(s), G(s) = (f + g s)/(1 + g s_ref),
+ * f the channel factor: the friction of the working channel (the band at 0 mm) times f, the
+ * capstan factor of a bronchoscope bent along the airways (1: as on the bench). */
 static void helical_step(Torsion *n, double h_s) {
     const double *p = n->r;
     double wn = TWO_PI * p[VR_HX_FREQUENCY];
@@ -224,6 +228,7 @@ static void helical_step(Torsion *n, double h_s) {
     double half0 = 0.5 * (p[VR_HX_LEFT] + p[VR_HX_RIGHT]) * DEG2RAD;
     double rest0 = 0.5 * (p[VR_HX_RIGHT] - p[VR_HX_LEFT]) * DEG2RAD;
     double growth = p[VR_HX_GROWTH], reference = 1.0 + growth * p[VR_HX_REFERENCE];
+    double channel = p[VR_HX_CHANNEL];
     double base0 = n->last_base_rad, base1 = p[VR_BASE];
     double ins0 = n->last_insertion_mm, ins1 = p[VR_INSERTION];
     double base_rate = (base1 - base0) / h_s;
@@ -241,7 +246,7 @@ static void helical_step(Torsion *n, double h_s) {
         double frac = (double)i / m;
         double base = base0 + frac * (base1 - base0);
         double inserted = fmax(ins0 + frac * (ins1 - ins0), 0.0);
-        double scale = (1.0 + growth * inserted) / reference;
+        double scale = (channel + growth * inserted) / reference;
         double t_static = half0 * scale;
         double t_kinetic = p[VR_HX_KINETIC_RATIO] * t_static;
         double b = inertia * w + h * ((base - tip - rest0 * scale) + damping * base_rate);
@@ -288,6 +293,7 @@ static const struct {
     {VR_HX_FREQUENCY, 1, "helical.frequency_hz: expected > 0"},
     {VR_HX_DAMPING, 0, "helical.damping_ratio: expected >= 0"},
     {VR_HX_MAX_SUBSTEP, 1, "helical.max_substep_s: expected > 0"},
+    {VR_HX_CHANNEL, 0, "helical.channel_factor: expected >= 0"},
 };
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
