@@ -245,3 +245,24 @@ def test_mc_dropout_service_spreads_and_repeats():
         runs.append(np.asarray(out["uncertainty"]))
     assert runs[0][1] > 0.0
     assert np.array_equal(runs[0], runs[1])
+
+
+def test_uncertainty_calibration_makes_the_band_cover_its_target_share(tiny, tiny_models, tmp_path):
+    """Scaled on a split, the ensemble's 2-sigma band covers the target share of that split's
+    steps (95 %), the scale is stored in the model's metadata and used on load."""
+    import shutil
+
+    from components.estimators.learned.evaluate import calibrate_uncertainty, evaluate
+
+    for suffix in (".pt", ".json"):
+        shutil.copy(tiny_models["axangnet"].with_suffix(suffix), tmp_path / f"ax{suffix}")
+    model = tmp_path / "ax.pt"
+    raw = evaluate(model, tiny, "val", baselines=False)["uncertainty"]["ensemble"]
+    calibration = calibrate_uncertainty(model, tiny, "val", target_coverage=0.95)
+    assert calibration["raw_coverage_2sigma"] == pytest.approx(raw["coverage_2sigma"])
+    assert load_model(model).std_scale == calibration["std_scale"] > 0.0
+    scaled = evaluate(model, tiny, "val", baselines=False)["uncertainty"]["ensemble"]
+    assert scaled["coverage_2sigma"] == pytest.approx(0.95, abs=0.01)
+    assert scaled["mean_std_deg"] == pytest.approx(raw["mean_std_deg"] * calibration["std_scale"])
+    # calibrating again starts from the raw spread: the same scale
+    assert calibrate_uncertainty(model, tiny, "val")["std_scale"] == calibration["std_scale"]
