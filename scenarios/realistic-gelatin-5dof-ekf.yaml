@@ -1,7 +1,8 @@
 # Realistic twin: continuous SMC with the 5DOF deadband EKF on the helical needle in gelatin.
 # The seed's central finding (sections 2.3.3, 3.1.2): on the helical needle, continuous SMC with
 # the model-based EKF breaks down; piece-wise SMC (realistic-gelatin-5dof-ekf-piecewise) was
-# built for it. Targets as gelatin-5dof-ekf-piecewise (45-55 mm), so the two compare.
+# built for it. The same EKF as there (the static deadband of the quasi-static plateau, the
+# seed's 'prior method' of section 2.3.2) and the same targets (45-55 mm), so the two compare.
 #
 # The realistic truth world (docs/truth-world.md): the same robot as the idealised scenario
 # (its models and every robot-side parameter from the calibration bench run on this truth:
@@ -112,12 +113,10 @@ services:
     period: 25 ms
     parameters:
       sensor: 5dof
-      # robot-side parameters from the calibration bench (docs/calibration-bench.md): the loop
-      # the tip goes through while inserting, as continuous control turns it
+      # robot-side parameters from the calibration bench (docs/calibration-bench.md)
       radius_mm: {calibrated: ../calibration/realistic-lung5dof-needle-radius.json}
-      deadband: asymmetric
-      left_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
-      right_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
+      deadband: static
+      deadband_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
       initial_hysteresis_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
       roll_offset_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
       measurement_std_mm: {calibrated: ../calibration/realistic-lung5dof-tracker-noise.json, key: measurement_std_mm_5dof}
@@ -133,9 +132,8 @@ services:
     period: 25 ms
     parameters:
       axis_source: measured
-      deadband: asymmetric
-      left_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
-      right_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
+      deadband: static
+      deadband_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
       initial_hysteresis_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
       roll_offset_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
   controller:

@@ -184,7 +184,7 @@ def make(
         )
         text = text.replace("\nphases:", "  - needle.tip2em -> launch.tip2launch\n\nphases:", 1)
     if extra:
-        text = extra(text)
+        text = calibrations(extra(text), needle)
     text = text.replace("  ekf_error:\n", "  estimate_error:\n").replace(
         "-> ekf_error.", "-> estimate_error."
     )
@@ -590,6 +590,17 @@ def bench(needle, note):
     (OUT / "calibration" / f"realistic-needle-bench-{needle}.yaml").write_text(head + text)
 
 
+def piecewise_estimators(text):
+    """The EKF and the lookup baseline of gelatin-5dof-ekf-piecewise (the static, quasi-static
+    plateau deadband the piece-wise controller turns through) in place of the continuous
+    scenario's: the central finding compares the two controllers with the same EKF."""
+    source = (ROOT / "scenarios" / "gelatin-5dof-ekf-piecewise.yaml").read_text()
+    for name in ("ekf", "lookup"):
+        m = re.search(rf"^  {name}:\n(?:    .*\n|\s*#.*\n)*", source, re.M)
+        text = replace_component(text, name, m.group(0))
+    return text
+
+
 def generate(out: Path) -> list[Path]:
     """Write every realistic scenario into ``out``; their paths."""
     global OUT
@@ -606,14 +617,17 @@ def generate(out: Path) -> list[Path]:
         [
             "The seed's central finding (sections 2.3.3, 3.1.2): on the helical needle, continuous SMC with",
             "the model-based EKF breaks down; piece-wise SMC (realistic-gelatin-5dof-ekf-piecewise) was",
-            "built for it. Targets as gelatin-5dof-ekf-piecewise (45-55 mm), so the two compare.",
+            "built for it. The same EKF as there (the static deadband of the quasi-static plateau, the",
+            "seed's 'prior method' of section 2.3.2) and the same targets (45-55 mm), so the two compare.",
         ],
         ["ekf", "rigid", "lookup"],
         "target.target",
         duration="60 s",
-        extra=lambda t: t.replace(
-            "insertion_mm: [40, 75], bounding_radius_mm: 200",
-            "insertion_mm: [45, 55], bounding_radius_mm: 200",
+        extra=lambda t: piecewise_estimators(
+            t.replace(
+                "insertion_mm: [40, 75], bounding_radius_mm: 200",
+                "insertion_mm: [45, 55], bounding_radius_mm: 200",
+            )
         ),
     )
     make(

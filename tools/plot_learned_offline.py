@@ -5,6 +5,10 @@ Example::
 
     python tools/plot_learned_offline.py --dataset datasets/gelatin \
         --plot docs/figures/learned-offline.png
+    python tools/plot_learned_offline.py --dataset datasets/realistic \
+        --axangnet realistic-axangnet --quatnet3d realistic-quatnet3d \
+        --baseline-scenario realistic-gelatin-5dof-ekf-ch3.yaml \
+        --plot docs/figures/realistic-learned-offline.png
 
 The numbers are those of ``twin evaluate axangnet --dataset DIR`` and ``twin evaluate quatnet3d
 --dataset DIR --no-baselines`` (the baselines do not depend on the model, except FD's AxangNet).
@@ -27,6 +31,11 @@ def main() -> int:
     parser.add_argument("--axangnet", default="axangnet")
     parser.add_argument("--quatnet3d", default="quatnet3d")
     parser.add_argument("--mc-dropout", type=int, default=20)
+    parser.add_argument(
+        "--baseline-scenario",
+        default=None,
+        help="take the 5DOF baselines from this scenario (in scenarios/); no 3DOF ones",
+    )
     parser.add_argument("--plot", type=Path, required=True)
     args = parser.parse_args()
 
@@ -34,7 +43,12 @@ def main() -> int:
         print(line, file=sys.stderr, flush=True)
 
     ax = evaluate(
-        args.axangnet, args.dataset, args.split, mc_dropout_samples=args.mc_dropout, progress=say
+        args.axangnet,
+        args.dataset,
+        args.split,
+        mc_dropout_samples=args.mc_dropout,
+        progress=say,
+        baseline_scenario=args.baseline_scenario,
     )
     q = evaluate(args.quatnet3d, args.dataset, args.split, baselines=False, progress=say)
     plot_histograms([ax, q], args.plot)
