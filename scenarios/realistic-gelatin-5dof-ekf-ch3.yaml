@@ -38,7 +38,7 @@ components:
       helical.reference_insertion_mm: 35.0
       helical.growth_per_mm: 0.011666666666666667
       helical.kinetic_ratio: 0.9
-      helical.axial_coupling: 0.02
+      helical.axial_coupling: 0.1
       helical.frequency_hz: 400.0
       helical.damping_ratio: 0.2
       helical.left_deg: 104.1
@@ -64,6 +64,7 @@ components:
     parameters:
       mean_scale: 1.0
       per_insertion_std: 0.05
+      friction_std: 0.15
   tracker:
     class: components.tracking.distortion:DistortedAuroraTracker
     period: 25 ms
@@ -164,6 +165,7 @@ connections:
   - transmission.needle_insertion_mm -> needle.insertion_mm
   - transmission.needle_insertion_mm -> curvature.insertion_mm
   - curvature.curvature_scale -> needle.curvature_scale
+  - curvature.friction_scale -> torsion.friction_scale
   - transmission.needle_insertion_mm -> torsion.insertion_mm
   - transmission.needle_roll_rad -> torsion.base_roll_rad
   - torsion.tip_roll_rad -> needle.roll_rad

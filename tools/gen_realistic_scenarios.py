@@ -165,7 +165,8 @@ def make(
         m.group(0),
         m.group(0)
         + f"  - {m.group(1)} -> curvature.insertion_mm\n"
-        + "  - curvature.curvature_scale -> needle.curvature_scale\n",
+        + "  - curvature.curvature_scale -> needle.curvature_scale\n"
+        + "  - curvature.friction_scale -> torsion.friction_scale\n",
     )
     text = text.replace(
         "\nphases:",
@@ -445,13 +446,19 @@ def sensor_5dof_coil(text):
     )
 
 
+# The 3DOF feedback in closed loop is the coil's position with its own jitter: section 3.8.3
+# steered on the EM tracker; the fluoroscope's 0.5 mm was the training data's augmentation (3.7.1).
+THREE_DOF_FEEDBACK = {"field_stream": "coil", "noise_std_mm": 0.1}
+THREE_DOF_NOTE = "the coil's position as the 3DOF feedback (section 3.8.3; the fluoroscope's 0.5 mm was the training's augmentation, 3.7.1)"
+
+
 def sensor_3dof_coil(text):
     coil = tracker_block("coil", "6dof", None, "the needle's 6DOF coil, what the seed scored with")
     three = tracker_block(
         "tracker",
         "3dof",
-        {"field_stream": "coil"},
-        "the coil's position with the fluoroscope's 0.5 mm (section 3.7.1)",
+        THREE_DOF_FEEDBACK,
+        THREE_DOF_NOTE,
     )
     text = replace_component(text, "tracker", three + coil)
     text = text.replace(
@@ -474,8 +481,8 @@ def gelatin_learned(base, name, description, title, notes, estimator, model, mon
                 tracker_block(
                     "tracker",
                     "3dof",
-                    {"field_stream": "coil"},
-                    "the coil's position with the fluoroscope's 0.5 mm (section 3.7.1)",
+                    THREE_DOF_FEEDBACK,
+                    THREE_DOF_NOTE,
                 )
                 + coil,
             )
@@ -568,7 +575,8 @@ def bench(needle, note):
         m.group(0),
         m.group(0)
         + f"  - {m.group(1)} -> curvature.insertion_mm\n"
-        + "  - curvature.curvature_scale -> needle.curvature_scale\n",
+        + "  - curvature.curvature_scale -> needle.curvature_scale\n"
+        + "  - curvature.friction_scale -> torsion.friction_scale\n",
     )
     head = header(
         "The calibration bench of needle-bench.yaml (docs/calibration-bench.md) on the realistic truth",

@@ -17,6 +17,12 @@ stop). The scale at inserted length ``s`` is
   the lung's secondary lobules (1 to 2.5 cm across in human lungs); ex vivo they fill with blood
   and lymph postmortem (seed section 2.3.4).
 
+The tissue also grips the needle's shaft in rotation, and no two insertions grip alike (seed
+section 3.1.1: "the torsional deadband range and position within that range are in fact
+constantly changing as the needle is inserted"): ``friction_scale``, drawn once per insertion
+with log-std ``friction_std``, goes to the torsion FMU's ``friction_scale`` input (the helical
+model's whole band scales with it).
+
 ``mean_scale`` carries the tissue's own radius: the needle's parameters give its radius in gelatin
 (scale 1), the inflated lung's tighter radius is ``r_gelatin / r_lung`` (seed section 2.2: 65 mm in
 inflated lung). Every draw comes from ``ctx.rng`` at :meth:`TissueCurvature.initialize`, so a seed
@@ -47,6 +53,9 @@ class TissueCurvature(Component):
     -------
     curvature_scale : Scalar (value,)
         The scale at that length (to the needle FMU's ``curvature_scale``); truth.
+    friction_scale : Scalar (value,)
+        This insertion's factor on the torsional friction (to the torsion FMU's
+        ``friction_scale``); truth.
 
     Rate
     ----
@@ -70,6 +79,8 @@ class TissueCurvature(Component):
         Factor on the scale inside a septum (default 1).
     max_insertion_mm : float
         Length of the drawn profile, mm (default 200).
+    friction_std : float
+        Log-std of the per-insertion torsional friction factor (default 0).
     """
 
     ROLE = "model"
@@ -77,6 +88,7 @@ class TissueCurvature(Component):
     INPUTS = (PortSpec("insertion_mm", ("value",), "Scalar", (0.0,), "inserted length, mm"),)
     OUTPUTS = (
         PortSpec("curvature_scale", ("value",), "Scalar", (1.0,), "tissue scale of curvature"),
+        PortSpec("friction_scale", ("value",), "Scalar", (1.0,), "factor on torsional friction"),
     )
     PARAMETERS = (
         ParamSpec("mean_scale", 1.0, "float", "", "tissue scale of the curvature", minimum=0.0),
@@ -87,6 +99,7 @@ class TissueCurvature(Component):
         ParamSpec("septum_width_mm", 1.0, "float", "mm", "septum width", minimum=0.0),
         ParamSpec("septum_factor", 1.0, "float", "", "factor inside a septum", minimum=0.0),
         ParamSpec("max_insertion_mm", 200.0, "float", "mm", "length of the profile", minimum=0.0),
+        ParamSpec("friction_std", 0.0, "float", "", "log-std of the friction factor", minimum=0.0),
     )
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
@@ -96,6 +109,7 @@ class TissueCurvature(Component):
         self._septa = np.zeros(0)
         self._base = float(self.params["mean_scale"])
         self.scale_min = self.scale_max = self._base
+        self.friction = 1.0
 
     @classmethod
     def check_parameters(cls, params: Mapping[str, Any]) -> list[str]:
@@ -135,8 +149,13 @@ class TissueCurvature(Component):
                 septa.append(at)
                 at += float(rng.uniform(low, high))
         self._septa = np.asarray(septa)
+        # drawn last: a friction spread leaves the curvature profile of a seed as it was
+        self.friction = float(np.exp(p["friction_std"] * rng.standard_normal()))
         self.scale_min = self.scale_max = self.scale_at(0.0)
-        return {"curvature_scale": np.array([self.scale_min])}
+        return {
+            "curvature_scale": np.array([self.scale_min]),
+            "friction_scale": np.array([self.friction]),
+        }
 
     def scale_at(self, insertion_mm: float) -> float:
         """The curvature scale at an inserted length (mm), after :meth:`initialize`."""
@@ -152,11 +171,12 @@ class TissueCurvature(Component):
         scale = self.scale_at(float(inputs["insertion_mm"][0]))
         self.scale_min = min(self.scale_min, scale)
         self.scale_max = max(self.scale_max, scale)
-        return {"curvature_scale": np.array([scale])}
+        return {"curvature_scale": np.array([scale]), "friction_scale": np.array([self.friction])}
 
     def metrics(self) -> dict[str, float]:
         return {
             "insertion_scale": self._base,
+            "friction_scale": self.friction,
             "scale_min": self.scale_min,
             "scale_max": self.scale_max,
         }

@@ -126,6 +126,7 @@ def test_every_port_is_a_scalar_angle_or_length_no_quaternions(built_fmus):
     assert ports == {
         "base_roll_rad": ("value",),
         "insertion_mm": ("value",),
+        "friction_scale": ("value",),
         "tip_roll_rad": ("value",),
         "twist_rad": ("value",),
     }

@@ -105,10 +105,10 @@ def test_helical_releases_an_edge_twist_slowly_and_none_at_the_middle(built_fmus
     insertion = np.concatenate([np.full(n_turn, 30.0), 30.0 + 5.0 * DT_S * np.arange(n_insert)])
     twist = helical_twist_deg(path, base, insertion)
     released = twist[-1] - twist[n_turn - 1]
-    # a 10 mm segment from the left edge releases some tens of degrees toward the middle
-    assert 20.0 < released < 80.0
-    # at the middle of the band (the spring's rest twist) almost nothing moves while inserting
-    # (the rest twist itself grows with the band, by 8 deg over these 10 mm; the tip creeps 1)
+    # a 10 mm segment from the left edge releases most of its way to the middle (-90 deg here)
+    assert 0.7 < released / (twist[n_turn - 1] + 90.1) * -1.0 < 1.0
+    # at the middle of the band (the spring's rest twist) the tip only follows the rest twist,
+    # which grows with the band by 8 deg over these 10 mm (it creeps about half of that)
     middle = -0.5 * (217.0 - 29.0) * (1 + 30.0 / 85.714285) / (1 + 35.0 / 85.714285)
     turn_to_middle = np.concatenate([np.linspace(0.0, middle, 200), np.full(n_insert, middle)])
     at_middle = helical_twist_deg(
@@ -116,7 +116,32 @@ def test_helical_releases_an_edge_twist_slowly_and_none_at_the_middle(built_fmus
         turn_to_middle,
         np.concatenate([np.full(200, 30.0), 30.0 + 5.0 * DT_S * np.arange(n_insert)]),
     )
-    assert abs(at_middle[-1] - at_middle[199]) < 2.0
+    assert abs(at_middle[-1] - at_middle[199]) < 5.0
+
+
+def test_helical_friction_scale_input_scales_the_whole_band(built_fmus):
+    path = built_fmus["torsion"].path
+
+    def edges(scale):
+        rows = []
+        for sign in (1.0, -1.0):
+            base, insertion = turning(sign * 90.0, 4.0, 35.0)
+            out = run_fmu(
+                path,
+                [
+                    {"base_roll_rad": math.radians(b), "insertion_mm": s, "friction_scale": scale}
+                    for b, s in zip(base, insertion, strict=True)
+                ],
+                initial={"base_roll_rad": 0.0, "insertion_mm": 35.0, "friction_scale": scale},
+                model="helical",
+            )
+            twist = np.degrees([r["twist_rad"][0] for r in out])
+            rows.append(twist.max() if sign > 0 else twist.min())
+        return np.array(rows)
+
+    np.testing.assert_allclose(edges(1.3), 1.3 * edges(1.0), rtol=0.01)
+    with pytest.raises(FmuError, match=r"friction_scale: expected a finite value > 0, got 0"):
+        edges(0.0)
 
 
 def test_helical_refuses_a_kinetic_friction_above_the_static(built_fmus):
@@ -214,6 +239,17 @@ def test_per_insertion_draws_are_lognormal_and_seeded():
     assert curvature(7, per_insertion_std=0.1).scale_at(0.0) == curvature(
         7, per_insertion_std=0.1
     ).scale_at(0.0)
+
+
+def test_friction_spread_is_one_lognormal_draw_per_insertion_after_the_profile():
+    draws = np.array([curvature(seed, friction_std=0.15).friction for seed in range(400)])
+    assert np.std(np.log(draws)) == pytest.approx(0.15, rel=0.15)
+    c = curvature(5, friction_std=0.15, layer_length_mm=10.0, layer_std=0.2)
+    out = c.step(0, {"insertion_mm": np.array([30.0])})
+    assert out["friction_scale"][0] == c.friction != 1.0
+    # drawn after the curvature profile: the seed's profile does not depend on the spread
+    plain = curvature(5, layer_length_mm=10.0, layer_std=0.2)
+    assert plain.scale_at(30.0) == c.scale_at(30.0)
 
 
 def test_layers_and_septa_vary_the_scale_along_the_path():

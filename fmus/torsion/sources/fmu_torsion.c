@@ -72,7 +72,8 @@ enum {
     VR_HX_DAMPING = 27,
     VR_HX_MAX_SUBSTEP = 28,
     VR_HX_CHANNEL = 29,
-    N_REAL = 30
+    VR_FRICTION_SCALE = 30,
+    N_REAL = 31
 };
 enum { VR_MODEL = 3 }; /* Enumeration TorsionModel, via fmi2Set/GetInteger */
 enum {
@@ -95,7 +96,9 @@ typedef struct {
     double tip_rate_rad_per_s; /* stick_slip and helical state, with r[VR_TIP] */
 } Torsion;
 
-static int is_real_input(fmi2ValueReference r) { return r == VR_BASE || r == VR_INSERTION; }
+static int is_real_input(fmi2ValueReference r) {
+    return r == VR_BASE || r == VR_INSERTION || r == VR_FRICTION_SCALE;
+}
 static int is_real_output(fmi2ValueReference r) { return r == VR_TIP || r == VR_TWIST; }
 
 /* The FMU's error helper: fmt has one %s (what) and one double conversion (value). */
@@ -123,12 +126,13 @@ static void set_defaults(Torsion *n) {
     n->r[VR_HX_REFERENCE] = 35.0;
     n->r[VR_HX_GROWTH] = 0.011666666666666667;
     n->r[VR_HX_KINETIC_RATIO] = 0.9;
-    n->r[VR_HX_AXIAL] = 0.02;
+    n->r[VR_HX_AXIAL] = 0.1;
     n->r[VR_HX_RADIUS] = 0.34;
     n->r[VR_HX_FREQUENCY] = 400.0;
     n->r[VR_HX_DAMPING] = 0.2;
     n->r[VR_HX_MAX_SUBSTEP] = 5e-5;
     n->r[VR_HX_CHANNEL] = 1.0;
+    n->r[VR_FRICTION_SCALE] = 1.0;
     n->model = M_RIGID;
     n->base.time = 0.0;
     n->last_base_rad = 0.0;
@@ -219,7 +223,8 @@ static void stick_slip_step(Torsion *n, double h_s) {
  * sliding (with axial sliding: kappa H g(w), g(w) = r w / sqrt((eps v)^2 + (r w)^2)),
  *   H(s) = (C_l + C_r)/2 G(s), rest(s) = (C_r - C_l)/2 G(s), G(s) = (f + g s)/(1 + g s_ref),
  * f the channel factor: the friction of the working channel (the band at 0 mm) times f, the
- * capstan factor of a bronchoscope bent along the airways (1: as on the bench). */
+ * capstan factor of a bronchoscope bent along the airways (1: as on the bench); the input
+ * friction_scale multiplies the whole band (the tissue's grip, another each insertion). */
 static void helical_step(Torsion *n, double h_s) {
     const double *p = n->r;
     double wn = TWO_PI * p[VR_HX_FREQUENCY];
@@ -229,6 +234,7 @@ static void helical_step(Torsion *n, double h_s) {
     double rest0 = 0.5 * (p[VR_HX_RIGHT] - p[VR_HX_LEFT]) * DEG2RAD;
     double growth = p[VR_HX_GROWTH], reference = 1.0 + growth * p[VR_HX_REFERENCE];
     double channel = p[VR_HX_CHANNEL];
+    double friction = p[VR_FRICTION_SCALE];
     double base0 = n->last_base_rad, base1 = p[VR_BASE];
     double ins0 = n->last_insertion_mm, ins1 = p[VR_INSERTION];
     double base_rate = (base1 - base0) / h_s;
@@ -246,7 +252,7 @@ static void helical_step(Torsion *n, double h_s) {
         double frac = (double)i / m;
         double base = base0 + frac * (base1 - base0);
         double inserted = fmax(ins0 + frac * (ins1 - ins0), 0.0);
-        double scale = (channel + growth * inserted) / reference;
+        double scale = friction * (channel + growth * inserted) / reference;
         double t_static = half0 * scale;
         double t_kinetic = p[VR_HX_KINETIC_RATIO] * t_static;
         double b = inertia * w + h * ((base - tip - rest0 * scale) + damping * base_rate);
@@ -399,6 +405,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         tip = n->r[VR_TIP];
         break;
     default:
+        if (!(n->r[VR_FRICTION_SCALE] > 0.0) || !isfinite(n->r[VR_FRICTION_SCALE]))
+            return fail(n, "%s, got %g", "doStep: friction_scale: expected a finite value > 0",
+                        n->r[VR_FRICTION_SCALE]);
         helical_step(n, communicationStepSize);
         tip = n->r[VR_TIP];
         break;
