@@ -50,9 +50,9 @@ from components.rotations import (
     quat_to_rotvec,
     quat_z_axis,
 )
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
-from twin.errors import TwinError
-from twin.recording import open_recording
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.errors import TwinError
+from twin.recording.reader import open_recording
 
 FITS = ("tracker-noise", "needle-radius", "torsion")
 SCHEDULE_TOPIC = "bench/window"

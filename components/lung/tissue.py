@@ -62,7 +62,7 @@ from components.rotations import (
     rotate_vector,
     split_pose,
 )
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 DisplacementField = Callable[[np.ndarray, float, Any], np.ndarray]
 """``field(points (N, 3) mm, volume_ml, params) -> (N, 3) mm``, as ``field.displacement_mm``."""
@@ -144,7 +144,7 @@ class TissueCoupling(Component):
     vessels2em : Vessels (components.planning.vessels.VESSEL_FIELDS)
         The tissue-fixed vessels in the EM frame now, mm (NaN slots without vessels).
 
-    Every output is truth (the component is a truth model, :mod:`twin.truth`): the robot sees
+    Every output is truth (the component is a truth model, :mod:`twin.core.truth`): the robot sees
     the tip through the tracker, the target and the vessels through the CT and the registration.
 
     Rate

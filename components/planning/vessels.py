@@ -20,7 +20,7 @@ import numpy as np
 from components.planning.anatomy import Capsules
 from components.planning.planner import NeedleLimits, NeedlePlanner, PlannerConfig
 from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 VESSEL_SLOTS = 4
 """Vessels a vessel port carries at most."""

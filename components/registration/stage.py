@@ -1,6 +1,6 @@
 """The registration step of a procedure, split as the real one is: what is measured, what is fit.
 
-- :class:`RegistrationMeasurements` is a SENSOR (:mod:`twin.truth`): the CT scan, once, before
+- :class:`RegistrationMeasurements` is a SENSOR (:mod:`twin.core.truth`): the CT scan, once, before
   the procedure (the target and the vessels in CT, the fiducials' sphere centres with their
   segmentation error), and the EM tracker in the registration hold (the live fiducials' sensor
   readings, a probe cloud in the airways), each through its error model. It is the only part
@@ -55,7 +55,7 @@ from components.registration.transforms import (
     transform_points,
 )
 from components.rotations import POINT_FIELDS, quat_from_rotvec, quat_to_matrix
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 NOISE_PRESETS = {"live": LIVE_FIDUCIAL_NOISE, "independent": INDEPENDENT_NOISE}
 N_FIDUCIAL_POINTS = len(place_fiducials(ChestModel())) * Fiducial().n_spheres
@@ -83,7 +83,7 @@ def _airway_skeleton() -> np.ndarray:
 class RegistrationMeasurements(Component):
     """The registration's sensors: the CT scan before the procedure, the EM tracker in the hold.
 
-    A sensor (:mod:`twin.truth`); the module doc says what it models. It samples what the real
+    A sensor (:mod:`twin.core.truth`); the module doc says what it models. It samples what the real
     devices sample, when they do:
 
     - at initialize (the CT, before the procedure): the true target placement and the true

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from twin.recording import open_recording
-from twin.runner import RunOptions, run_scenario
+from twin.recording.reader import open_recording
+from twin.runner.run import RunOptions, run_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "scenarios" / "gelatin-6dof-smc.yaml"
@@ -31,7 +31,7 @@ def reference(tmp_path_factory):
 
 def test_steer_completes_on_target(reference):
     assert reference.status == "completed"
-    assert reference.reason == "monitor.steer_finished"
+    assert reference.reason == "stop.steer_finished"
     assert reference.targeting_error_mm is not None
     assert reference.targeting_error_mm < 1.0
     assert 5.0 < reference.sim_time_s < 30.0

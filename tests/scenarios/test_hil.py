@@ -13,11 +13,11 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from twin.bus import open_session
-from twin.recording import open_recording
-from twin.runner import Runner, RunOptions, run_scenario
-from twin.scenario import load_scenario
-from twin.sources import SOURCES_METADATA
+from twin.bus.lockstep import open_session
+from twin.hardware.sources import SOURCES_METADATA
+from twin.recording.reader import open_recording
+from twin.runner.run import Runner, RunOptions, run_scenario
+from twin.scenario.load import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM = ROOT / "scenarios" / "gelatin-6dof-smc.yaml"
@@ -52,7 +52,7 @@ def test_hil_steer_against_the_emulated_aurora_matches_the_simulated_run(tmp_pat
         local_copy(HIL, tmp_path), RunOptions(seed=1, out_dir=tmp_path / "hil", overrides=SHORT)
     )
     assert sim.status == hil.status == "completed"
-    assert hil.reason == "monitor.steer_finished"
+    assert hil.reason == "stop.steer_finished"
     assert sim.targeting_error_mm < 1.0 and hil.targeting_error_mm < 1.0
     assert abs(hil.targeting_error_mm - sim.targeting_error_mm) < 0.5
     # real time: the run took at least its sim time (no wall-clock upper bound is asserted)

@@ -10,9 +10,10 @@ from pathlib import Path
 import pytest
 from test_sweep import TINY, comparable, read_table, write_campaign
 
-from twin.recording import open_recording
-from twin.sweep import expand, load_campaign, run_campaign
-from twin.sweep_dask import DaskError, make_bundle, materialize
+from twin.campaigns.campaign import expand, load_campaign
+from twin.campaigns.dask_executor import DaskError, make_bundle, materialize
+from twin.campaigns.sweep import run_campaign
+from twin.recording.reader import open_recording
 
 distributed = pytest.importorskip("distributed")
 
@@ -75,7 +76,7 @@ def test_dask_resume_after_interrupt_runs_only_the_missing_runs(local_and_dask, 
 
 
 def test_bundle_runs_where_the_original_files_are_gone(tmp_path):
-    from twin.runner import RunOptions, run_scenario
+    from twin.runner.run import RunOptions, run_scenario
 
     gelatin = Path(__file__).resolve().parents[2] / "scenarios" / "gelatin-6dof-smc.yaml"
     bundle = make_bundle(gelatin)
@@ -100,6 +101,16 @@ def test_bundle_runs_where_the_original_files_are_gone(tmp_path):
     reference = run_scenario(gelatin, RunOptions(seed=2, record=False))
     assert result.status == "completed"
     assert result.targeting_error_mm == reference.targeting_error_mm
+
+
+def test_a_bundle_carries_the_calibration_files_its_scenario_reads():
+    scenario = Path(__file__).resolve().parents[2] / "scenarios" / "gelatin-5dof-ekf.yaml"
+    names = {rel for rel, _ in make_bundle(scenario).files}
+    assert {
+        "calibration/needle-radius.json",
+        "calibration/torsion-stick-slip.json",
+        "calibration/tracker-noise.json",
+    } <= names
 
 
 def test_a_bad_scheduler_address_is_named(tmp_path):
