@@ -42,7 +42,7 @@ from validate_against_seed import (  # noqa: E402
 )
 
 from components.truth.setting import SOURCES, off_overrides  # noqa: E402
-from twin.calibrated import read_calibration  # noqa: E402
+from twin.scenario.calibrated import read_calibration  # noqa: E402
 
 TRUE_METRIC = "targeting_error_mm"
 CT_METRIC = "metrics.monitor.targeting_error_ct_mm"

@@ -35,9 +35,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from components.truth.setting import torsion_parameters  # noqa: E402
-from twin.component import ComponentContext  # noqa: E402
-from twin.fmu import FmuComponent  # noqa: E402
-from twin.fmubuild import build_all  # noqa: E402
+from twin.core.component import ComponentContext  # noqa: E402
+from twin.fmu.build import build_all  # noqa: E402
+from twin.fmu.wrapper import FmuComponent  # noqa: E402
 
 PERIOD_NS = 4_000_000
 DT_S = PERIOD_NS * 1e-9

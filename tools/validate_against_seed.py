@@ -46,7 +46,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from twin.sweep import load_campaign, run_campaign  # noqa: E402
+from twin.campaigns.campaign import load_campaign  # noqa: E402
+from twin.campaigns.sweep import run_campaign  # noqa: E402
 
 ERROR_METRIC = "metrics.scorer.measured_error_mm"
 ANGLE_METRIC = "metrics.estimate_error.mean_angular_error_deg"

@@ -32,7 +32,7 @@ import numpy as np
 
 from components.lung.tissue import TissueCoupling, _transform
 from components.rotations import POINT_FIELDS
-from twin.component import ComponentContext, ParamSpec, PortSpec
+from twin.core.component import ComponentContext, ParamSpec, PortSpec
 
 
 class BeatingTissueCoupling(TissueCoupling):

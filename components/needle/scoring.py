@@ -16,7 +16,7 @@ import numpy as np
 
 from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY
 from components.tracking.aurora import STATUS_FIELDS
-from twin.component import Component, PortSpec
+from twin.core.component import Component, PortSpec
 
 
 class MeasuredTargetingScorer(Component):

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 
 class TissueCurvature(Component):

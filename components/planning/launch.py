@@ -38,7 +38,7 @@ from components.rotations import (
     quat_normalize,
     split_pose,
 )
-from twin.component import Component, ComponentContext, ParamSpec, PortSpec
+from twin.core.component import Component, ComponentContext, ParamSpec, PortSpec
 
 
 class LaunchJoint(Component):

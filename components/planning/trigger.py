@@ -6,7 +6,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from twin.component import Component, ParamSpec, PortSpec
+from twin.core.component import Component, ParamSpec, PortSpec
 
 
 class PlanNow(Component):

@@ -44,8 +44,8 @@ import numpy as np
 
 from components.rotations import POINT_FIELDS, quat_from_rotvec, quat_multiply, quat_normalize
 from components.tracking.aurora import AuroraTracker
-from twin.component import ComponentContext, ParamSpec, PortSpec, stream_seed
-from twin.errors import Problem, ScenarioError
+from twin.core.component import ComponentContext, ParamSpec, PortSpec, stream_seed
+from twin.core.errors import Problem, ScenarioError
 
 N_MODES = 12
 """Plane waves in the volume error field."""

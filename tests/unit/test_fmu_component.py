@@ -53,6 +53,7 @@ def test_describe_reads_an_unbuilt_model_description():
     assert [(p.name, p.fields) for p in interface.inputs] == [
         ("base_roll_rad", ("value",)),
         ("insertion_mm", ("value",)),
+        ("friction_scale", ("value",)),
     ]
     assert [p.name for p in interface.outputs] == ["tip_roll_rad", "twist_rad"]
 

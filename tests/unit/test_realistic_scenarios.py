@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from twin.scenario import load_scenario
+from twin.scenario.load import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tools"))

@@ -85,8 +85,8 @@ def test_the_model_is_a_named_choice_rigid_by_default(built_fmus):
     np.testing.assert_allclose(tip, [10.0, -5.0], atol=1e-12)
     with pytest.raises(
         FmuError,
-        match=r"^torsion.model: expected one of rigid, deadband, asymmetric, growing, stick_slip, helical, "
-        r"got 'backlash'$",
+        match=r"^torsion.model: expected one of rigid, deadband, asymmetric, growing, stick_slip, "
+        r"helical, got 'backlash'$",
     ):
         run_torsion(built_fmus["torsion"].path, [0.0], model="backlash")
 

@@ -14,9 +14,9 @@ from components.needle.tissue import TissueCurvature
 from components.planning.launch import LaunchJoint
 from components.rotations import join_pose, quat_about_z, quat_multiply, quat_z_axis
 from components.tracking.distortion import DistortedAuroraTracker
-from twin.component import ComponentContext
-from twin.errors import FmuError, ScenarioError
-from twin.fmu import FmuComponent
+from twin.core.component import ComponentContext
+from twin.core.errors import FmuError, ScenarioError
+from twin.fmu.wrapper import FmuComponent
 
 PERIOD_NS = 4_000_000
 DT_S = PERIOD_NS * 1e-9
