@@ -403,14 +403,18 @@ def main(argv: list[str] | None = None) -> int:
         write_doc(args.doc, entries, extra, finding)
         print(f"table: {args.doc}")
     if args.json:
-        keys = ("name", "seed_figure", "twin_mean", "interval", "inside", "n")
-        keys_extra = ("runs", "failed", "seed_angle_deg", "twin_angle_deg", "angle_interval")
-        payload = {
-            "experiments": [{k: e[k] for k in (*keys, *keys_extra)} for e in entries],
-            "central_finding": finding,
-        }
-        print(json.dumps(payload))
+        print(json.dumps(payload(entries, finding)))
     return 0
+
+
+def payload(entries: list[dict[str, Any]], finding: dict[str, Any]) -> dict[str, Any]:
+    """The ``--json`` object: the issue's keys first, then the extra ones."""
+    keys = ("name", "seed_figure", "twin_mean", "interval", "inside", "n")
+    keys_extra = ("runs", "failed", "seed_angle_deg", "twin_angle_deg", "angle_interval")
+    return {
+        "experiments": [{k: e[k] for k in (*keys, *keys_extra)} for e in entries],
+        "central_finding": finding,
+    }
 
 
 DOC_BEGIN = "<!-- validation table: begin (tools/validate_against_seed.py --doc) -->"

@@ -1,0 +1,64 @@
+"""The validation tool's statistics: the bootstrap prediction interval, the summary of a
+campaign's rows and the JSON object other tools read."""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "tools"))
+
+import validate_against_seed as v  # noqa: E402
+
+
+def test_the_interval_of_one_run_is_the_spread_of_the_runs():
+    values = np.arange(1.0, 101.0)
+    lo, hi = v.bootstrap_interval(values, 1)
+    assert lo == pytest.approx(np.percentile(values, 2.5), abs=1.5)
+    assert hi == pytest.approx(np.percentile(values, 97.5), abs=1.5)
+
+
+def test_the_interval_of_a_mean_narrows_as_one_over_root_n():
+    values = np.random.default_rng(0).normal(2.0, 1.0, 400)
+    widths = {n: np.diff(v.bootstrap_interval(values, n))[0] for n in (1, 4, 16)}
+    assert widths[4] == pytest.approx(widths[1] / 2.0, rel=0.1)
+    assert widths[16] == pytest.approx(widths[1] / 4.0, rel=0.1)
+    lo, hi = v.bootstrap_interval(values, 16)
+    assert lo < 2.0 < hi
+
+
+def row(seed, error, status="completed", angle=None):
+    return {
+        "seed": seed,
+        "status": status,
+        v.ERROR_METRIC: error,
+        v.ANGLE_METRIC: angle,
+    }
+
+
+def test_a_summary_leaves_out_failed_runs_and_says_whether_the_figure_is_inside():
+    experiment = v.Experiment("x", "s.yaml", 2.0, 3, 4, "a section", 10.0)
+    rows = [row(1, 1.0, angle=8.0), row(2, 3.0, angle=12.0), row(3, 50.0, "aborted"), row(4, 2.0)]
+    entry = v.summarize(experiment, rows)
+    assert (entry["runs"], entry["failed"]) == (3, 1)
+    assert entry["twin_mean"] == pytest.approx(2.0)
+    lo, hi = entry["interval"]
+    assert lo <= 2.0 <= hi and entry["inside"] is True
+    assert entry["twin_angle_deg"] == pytest.approx(10.0)
+    outside = v.summarize(v.Experiment("y", "s.yaml", 9.0, 3, 4, "b"), rows)
+    assert outside["inside"] is False
+
+
+def test_the_json_object_has_the_keys_other_tools_rely_on():
+    experiment = v.Experiment("x", "s.yaml", 2.0, 3, 4, "a section")
+    entry = v.summarize(experiment, [row(1, 1.0), row(2, 3.0)])
+    out = json.loads(json.dumps(v.payload([entry], v.central_finding({}))))
+    assert set(out) == {"experiments", "central_finding"}
+    first = out["experiments"][0]
+    assert {"name", "seed_figure", "twin_mean", "interval", "inside", "n"} <= set(first)
+    assert {"continuous_smc_mm", "piecewise_smc_mm"} <= set(out["central_finding"])
+    assert math.isfinite(first["twin_mean"])
