@@ -1,27 +1,36 @@
 """The lock-step bus: tick round trips and lock-step ticks/s, each beside its floor in one run.
 
 - round trip: the master publishes an input stamped t, ticks a :class:`Relay` service and waits
-  for its output and ack (``twin.bus.lockstep.BusMaster`` + ``twin.bus.service_host.ServiceHost``,
-  real zenoh), with the service on a thread of this process and in its own process; baselines: a
+  for its reply (``twin.bus.lockstep.BusMaster`` +
+  ``twin.bus.service_host.ServiceHost``, real zenoh on the run's
+  private bus), with the service on a thread of this process and in its own process; baselines: a
   ``queue.SimpleQueue`` ping-pong between two threads and a ``multiprocessing`` pipe ping-pong
   between two processes (the Python/OS floor for the same hop);
 - lock-step: a scenario with a local 1 kHz counter feeding 4 :class:`Relay` services, run by
   ``twin.runner.run`` with the services as processes, as threads (the bus) and called directly;
-  ticks/s is instants per wall second of the master's loop (startup excluded).
+  ticks/s is instants per wall second of the master's loop (startup excluded);
+- ``--against REV``: the lock-step figure side by side with the twin of git revision ``REV``
+  (``git archive`` into a temporary folder), each run in a fresh process, the two trees
+  alternating ``--repeat`` times, so that both see the same machine load; prints each pair and
+  the ratios. ``BASELINE_REV`` is the bus before issue 15/17's redesign (main at 9a8d7fc).
 
     python bench/bench_bus.py --round-trips 2000 --ticks 3000
+    python bench/bench_bus.py --against 9a8d7fc --ticks 3000 --repeat 5
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing
+import os
 import queue
+import statistics
+import subprocess
 import sys
 import tempfile
 import threading
 import time
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -29,39 +38,22 @@ import numpy as np
 
 BENCH = Path(__file__).resolve().parent
 if str(BENCH) not in sys.path:
-    sys.path.insert(0, str(BENCH))  # service processes import bench_bus:Relay
+    sys.path.insert(0, str(BENCH))  # service processes import lockstep_bench:Relay
+
+from lockstep_bench import (  # noqa: E402
+    VALUE,
+    Relay,
+    lockstep_figures,
+    lockstep_scenario,
+)
 
 from twin.bus.lockstep import BusMaster, new_run_id, source_key  # noqa: E402
 from twin.bus.service_host import ServiceSpec, spawn_service_process, start_service_thread  # noqa: E402
-from twin.core.component import Component, PortSpec  # noqa: E402
-from twin.runner.run import Runner, RunOptions  # noqa: E402
-from twin.scenario.load import load_scenario  # noqa: E402
+from twin.core.component import PortSpec  # noqa: E402
 
-VALUE = ("value",)
-
-
-class Relay(Component):
-    """Passes its input through. Inputs: ``x`` (value). Outputs: ``y`` (value). Any rate."""
-
-    INPUTS = (PortSpec("x", VALUE, "Scalar"),)
-    OUTPUTS = (PortSpec("y", VALUE, "Scalar"),)
-
-    def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Any]:
-        return {"y": inputs["x"]}
-
-
-class Count(Component):
-    """Counts its steps. Outputs: ``n`` (value)."""
-
-    OUTPUTS = (PortSpec("n", VALUE, "Scalar"),)
-
-    def initialize(self, start_ns: int) -> Mapping[str, Any]:
-        self._n = 0.0
-        return {}
-
-    def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Any]:
-        self._n += 1.0
-        return {"n": [self._n]}
+ROOT = BENCH.parent
+BASELINE_REV = "9a8d7fc"
+"""main before the bus redesign of issues 15 and 17 (per-port messages, barrier in the service)."""
 
 
 def percentiles_us(samples: list[float]) -> tuple[float, float]:
@@ -75,14 +67,18 @@ def tick_round_trips(n: int, process: bool) -> list[float]:
     source = PortSpec("n", VALUE, "Scalar")
     run_id = new_run_id()
     with BusMaster(run_id) as bus:
-        bus.register_service("relay", Relay.describe({"class": "bench_bus:Relay"}))
+        key = bus.register_service(
+            "relay", Relay.describe({"class": "lockstep_bench:Relay"}), {"x": ("src", "n")}
+        )
         spec = ServiceSpec(
             run_id=run_id,
             endpoint=bus.endpoint,
             name="relay",
-            class_path="bench_bus:Relay",
+            class_path="lockstep_bench:Relay",
             period_ns=1_000_000,
             inputs={"x": source_key(run_id, "src", "n")},
+            security=bus.security.to_mapping(),
+            key=key,
         )
         host: Any = spawn_service_process(spec) if process else start_service_thread(spec)
         try:
@@ -152,53 +148,97 @@ def thread_round_trips(n: int) -> list[float]:
     return samples[200:]
 
 
-LOCKSTEP = """\
-name: bench-lockstep
-duration: {duration_ms} ms
-components:
-  source: {{class: bench_bus:Count, period: 1 ms}}
-services:
-{services}
-connections:
-{connections}
+def lockstep_ticks_per_s(scenario_path: Path, services: str) -> float:
+    """Master instants per wall second (:func:`lockstep_figures`)."""
+    return lockstep_figures(scenario_path, services)["ticks_per_s"]
+
+
+# Runs in a fresh process with the twin of another tree first on PYTHONPATH: this file's
+# measurement, that tree's twin.
+_WORKER = """
+import json, sys, tempfile
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+import lockstep_bench
+with tempfile.TemporaryDirectory() as tmp:
+    path = lockstep_bench.lockstep_scenario(Path(tmp), int(sys.argv[2]))
+    print(json.dumps({s: lockstep_bench.lockstep_figures(path, s) for s in sys.argv[3:]}))
 """
 
 
-def lockstep_scenario(folder: Path, ticks: int, n_services: int = 4) -> Path:
-    names = [f"relay{i}" for i in range(n_services)]
-    text = LOCKSTEP.format(
-        duration_ms=ticks,
-        services="\n".join(f"  {n}: {{class: bench_bus:Relay, period: 1 ms}}" for n in names),
-        connections="\n".join(f"  - source.n -> {n}.x" for n in names),
+def export_tree(rev: str, folder: Path) -> Path:
+    """The twin of git revision ``rev`` (``git archive``), unpacked into ``folder``."""
+    archive = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", "--format=tar", rev], check=True, capture_output=True
+    ).stdout
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive, check=True)
+    return folder
+
+
+def tree_lockstep(tree: Path, ticks: int, modes: list[str]) -> dict[str, dict[str, float]]:
+    """:func:`lockstep_figures` per mode, with the twin in ``tree``, in a fresh process."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    done = subprocess.run(
+        [sys.executable, "-c", _WORKER, str(BENCH), str(ticks), *modes],
+        cwd=tree,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
-    path = folder / "bench-lockstep.yaml"
-    path.write_text(text, encoding="utf-8")
-    return path
+    if done.returncode != 0:
+        raise RuntimeError(f"lock-step run in {tree} failed:\n{done.stderr[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def lockstep_ticks_per_s(scenario_path: Path, services: str) -> float:
-    """Master instants per wall second, from the loop's first progress call to its end."""
-    started: list[float] = []
+def side_by_side(
+    rev: str, ticks: int, repeat: int, modes: list[str]
+) -> dict[str, dict[str, list[dict[str, float]]]]:
+    """``{"baseline": {mode: [figures per round]}, "current": {...}}``, rounds interleaved."""
+    out: dict[str, dict[str, list[dict[str, float]]]] = {"baseline": {}, "current": {}}
+    with tempfile.TemporaryDirectory(prefix="bench-baseline-") as tmp:
+        trees = {"baseline": export_tree(rev, Path(tmp)), "current": ROOT}
+        for _ in range(repeat):
+            for name, tree in trees.items():
+                for mode, figures in tree_lockstep(tree, ticks, modes).items():
+                    out[name].setdefault(mode, []).append(figures)
+    return out
 
-    def first(t_ns: int, runner: Runner) -> None:
-        if not started:
-            started.append(time.perf_counter())
 
-    scenario = load_scenario(scenario_path)
-    runner = Runner(scenario, RunOptions(services=services, record=False), on_progress=first)
-    result = runner.run()
-    assert result.status == "completed", result.reason
-    assert runner.outcome is not None
-    instants = scenario.duration_ns // 1_000_000
-    return instants / (runner.outcome.ended_perf_s - started[0])
+def ratios(figures: dict[str, dict[str, list[dict[str, float]]]], mode: str, key: str):
+    """(baseline median, current median, median of the per-round ratios current/baseline)."""
+    base = [f[key] for f in figures["baseline"][mode]]
+    current = [f[key] for f in figures["current"][mode]]
+    per_round = [c / b for c, b in zip(current, base, strict=True)]
+    return statistics.median(base), statistics.median(current), per_round
+
+
+def print_side_by_side(rev: str, figures: dict[str, dict[str, list[dict[str, float]]]]) -> None:
+    print(f"lock-step, this tree beside {rev}, rounds interleaved (a fresh process each)")
+    for mode in figures["current"]:
+        for key, unit in (("ticks_per_s", "ticks/s"), ("cpu_us_per_tick", "CPU us per tick")):
+            base, current, per_round = ratios(figures, mode, key)
+            rounds = ", ".join(f"{r:.2f}" for r in per_round)
+            print(
+                f"  services={mode:<10} {unit:<16} median {base:7.0f} -> {current:7.0f}  "
+                f"ratio median {statistics.median(per_round):.2f} (rounds: {rounds})"
+            )
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--round-trips", type=int, default=2000)
     parser.add_argument("--ticks", type=int, default=3000)
+    parser.add_argument("--against", metavar="REV", help="lock-step beside git revision REV")
+    parser.add_argument("--repeat", type=int, default=5, help="rounds of --against")
+    parser.add_argument("--modes", default="process,thread,inprocess", help="for --against")
     args = parser.parse_args(argv)
-    print(f"tick round trip (publish + tick + outputs + ack), {args.round_trips} after warm-up, us")
+    if args.against:
+        modes = [m for m in args.modes.split(",") if m]
+        figures = side_by_side(args.against, args.ticks, args.repeat, modes)
+        print_side_by_side(args.against, figures)
+        return 0
+    print(f"tick round trip (publish + tick + reply), {args.round_trips} after warm-up, us")
     rows = [
         ("bus, service on a thread", tick_round_trips(args.round_trips, process=False)),
         ("bus, service as a process", tick_round_trips(args.round_trips, process=True)),

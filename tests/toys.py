@@ -155,3 +155,28 @@ class Appears(Component):
         if t_ns < self.params["at_s"] * 1e9:
             return {"point": [float("nan")] * 3}
         return {"point": [1.0, 2.0, 3.0]}
+
+
+class Blowup(Component):
+    """Counts its steps, then outputs infinity from step ``after + 1`` on. Outputs: count."""
+
+    OUTPUTS = (PortSpec("count", SCALAR, "Scalar"),)
+    PARAMETERS = (ParamSpec("after", 3, kind="int"),)
+
+    def initialize(self, start_ns):
+        self.n = 0
+        return {}
+
+    def step(self, t_ns, inputs):
+        self.n += 1
+        return {"count": [self.n if self.n <= self.params["after"] else float("inf")]}
+
+
+class Raises(Component):
+    """A component with a bug: its first step raises ValueError. Inputs: x."""
+
+    INPUTS = (PortSpec("x", SCALAR, "Scalar"),)
+    PARAMETERS = (ParamSpec("threshold", 3.0),)
+
+    def step(self, t_ns, inputs):
+        raise ValueError(f"a bug in the component (threshold {self.params['threshold']:g})")

@@ -2,7 +2,9 @@
 
 The checks include the truth firewall (:mod:`twin.core.truth`): a truth output wired into a
 decision is a problem unless the connection says ``oracle: true``; such oracle connections are
-listed. ``--roles`` prints each component's role and which of its outputs are truth."""
+listed. ``--roles`` prints each component's role and which of its outputs are truth. Beyond the
+file's own checks, each FMU is instantiated and initialized with the scenario's parameters (what
+only the FMU checks, such as ``radius_mm: expected > 0``)."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ from typing import Any
 
 from twin.core.truth import describe_firewall
 from twin.scenario.load import load_scenario
+from twin.scenario.preflight import initialize_fmus
 
 
 def register(sub: Any) -> None:
@@ -25,6 +28,7 @@ def register(sub: Any) -> None:
 
 def main(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
+    initialize_fmus(scenario)
     services = sum(1 for c in scenario.components if c.host == "service")
     print(
         f"{args.scenario}: ok ({len(scenario.components) - services} components, "

@@ -13,6 +13,7 @@ through :meth:`twin.recording.reader.Recording.messages`.
 from __future__ import annotations
 
 import fnmatch
+import math
 import mmap
 import re
 import struct
@@ -26,8 +27,16 @@ import zenoh
 
 from twin.bus.lockstep import _config, check_name, open_session
 from twin.core.messages import encode_json
-from twin.recording.reader import MCAP_MAGIC, RecordedMessage, Recording, RecordingError
+from twin.recording.reader import (
+    DAMAGE_ERRORS,
+    MCAP_MAGIC,
+    RecordedMessage,
+    Recording,
+    RecordingError,
+)
 
+_RESERVED = re.compile(r"[*$#?]")
+MIN_CLOCK_PERIOD_NS = 1_000_000  # a faster sim-time clock would flood the bus
 CLOCK_TOPIC = "@clock"
 """Key under ``twin/<run>/`` of the replay clock: ``{"t_ns": <sim time>}``."""
 
@@ -67,9 +76,6 @@ def iter_batches(
                 batch = []
         yield batch
         return
-    import zstandard
-
-    decompress = zstandard.ZstdDecompressor().decompress
     with (
         recording.path.open("rb") as handle,
         mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ) as data,
@@ -77,29 +83,57 @@ def iter_batches(
         pos = len(MCAP_MAGIC)
         size = len(data)
         while pos + _RECORD_HEAD.size <= size:
-            opcode, length = _RECORD_HEAD.unpack_from(data, pos)
-            body = pos + _RECORD_HEAD.size
-            pos = body + length
-            if opcode == _OP_CHUNK:
-                _, _, raw_size, _, n = _CHUNK_HEAD.unpack_from(data, body)
-                at = body + _CHUNK_HEAD.size
-                compression = bytes(data[at : at + n]).decode()
-                records = data[at + n + 8 : pos]
-                if compression == "zstd":
-                    records = decompress(records, max_output_size=raw_size)
-                elif compression == "lz4":
-                    import lz4.frame
+            start = pos
+            try:
+                opcode, length = _RECORD_HEAD.unpack_from(data, pos)
+                body = pos + _RECORD_HEAD.size
+                pos = body + length
+                if pos > size:
+                    raise ValueError(f"a record of {length} bytes runs past the end of the file")
+                if opcode == _OP_CHUNK:
+                    batch = _chunk_batch(recording, data, body, pos, wanted)
+                elif opcode == _OP_MESSAGE:
+                    batch = _chunk_messages(bytes(data[start:pos]), wanted)
+                elif opcode in (_OP_DATA_END, _OP_FOOTER):
+                    return
+                else:
+                    continue
+            except DAMAGE_ERRORS as exc:
+                raise RecordingError(
+                    f"{recording.path}: damaged record at byte {start} ({type(exc).__name__}: "
+                    f"{exc}); the messages before it were read"
+                ) from None
+            yield batch
 
-                    records = lz4.frame.decompress(records)
-                elif compression:
-                    raise RecordingError(
-                        f"{recording.path}: chunk compression {compression!r} is not supported"
-                    )
-                yield _chunk_messages(bytes(records), wanted)
-            elif opcode == _OP_MESSAGE:
-                yield _chunk_messages(bytes(data[body - _RECORD_HEAD.size : pos]), wanted)
-            elif opcode in (_OP_DATA_END, _OP_FOOTER):
-                return
+
+_MAX_CHUNK_BYTES = 1 << 31
+
+
+def _chunk_batch(
+    recording: Recording, data: Any, body: int, end: int, wanted: set[int]
+) -> list[tuple[int, int, bytes]]:
+    import zstandard
+
+    _, _, raw_size, _, n = _CHUNK_HEAD.unpack_from(data, body)
+    at = body + _CHUNK_HEAD.size
+    compression = bytes(data[at : at + n]).decode()
+    records = data[at + n + 8 : end]
+    if raw_size > _MAX_CHUNK_BYTES:
+        raise ValueError(f"a chunk claims {raw_size} bytes uncompressed")
+    if compression == "zstd":
+        declared = zstandard.frame_content_size(records)
+        if declared > raw_size:
+            raise ValueError(f"the zstd frame claims {declared} bytes, the chunk {raw_size}")
+        records = zstandard.ZstdDecompressor().decompress(records, max_output_size=raw_size)
+    elif compression == "lz4":
+        import lz4.frame
+
+        records = lz4.frame.decompress(records)
+    elif compression:
+        raise RecordingError(
+            f"{recording.path}: chunk compression {compression!r} is not supported"
+        )
+    return _chunk_messages(bytes(records), wanted)
 
 
 def _chunk_messages(records: bytes, wanted: set[int]) -> list[tuple[int, int, bytes]]:
@@ -113,6 +147,8 @@ def _chunk_messages(records: bytes, wanted: set[int]) -> list[tuple[int, int, by
         opcode, length = unpack_record(records, pos)
         body = pos + 9
         pos = body + length
+        if pos > size:
+            raise ValueError(f"a record of {length} bytes runs past the end of its chunk")
         if opcode == _OP_MESSAGE:
             channel_id, _, log_time, _ = unpack_message(records, body)
             if channel_id in wanted:
@@ -175,8 +211,15 @@ class ReplayOptions:
     loops: int | None = None
 
     def __post_init__(self) -> None:
-        if self.rate < 0:
-            raise RecordingError(f"--rate: expected >= 0 (0: as fast as possible), got {self.rate}")
+        if not (math.isfinite(self.rate) and self.rate >= 0):
+            raise RecordingError(
+                f"--rate: expected a finite number >= 0 (0: as fast as possible), got {self.rate}"
+            )
+        if 0 < self.clock_period_ns < MIN_CLOCK_PERIOD_NS:
+            raise RecordingError(
+                f"--clock-period: expected at least 1 ms (or --no-clock), got "
+                f"{self.clock_period_ns} ns"
+            )
         if self.start_offset_ns < 0:
             raise RecordingError(f"--start: expected >= 0, got {self.start_offset_ns} ns")
         if self.end_ns is not None and self.end_ns <= self.start_offset_ns:
@@ -362,17 +405,26 @@ class BusPublisher:
         self._publishers: dict[str, Any] = {}
 
     def key(self, topic: str) -> str:
-        return f"twin/{self.run_id}/{topic}"
+        """``twin/<run>/<topic>``, with the topic made a valid zenoh key: empty chunks dropped
+        (``/aurora/pose``, a ROS topic, becomes ``aurora/pose``) and the characters zenoh
+        reserves (``* $ # ?``) replaced by ``_``."""
+        chunks = [_RESERVED.sub("_", c) for c in topic.split("/") if c]
+        return f"twin/{self.run_id}/{'/'.join(chunks) or '_'}"
 
     def _publisher(self, topic: str) -> Any:
         publisher = self._publishers.get(topic)
         if publisher is None:
-            publisher = self.session.declare_publisher(
-                self.key(topic),
-                encoding=self._encodings.get(topic, "application/json"),
-                congestion_control=self._zenoh.CongestionControl.BLOCK,
-                reliability=self._zenoh.Reliability.RELIABLE,
-            )
+            try:
+                publisher = self.session.declare_publisher(
+                    self.key(topic),
+                    encoding=self._encodings.get(topic, "application/json"),
+                    congestion_control=self._zenoh.CongestionControl.BLOCK,
+                    reliability=self._zenoh.Reliability.RELIABLE,
+                )
+            except self._zenoh.ZError as exc:
+                raise RecordingError(
+                    f"topic {topic!r} cannot be published as {self.key(topic)!r} ({exc})"
+                ) from None
             self._publishers[topic] = publisher
         return publisher
 
