@@ -145,7 +145,8 @@ def test_helical_friction_scale_input_scales_the_whole_band(built_fmus):
 
 
 def test_helical_refuses_a_kinetic_friction_above_the_static(built_fmus):
-    with pytest.raises(FmuError, match=r"helical.kinetic_ratio: expected <= 1, got 1.2"):
+    # the declared range [0, 1] refuses it in the wrapper, before the FMU's own check
+    with pytest.raises(FmuError, match=r"helical.kinetic_ratio: expected a number in \[0, 1\]"):
         helical_twist_deg(
             built_fmus["torsion"].path, [1.0], [0.0], **{"helical.kinetic_ratio": 1.2}
         )
