@@ -36,6 +36,7 @@ import argparse
 import json
 import math
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,8 +47,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from twin.campaigns.campaign import load_campaign  # noqa: E402
+from twin.campaigns.campaign import campaign_hash, expand, load_campaign  # noqa: E402
+from twin.campaigns.progress import read_progress  # noqa: E402
 from twin.campaigns.sweep import run_campaign  # noqa: E402
+from twin.campaigns.table import _row  # noqa: E402
 
 ERROR_METRIC = "metrics.scorer.measured_error_mm"
 ANGLE_METRIC = "metrics.estimate_error.mean_angular_error_deg"
@@ -175,10 +178,8 @@ def bootstrap_interval(
     return float(lo), float(hi)
 
 
-def campaign_file(out: Path, experiment: Experiment, seeds: int, overrides: dict) -> Path:
-    """Write (or rewrite, identically) the experiment's campaign file; return its path."""
-    folder = out / experiment.name
-    folder.mkdir(parents=True, exist_ok=True)
+def campaign_text(experiment: Experiment, seeds: int, overrides: dict) -> str:
+    """The experiment's campaign file's text (its runs: the seeds 1 to ``seeds``)."""
     lines = [
         f"name: validate-{experiment.name}",
         f"scenario: {(ROOT / experiment.scenario).resolve()}",
@@ -188,8 +189,15 @@ def campaign_file(out: Path, experiment: Experiment, seeds: int, overrides: dict
     if overrides:
         lines.append("fixed:")
         lines += [f"  {key}: {json.dumps(value)}" for key, value in sorted(overrides.items())]
+    return "\n".join(lines) + "\n"
+
+
+def campaign_file(out: Path, experiment: Experiment, seeds: int, overrides: dict) -> Path:
+    """Write (or rewrite, identically) the experiment's campaign file; return its path."""
+    folder = out / experiment.name
+    folder.mkdir(parents=True, exist_ok=True)
     path = folder / "campaign.yaml"
-    text = "\n".join(lines) + "\n"
+    text = campaign_text(experiment, seeds, overrides)
     if not path.exists() or path.read_text() != text:
         path.write_text(text)
     return path
@@ -227,6 +235,21 @@ def run_experiment(
     return list(result.rows)
 
 
+def finished_rows(
+    out: Path, experiment: Experiment, seeds: int, overrides: dict | None = None
+) -> list[dict[str, Any]]:
+    """The rows of the experiment's runs finished so far (``--partial``): nothing is run; runs
+    of another campaign (another scenario text or seed count) are not counted."""
+    with tempfile.TemporaryDirectory() as folder:  # the experiment's own file stays as it is
+        path = Path(folder) / "campaign.yaml"
+        path.write_text(campaign_text(experiment, seeds, overrides or {}))
+        campaign = load_campaign(path)
+    specs = expand(campaign)
+    progress = out / experiment.name / "sweep" / "progress.jsonl"
+    done = read_progress(progress, campaign_hash(campaign, specs))
+    return [_row(done[s.key], campaign.parameters) for s in specs if s.key in done]
+
+
 def _number(value: Any) -> float:
     try:
         number = float(value)
@@ -241,10 +264,10 @@ def _fmt(value: float, digits: int = 2) -> str:
 
 def summarize(experiment: Experiment, rows: list[dict[str, Any]]) -> dict[str, Any]:
     """The experiment's figure, the twin's mean and interval, and whether it falls inside."""
-    errors = np.array([_number(r.get(ERROR_METRIC)) for r in rows])
-    completed = np.array([r.get("status") == "completed" for r in rows])
+    errors = np.array([_number(r.get(ERROR_METRIC)) for r in rows], dtype=float)
+    completed = np.array([r.get("status") == "completed" for r in rows], dtype=bool)
     values = errors[completed & np.isfinite(errors)]
-    angles = np.array([_number(r.get(ANGLE_METRIC)) for r in rows])
+    angles = np.array([_number(r.get(ANGLE_METRIC)) for r in rows], dtype=float)
     angles = angles[completed & np.isfinite(angles)]
     entry: dict[str, Any] = {
         "name": experiment.name,
@@ -364,6 +387,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--doc", type=Path, default=None, help="write the markdown table here")
     parser.add_argument("--plot", type=Path, default=None, help="write the interval plot here")
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
+    parser.add_argument(
+        "--partial",
+        action="store_true",
+        help="summarise the runs finished so far (an interrupted validation); run nothing",
+    )
     args = parser.parse_args(argv)
     only = {n for n in args.only.split(",") if n}
     known = {e.name for e in (*EXPERIMENTS, *CENTRAL)}
@@ -375,6 +403,9 @@ def main(argv: list[str] | None = None) -> int:
     for experiment in [*selected, *central]:
         seeds = args.seeds or experiment.seeds
         print(f"{experiment.name}: {seeds} seeds ({experiment.section})", file=sys.stderr)
+        if args.partial:
+            rows[experiment.name] = finished_rows(args.out, experiment, seeds)
+            continue
         rows[experiment.name] = run_experiment(
             args.out, experiment, seeds, args.jobs, args.scheduler, restart=args.restart
         )

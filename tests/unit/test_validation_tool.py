@@ -62,3 +62,35 @@ def test_the_json_object_has_the_keys_other_tools_rely_on():
     assert {"name", "seed_figure", "twin_mean", "interval", "inside", "n"} <= set(first)
     assert {"continuous_smc_mm", "piecewise_smc_mm"} <= set(out["central_finding"])
     assert math.isfinite(first["twin_mean"])
+
+
+def test_partial_counts_the_finished_runs_of_this_campaign_only(tmp_path):
+    from twin.campaigns.campaign import campaign_hash, expand, load_campaign
+
+    experiment = v.Experiment("g", "scenarios/gelatin-6dof-smc.yaml", 1.0, 1, 3, "a scenario")
+    campaign = load_campaign(v.campaign_file(tmp_path, experiment, 3, {}))
+    specs = expand(campaign)
+    digest = campaign_hash(campaign, specs)
+    sweep = tmp_path / "g" / "sweep"
+    sweep.mkdir()
+    lines = [
+        {
+            "campaign_hash": digest,
+            "run_key": s.key,
+            "seed": s.seed,
+            "error": None,
+            "result": {
+                "status": "completed",
+                "metrics": {"scorer.measured_error_mm": 0.5 * s.seed},
+            },
+        }
+        for s in specs[:2]
+    ]
+    lines.append({**lines[0], "campaign_hash": "another", "run_key": specs[2].key})
+    text = "\n".join(json.dumps(line) for line in lines) + "\n{torn"
+    (sweep / "progress.jsonl").write_text(text)
+    rows = v.finished_rows(tmp_path, experiment, 3)
+    assert [r["seed"] for r in rows] == [1, 2]  # the third is another campaign's, the last torn
+    assert [r[v.ERROR_METRIC] for r in rows] == [0.5, 1.0]
+    assert v.finished_rows(tmp_path, experiment, 2) == []  # 2 seeds: another campaign
+    assert "count: 3" in (tmp_path / "g" / "campaign.yaml").read_text()  # left as it was
