@@ -289,7 +289,7 @@ def summarize(experiment: Experiment, rows: list[dict[str, Any]]) -> dict[str, A
     if values.size:
         lo, hi = bootstrap_interval(values, experiment.trials)
         entry["interval"] = [lo, hi]
-        if math.isfinite(experiment.seed_figure):
+        if math.isfinite(experiment.seed_figure) and experiment.validated:
             entry["inside"] = bool(lo <= experiment.seed_figure <= hi)
     if angles.size:
         entry["angle_interval"] = list(bootstrap_interval(angles, experiment.trials))
@@ -480,7 +480,7 @@ def write_doc(path: Path, entries: list, extra: list, finding: dict) -> None:
             DOC_BEGIN,
             table_markdown(entries),
             "",
-            "Central finding runs (20 seeds each):",
+            "Central finding runs (not among the 7; the piece-wise figure is a bound, not a mean):",
             "",
             table_markdown(extra) if extra else "(not run)",
             "",

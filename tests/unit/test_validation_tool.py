@@ -51,6 +51,8 @@ def test_a_summary_leaves_out_failed_runs_and_says_whether_the_figure_is_inside(
     assert entry["twin_angle_deg"] == pytest.approx(10.0)
     outside = v.summarize(v.Experiment("y", "s.yaml", 9.0, 3, 4, "b"), rows)
     assert outside["inside"] is False
+    bound = v.summarize(v.Experiment("z", "s.yaml", 9.0, 3, 4, "c", validated=False), rows)
+    assert bound["inside"] is None and bound["interval"] is not None  # a bound, not a mean
 
 
 def test_the_json_object_has_the_keys_other_tools_rely_on():
