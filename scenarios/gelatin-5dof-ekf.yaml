@@ -75,6 +75,7 @@ services:
       deadband: asymmetric
       left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       measurement_std_mm: {calibrated: ../calibration/tracker-noise.json, key: measurement_std_mm_5dof}
@@ -93,6 +94,7 @@ services:
       deadband: asymmetric
       left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
   controller:

@@ -42,10 +42,11 @@ from twin.core.component import ParamSpec
 DEADBAND_KINDS: tuple[str, ...] = ("none", "static", "asymmetric")
 """Values of the estimators' ``deadband`` parameter."""
 
-INITIAL_HYSTERESIS: tuple[str, ...] = ("right_edge", "centre", "left_edge")
+INITIAL_HYSTERESIS: tuple[str, ...] = ("right_edge", "centre", "left_edge", "measured")
 """Values of the estimators' ``initial_hysteresis`` parameter: where on the curve the needle
 starts. ``right_edge`` (``r = -C_r``) is what the transmission's homing leaves: it advances the
-roll unidirectionally in the positive direction until the mark (transmission README)."""
+roll unidirectionally in the positive direction until the mark (transmission README).
+``measured``: the state ``initial_hysteresis_deg`` that the bench's torsion calibration measured."""
 
 PLATEAU_TIP_MOTION_DEG = 0.1
 """A plateau ends when the tip has moved this far in the base's new direction (deg)."""
@@ -69,10 +70,10 @@ class DeadbandModel:
             return cls(-half, half)
         return cls(-math.radians(params["right_deg"]), math.radians(params["left_deg"]))
 
-    def initial_state(self, where: str, measured_deg: float = math.nan) -> float:
-        """The hysteresis state ``r`` (rad) at ``where``, one of :data:`INITIAL_HYSTERESIS`, or
-        the measured one ``measured_deg`` (clamped to the band) when it is finite."""
-        if math.isfinite(measured_deg):
+    def initial_state(self, where: str, measured_deg: float = 0.0) -> float:
+        """The hysteresis state ``r`` (rad) at ``where``, one of :data:`INITIAL_HYSTERESIS`;
+        ``measured``: ``measured_deg``, clamped to the band."""
+        if where == "measured":
             return self.clamp(math.radians(measured_deg))
         if where == "right_edge":
             return self.lower_rad
@@ -134,10 +135,11 @@ def deadband_parameters() -> tuple[ParamSpec, ...]:
         ),
         ParamSpec(
             "initial_hysteresis_deg",
-            math.nan,
+            0.0,
             "float",
             "deg",
-            "the measured start state r (the bench's torsion calibration); NaN: initial_hysteresis",
+            "the measured start state r (the bench's torsion calibration), with "
+            "initial_hysteresis: measured",
         ),
     )
 

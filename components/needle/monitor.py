@@ -61,7 +61,8 @@ class SteerMonitor(Component):
             ("distance_to_target_mm", "depth_to_target_plane_mm"),
             "SteerProgress",
             None,
-            "distance to the target and its depth along the tip axis, mm",
+            "distance to the target and its depth along the tip axis, mm (NaN: no target yet)",
+            nan_means_unknown=True,
         ),
     )
 

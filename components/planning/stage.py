@@ -90,13 +90,34 @@ class PlanningStage(Component):
 
     INPUTS = (
         PortSpec("plan_window", ("enable",), "Scalar", None, "above 0.5: plan now"),
-        PortSpec("target", POINT_FIELDS, "Point", None, "registered target, EM, mm"),
+        PortSpec(
+            "target",
+            POINT_FIELDS,
+            "Point",
+            None,
+            "registered target, EM, mm (NaN: not registered yet)",
+            nan_means_unknown=True,
+        ),
         PortSpec("launch2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "estimated tip pose"),
-        PortSpec("vessels", VESSEL_FIELDS, "Vessels", NO_VESSELS, "known vessels, EM, mm"),
+        PortSpec(
+            "vessels",
+            VESSEL_FIELDS,
+            "Vessels",
+            NO_VESSELS,
+            "known vessels, EM, mm",
+            nan_means_unknown=True,
+        ),
     )
     OUTPUTS = (
         PortSpec("plan_ready", ("flag",), "Scalar", None, "1 once planned"),
-        PortSpec("waypoint", POINT_FIELDS, "Point", None, "the controller's target, EM, mm"),
+        PortSpec(
+            "waypoint",
+            POINT_FIELDS,
+            "Point",
+            None,
+            "the controller's target, EM, mm (NaN: no plan yet)",
+            nan_means_unknown=True,
+        ),
     )
     PARAMETERS = (
         ParamSpec("min_radius_mm", 100.0, "float", "mm", "needle radius of curvature"),

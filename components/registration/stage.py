@@ -152,17 +152,63 @@ class RegistrationMeasurements(Component):
 
     ROLE = "sensor"
     INPUTS = (
-        PortSpec("target_placement", POINT_FIELDS, "Point", NAN3, "true target at the CT, mm"),
-        PortSpec("vessels_tissue", VESSEL_FIELDS, "Vessels", NO_VESSELS, "true vessels, tissue"),
-        PortSpec("target_now", POINT_FIELDS, "Point", NAN3, "true target in EM now, mm"),
+        PortSpec(
+            "target_placement",
+            POINT_FIELDS,
+            "Point",
+            NAN3,
+            "true target at the CT, mm",
+            nan_means_unknown=True,
+        ),
+        PortSpec(
+            "vessels_tissue",
+            VESSEL_FIELDS,
+            "Vessels",
+            NO_VESSELS,
+            "true vessels, tissue",
+            nan_means_unknown=True,
+        ),
+        PortSpec(
+            "target_now",
+            POINT_FIELDS,
+            "Point",
+            NAN3,
+            "true target in EM now, mm",
+            nan_means_unknown=True,
+        ),
         PortSpec("register", ("enable",), "Scalar", (1.0,), "above 0.5: measure (once)"),
     )
     OUTPUTS = (
-        PortSpec("target_ct", POINT_FIELDS, "Point", NAN3, "target in the CT, mm"),
-        PortSpec("vessels_ct", VESSEL_FIELDS, "Vessels", NO_VESSELS, "vessels in the CT, mm"),
-        PortSpec("fiducials_ct", FIDUCIAL_FIELDS, "Points", None, "sphere centres in the CT"),
-        PortSpec("fiducials_em", FIDUCIAL_FIELDS, "Points", None, "sphere centres, EM reading"),
-        PortSpec("cloud_em", CLOUD_FIELDS, "Points", None, "probe cloud, EM"),
+        PortSpec(
+            "target_ct", POINT_FIELDS, "Point", NAN3, "target in the CT, mm", nan_means_unknown=True
+        ),
+        PortSpec(
+            "vessels_ct",
+            VESSEL_FIELDS,
+            "Vessels",
+            NO_VESSELS,
+            "vessels in the CT, mm",
+            nan_means_unknown=True,
+        ),
+        PortSpec(
+            "fiducials_ct",
+            FIDUCIAL_FIELDS,
+            "Points",
+            None,
+            "sphere centres in the CT",
+            nan_means_unknown=True,
+        ),
+        PortSpec(
+            "fiducials_em",
+            FIDUCIAL_FIELDS,
+            "Points",
+            None,
+            "sphere centres, EM reading",
+            nan_means_unknown=True,
+        ),
+        PortSpec(
+            "cloud_em", CLOUD_FIELDS, "Points", None, "probe cloud, EM", nan_means_unknown=True
+        ),
         PortSpec("measured", ("flag",), "Scalar", None, "1 once measured in EM"),
     )
     PARAMETERS = (
@@ -312,17 +358,54 @@ class RegistrationFit(Component):
     """
 
     INPUTS = (
-        PortSpec("target_ct", POINT_FIELDS, "Point", NAN3, "target in the CT, mm"),
-        PortSpec("vessels_ct", VESSEL_FIELDS, "Vessels", NO_VESSELS, "vessels in the CT, mm"),
-        PortSpec("fiducials_ct", FIDUCIAL_FIELDS, "Points", None, "sphere centres in the CT"),
-        PortSpec("fiducials_em", FIDUCIAL_FIELDS, "Points", None, "sphere centres, EM reading"),
-        PortSpec("cloud_em", CLOUD_FIELDS, "Points", None, "probe cloud, EM"),
+        PortSpec(
+            "target_ct", POINT_FIELDS, "Point", NAN3, "target in the CT, mm", nan_means_unknown=True
+        ),
+        PortSpec(
+            "vessels_ct",
+            VESSEL_FIELDS,
+            "Vessels",
+            NO_VESSELS,
+            "vessels in the CT, mm",
+            nan_means_unknown=True,
+        ),
+        PortSpec(
+            "fiducials_ct",
+            FIDUCIAL_FIELDS,
+            "Points",
+            None,
+            "sphere centres in the CT",
+            nan_means_unknown=True,
+        ),
+        PortSpec(
+            "fiducials_em",
+            FIDUCIAL_FIELDS,
+            "Points",
+            None,
+            "sphere centres, EM reading",
+            nan_means_unknown=True,
+        ),
+        PortSpec(
+            "cloud_em", CLOUD_FIELDS, "Points", None, "probe cloud, EM", nan_means_unknown=True
+        ),
         PortSpec("measured", ("flag",), "Scalar", None, "1 once measured in EM"),
     )
     OUTPUTS = (
-        PortSpec("target_registered", POINT_FIELDS, "Point", NAN3, "target in EM, registered"),
         PortSpec(
-            "vessels_registered", VESSEL_FIELDS, "Vessels", NO_VESSELS, "vessels in EM, registered"
+            "target_registered",
+            POINT_FIELDS,
+            "Point",
+            NAN3,
+            "target in EM, registered",
+            nan_means_unknown=True,
+        ),
+        PortSpec(
+            "vessels_registered",
+            VESSEL_FIELDS,
+            "Vessels",
+            NO_VESSELS,
+            "vessels in EM, registered",
+            nan_means_unknown=True,
         ),
         PortSpec("registered", ("flag",), "Scalar", None, "1 once registered"),
     )

@@ -41,6 +41,10 @@ class PortSpec:
         One line for docs and ``twin info``.
     truth : bool or None
         Whether the port carries truth (:mod:`twin.core.truth`); None: the component's role says.
+    nan_means_unknown : bool
+        NaN is this port's "not known" (a slot left unused, a measurement not made yet): a run
+        lets NaN through (recorded as JSON null, read back as NaN) and still aborts on an
+        infinity. False (every other port): any non-finite value aborts the run.
     """
 
     name: str
@@ -49,6 +53,7 @@ class PortSpec:
     initial: tuple[float, ...] | None = None
     description: str = ""
     truth: bool | None = None
+    nan_means_unknown: bool = False
 
     def __post_init__(self) -> None:
         if self.initial is not None and len(self.initial) != len(self.fields):
