@@ -69,4 +69,4 @@ class MeasuredTargetingScorer(Component):
         return {"measured_error": np.array([self.error_mm])}
 
     def metrics(self) -> dict[str, float]:
-        return {"measured_error_mm": self.error_mm}
+        return {"measured_error_mm": getattr(self, "error_mm", math.nan)}  # a run that never began
