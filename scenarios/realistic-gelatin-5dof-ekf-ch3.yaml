@@ -118,6 +118,7 @@ services:
       deadband: asymmetric
       left_deg: {calibrated: ../calibration/realistic-ch3-torsion.json}
       right_deg: {calibrated: ../calibration/realistic-ch3-torsion.json}
+      initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/realistic-ch3-torsion.json}
       roll_offset_deg: {calibrated: ../calibration/realistic-ch3-torsion.json}
       measurement_std_mm: {calibrated: ../calibration/realistic-ch3-tracker-noise.json, key: measurement_std_mm_5dof}
@@ -136,6 +137,7 @@ services:
       deadband: asymmetric
       left_deg: {calibrated: ../calibration/realistic-ch3-torsion.json}
       right_deg: {calibrated: ../calibration/realistic-ch3-torsion.json}
+      initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/realistic-ch3-torsion.json}
       roll_offset_deg: {calibrated: ../calibration/realistic-ch3-torsion.json}
   controller:

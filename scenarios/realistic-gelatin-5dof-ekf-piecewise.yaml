@@ -116,6 +116,7 @@ services:
       radius_mm: {calibrated: ../calibration/realistic-lung5dof-needle-radius.json}
       deadband: static
       deadband_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
+      initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
       roll_offset_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
       measurement_std_mm: {calibrated: ../calibration/realistic-lung5dof-tracker-noise.json, key: measurement_std_mm_5dof}
@@ -133,6 +134,7 @@ services:
       axis_source: measured
       deadband: static
       deadband_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
+      initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
       roll_offset_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
   controller:

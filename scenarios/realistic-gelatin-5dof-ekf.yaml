@@ -118,6 +118,7 @@ services:
       radius_mm: {calibrated: ../calibration/realistic-lung5dof-needle-radius.json}
       deadband: static
       deadband_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
+      initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
       roll_offset_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
       measurement_std_mm: {calibrated: ../calibration/realistic-lung5dof-tracker-noise.json, key: measurement_std_mm_5dof}
@@ -135,6 +136,7 @@ services:
       axis_source: measured
       deadband: static
       deadband_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
+      initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
       roll_offset_deg: {calibrated: ../calibration/realistic-lung5dof-torsion.json}
   controller:
