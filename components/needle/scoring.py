@@ -36,7 +36,8 @@ class MeasuredTargetingScorer(Component):
     -------
     measured_error : Scalar (value,)
         Distance of the latest visible measured tip position from the target, mm (0 and held
-        until the first visible sample).
+        until the first visible sample with a target: the registered target is NaN, not known,
+        before the registration).
 
     Rate
     ----
@@ -62,10 +63,11 @@ class MeasuredTargetingScorer(Component):
         return {}
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
-        if inputs["status"][1] < 0.5:
-            return {}
+        target = np.asarray(inputs["target"], dtype=float)
+        if inputs["status"][1] < 0.5 or not np.all(np.isfinite(target)):
+            return {}  # not visible, or no target yet (the lung's before its registration)
         tip = np.asarray(inputs["measured_tip2em"][:3], dtype=float)
-        self.error_mm = float(np.linalg.norm(tip - np.asarray(inputs["target"], dtype=float)))
+        self.error_mm = float(np.linalg.norm(tip - target))
         return {"measured_error": np.array([self.error_mm])}
 
     def metrics(self) -> dict[str, float]:

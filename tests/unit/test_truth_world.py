@@ -421,3 +421,17 @@ def test_measured_error_uses_the_last_visible_sample_only():
     hidden = np.array([30.0, 40.0, 50.0, 0.0, 0.0, 0.0, 1.0])
     s.step(1, {"measured_tip2em": hidden, "status": np.array([0.1, 0.0, 5.0]), "target": target})
     assert s.metrics()["measured_error_mm"] == pytest.approx(5.0)
+
+
+def test_the_measured_error_waits_for_a_target_and_a_run_that_never_began_has_none():
+    s = MeasuredTargetingScorer("scorer", 25_000_000, {}, ComponentContext("scorer", 0))
+    assert math.isnan(s.metrics()["measured_error_mm"])  # never initialized: no AttributeError
+    s.initialize(0)
+    pose = np.array([3.0, 4.0, 50.0, 0.0, 0.0, 0.0, 1.0])
+    visible = np.array([0.1, 1.0, 5.0])
+    unknown = np.full(3, np.nan)  # the registered target before the registration
+    assert s.step(0, {"measured_tip2em": pose, "status": visible, "target": unknown}) == {}
+    assert math.isnan(s.metrics()["measured_error_mm"])
+    target = np.array([0.0, 0.0, 50.0])
+    out = s.step(1, {"measured_tip2em": pose, "status": visible, "target": target})
+    assert out["measured_error"][0] == pytest.approx(5.0)
