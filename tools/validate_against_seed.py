@@ -54,6 +54,17 @@ from twin.campaigns.table import _row  # noqa: E402
 
 ERROR_METRIC = "metrics.scorer.measured_error_mm"
 ANGLE_METRIC = "metrics.estimate_error.mean_angular_error_deg"
+DIAGNOSTICS = (
+    ("true_tip_mm", "targeting_error_mm"),
+    ("ct_frame_mm", "metrics.monitor.targeting_error_ct_mm"),
+    ("stop_depth_mm", "metrics.monitor.stop_depth_mm"),
+    ("estimate_position_mm", "metrics.estimate_error.mean_position_error_mm"),
+    ("tracker_static_mm", "metrics.tracker.largest_static_error_mm"),
+)
+"""What each experiment's error is made of (means over the completed runs): the true tip's
+error, the error in the CT frame (the lung's), the true tip's depth past the target's plane at
+the stop (positive: short of it), the estimate's mean position error and the tracker's largest
+static error."""
 BOOTSTRAP_DRAWS = 20_000
 BOOTSTRAP_SEED = 14
 
@@ -293,7 +304,44 @@ def summarize(experiment: Experiment, rows: list[dict[str, Any]]) -> dict[str, A
             entry["inside"] = bool(lo <= experiment.seed_figure <= hi)
     if angles.size:
         entry["angle_interval"] = list(bootstrap_interval(angles, experiment.trials))
+    entry["diagnostics"] = diagnostics(rows)
     return entry
+
+
+def diagnostics(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """:data:`DIAGNOSTICS` over the completed runs, and why the others failed."""
+    done = [r for r in rows if r.get("status") == "completed"]
+    out: dict[str, Any] = {}
+    for name, key in DIAGNOSTICS:
+        values = np.array([_number(r.get(key)) for r in done], dtype=float)
+        values = values[np.isfinite(values)]
+        out[name] = float(values.mean()) if values.size else None
+    reasons: dict[str, int] = {}
+    for r in rows:
+        if r.get("status") != "completed":
+            reason = str(r.get("reason") or r.get("error") or "?").split(":")[0]
+            reasons[reason] = reasons.get(reason, 0) + 1
+    out["failed_reasons"] = reasons
+    return out
+
+
+def diagnostics_markdown(entries: list[dict[str, Any]]) -> str:
+    lines = [
+        "| experiment | EM frame (mm) | true tip (mm) | CT frame (mm) | stop depth (mm) | "
+        "estimate position (mm) | tracker static (mm) | failed runs |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for e in entries:
+        d = e["diagnostics"]
+        failed = ", ".join(f"{n} {why}" for why, n in d["failed_reasons"].items()) or "-"
+        lines.append(
+            f"| {e['name']} | {_fmt(e['twin_mean'] or math.nan)} | "
+            + " | ".join(
+                _fmt(d[name] if d[name] is not None else math.nan) for name, _ in DIAGNOSTICS
+            )
+            + f" | {failed} |"
+        )
+    return "\n".join(lines)
 
 
 def print_table(entries: list[dict[str, Any]]) -> None:
@@ -441,7 +489,14 @@ def main(argv: list[str] | None = None) -> int:
 def payload(entries: list[dict[str, Any]], finding: dict[str, Any]) -> dict[str, Any]:
     """The ``--json`` object: the issue's keys first, then the extra ones."""
     keys = ("name", "seed_figure", "twin_mean", "interval", "inside", "n")
-    keys_extra = ("runs", "failed", "seed_angle_deg", "twin_angle_deg", "angle_interval")
+    keys_extra = (
+        "runs",
+        "failed",
+        "seed_angle_deg",
+        "twin_angle_deg",
+        "angle_interval",
+        "diagnostics",
+    )
     return {
         "experiments": [{k: e[k] for k in (*keys, *keys_extra)} for e in entries],
         "central_finding": finding,
@@ -479,6 +534,11 @@ def write_doc(path: Path, entries: list, extra: list, finding: dict) -> None:
         [
             DOC_BEGIN,
             table_markdown(entries),
+            "",
+            "What the errors are made of (means over the completed runs; the stop depth is the "
+            "true tip's distance short of the target's plane, negative past it):",
+            "",
+            diagnostics_markdown(entries + extra),
             "",
             "Central finding runs (not among the 7; the piece-wise figure is a bound, not a mean):",
             "",

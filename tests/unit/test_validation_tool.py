@@ -96,3 +96,20 @@ def test_partial_counts_the_finished_runs_of_this_campaign_only(tmp_path):
     assert [r[v.ERROR_METRIC] for r in rows] == [0.5, 1.0]
     assert v.finished_rows(tmp_path, experiment, 2) == []  # 2 seeds: another campaign
     assert "count: 3" in (tmp_path / "g" / "campaign.yaml").read_text()  # left as it was
+
+
+def test_the_diagnostics_are_means_of_the_completed_runs_and_count_why_others_failed():
+    rows = [
+        {"status": "completed", "targeting_error_mm": 1.0, "metrics.monitor.stop_depth_mm": -0.2},
+        {"status": "completed", "targeting_error_mm": 3.0, "metrics.monitor.stop_depth_mm": 0.4},
+        {
+            "status": "aborted",
+            "reason": "planner: no plan from the launch pose",
+            "targeting_error_mm": 50.0,
+        },
+    ]
+    d = v.diagnostics(rows)
+    assert d["true_tip_mm"] == pytest.approx(2.0)
+    assert d["stop_depth_mm"] == pytest.approx(0.1)
+    assert d["ct_frame_mm"] is None  # no CT frame in gelatin
+    assert d["failed_reasons"] == {"planner": 1}
