@@ -348,3 +348,15 @@ def test_a_worker_that_dies_fails_only_its_run(tmp_path, monkeypatch):
         (False, "completed"),
     ]
     assert result.rows[0]["error"] == "the worker process died during this run"
+
+
+def test_a_campaign_sets_an_fmu_parameter_with_a_dotted_name(tmp_path):
+    # the component is up to the first dot, as for --set: torsion.asymmetric.left_deg
+    text = "scenario: {scenario}\nfixed:\n  torsion.asymmetric.left_deg: 100.0\n"
+    scenario = ROOT / "scenarios" / "realistic-exvivo-6dof-planner.yaml"
+    folder = tmp_path / "c"
+    folder.mkdir()
+    path = folder / "campaign.yaml"
+    path.write_text(text.format(scenario=os.path.relpath(scenario, folder)), encoding="utf-8")
+    campaign = load_campaign(path)
+    assert campaign.fixed["torsion"]["asymmetric.left_deg"] == 100.0

@@ -330,12 +330,14 @@ class _ParameterChecker:
 
     def known(self, key: Any, *at: Any) -> bool:
         """Whether ``key`` names a parameter of the scenario (a problem is reported if not)."""
-        if not isinstance(key, str) or key.count(".") != 1 or not all(key.split(".")):
+        # the component is up to the first dot, as for --set (an FMU's parameters are dotted:
+        # torsion.asymmetric.left_deg)
+        if not isinstance(key, str) or not all(key.partition(".")[::2]):
             self.problem(f"expected 'component.parameter', got {key!r}", *at)
             return False
         if self.scenario is None:
             return False
-        comp, param = key.split(".")
+        comp, _, param = key.partition(".")
         decl = next((d for d in self.scenario.components if d.name == comp), None)
         if decl is None:
             names = ", ".join(d.name for d in self.scenario.components)
@@ -352,7 +354,7 @@ class _ParameterChecker:
     def convert(self, key: str, value: Any) -> Any:
         """The converted value, or a string saying why it does not fit."""
         assert self.scenario is not None
-        comp, param = key.split(".")
+        comp, _, param = key.partition(".")
         spec = self.scenario.component(comp).interface.parameter(param)
         assert spec is not None
         try:
@@ -490,7 +492,7 @@ def _fixed(raw: Any, checker: _ParameterChecker, problem: Any) -> dict[str, dict
         if isinstance(converted, str):
             problem(f"fixed: {key}: {converted}", *at)
             continue
-        comp, param = key.split(".")
+        comp, _, param = key.partition(".")
         out.setdefault(comp, {})[param] = converted.value
     return out
 
@@ -553,7 +555,7 @@ def _overrides(
 ) -> dict[str, dict[str, Any]]:
     out = {comp: dict(params) for comp, params in fixed.items()}
     for key, value in point.items():
-        comp, param = key.split(".")
+        comp, _, param = key.partition(".")
         out.setdefault(comp, {})[param] = value
     return out
 
