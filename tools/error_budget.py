@@ -203,11 +203,30 @@ def write_doc(path: Path, entries: list[dict[str, Any]]) -> None:
     path.write_text(text)
 
 
+def seeds_per_experiment(text: str, names: list[str], default: int = 10) -> dict[str, int]:
+    """``--seeds``: one count for every experiment, or ``NAME=N`` pairs (the others: 10)."""
+    if "=" not in text:
+        if not text.strip().isdigit() or int(text) < 1:
+            raise ValueError(f"--seeds: expected a positive count or NAME=N pairs, got {text!r}")
+        return dict.fromkeys(names, int(text))
+    out = dict.fromkeys(names, default)
+    for item in text.split(","):
+        name, _, count = item.partition("=")
+        if name.strip() not in out or not count.strip().isdigit() or int(count) < 1:
+            raise ValueError(f"--seeds: expected NAME=N with NAME one of {names}, got {item!r}")
+        out[name.strip()] = int(count)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "error-budget")
     parser.add_argument("--only", default=",".join(DEFAULT), help="experiments, comma-separated")
-    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument(
+        "--seeds",
+        default="10",
+        help="seeds per experiment: N, or NAME=N,NAME=N (the default 10 for the others)",
+    )
     parser.add_argument("--jobs", type=int, default=None)
     parser.add_argument("--scheduler", default=None, help="local-dask or tcp://HOST:PORT")
     parser.add_argument("--restart", action="store_true")
@@ -219,8 +238,12 @@ def main(argv: list[str] | None = None) -> int:
     known = {e.name for e in EXPERIMENTS}
     if set(names) - known:
         parser.error(f"unknown experiments {sorted(set(names) - known)} (known: {sorted(known)})")
+    try:
+        seeds = seeds_per_experiment(args.seeds, names)
+    except ValueError as exc:
+        parser.error(str(exc))
     entries = [
-        budget(args.out, n, args.seeds, args.jobs, args.scheduler, args.restart) for n in names
+        budget(args.out, n, seeds[n], args.jobs, args.scheduler, args.restart) for n in names
     ]
     for entry in entries:
         print_budget(entry)
