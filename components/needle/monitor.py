@@ -2,13 +2,23 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from components.rotations import POINT_FIELDS, POSE_FIELDS, POSE_IDENTITY, rotate_vector, split_pose
+from components.rotations import (
+    POINT_FIELDS,
+    POSE_FIELDS,
+    POSE_IDENTITY,
+    dot3,
+    rotate_vector,
+    split_pose,
+)
 from twin.core.component import Component, ComponentContext, PortSpec
+
+_E_Z = np.array([0.0, 0.0, 1.0])  # the tip's axis in its own frame (read only)
 
 
 class SteerMonitor(Component):
@@ -85,8 +95,8 @@ class SteerMonitor(Component):
         position, quat = split_pose(np.asarray(inputs["tip2em"], dtype=float))
         target = np.asarray(inputs["target"], dtype=float)
         offset = target - position
-        distance = float(np.linalg.norm(offset))
-        depth = float(offset @ rotate_vector(quat, np.array([0.0, 0.0, 1.0])))
+        distance = math.sqrt(dot3(offset, offset))  # np.linalg.norm of a vector
+        depth = dot3(offset, rotate_vector(quat, _E_Z))
         if not self.finished:
             self.insertion_mm = float(np.asarray(inputs["insertion_mm"]).reshape(-1)[0])
             self.tip_mm = position.copy()

@@ -33,7 +33,8 @@ def test_steer_completes_on_target(reference):
     assert reference.status == "completed"
     assert reference.reason == "stop.steer_finished"
     assert reference.targeting_error_mm is not None
-    assert reference.targeting_error_mm < 1.0
+    # seed 3: 0.128 mm; seeds 1-10 0.125 mm mean, sd 0.058: the bound is seed 3 + 2 sd
+    assert reference.targeting_error_mm < 0.25
     assert 5.0 < reference.sim_time_s < 30.0
     rec = open_recording(reference.mcap)
     assert rec.complete
@@ -76,7 +77,8 @@ def test_noise_off_is_more_accurate_and_other_seed_differs(reference, tmp_path):
         ),
     )
     assert quiet.status == "completed"
-    assert quiet.targeting_error_mm < 0.5
+    # seed 3 without noise: 0.054 mm; seeds 1-20 0.043 mm mean, sd 0.023: + 2 sd
+    assert quiet.targeting_error_mm < 0.10
     assert messages(quiet.mcap) != messages(reference.mcap)
 
 

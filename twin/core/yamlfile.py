@@ -46,10 +46,9 @@ class _BoundedLoader(yaml.SafeLoader):
             self._depth -= 1
 
 
+_EXPONENT_FLOAT = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$")
 _BoundedLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
-    list("-+0123456789."),
+    "tag:yaml.org,2002:float", _EXPONENT_FLOAT, list("-+0123456789.")
 )
 
 
@@ -122,9 +121,46 @@ class _Constructor:
         return out
 
 
+# libyaml's parser when PyYAML has it: the same nodes, lines and values (the same resolvers and
+# constructor), about ten times faster. libyaml caps nesting itself (1,000 levels), and the
+# constructor caps depth and node count; a document it refuses, or one with a problem, is parsed
+# again by the pure-Python loader, whose messages the errors quote.
+_FastLoader: type | None = None
+if hasattr(yaml, "CSafeLoader"):
+
+    class _FastLoader(yaml.CSafeLoader):  # type: ignore[no-redef]
+        pass
+
+    _FastLoader.add_implicit_resolver(
+        "tag:yaml.org,2002:float",
+        _EXPONENT_FLOAT,
+        list("-+0123456789."),
+    )
+
+
 def parse_yaml(text: str, source: str) -> tuple[Any, _Lines]:
     """Parse YAML keeping each key's line; syntax errors, and a file over the caps of
     :mod:`twin.core.limits` (nesting, nodes after alias expansion), become a ScenarioError."""
+    if _FastLoader is not None:
+        fast = None
+        try:
+            fast = _FastLoader(text)
+            node = fast.get_single_node()
+            fast_lines = _Lines()
+            fast_problems: list[Problem] = []
+            data = (
+                None
+                if node is None
+                else _Constructor(fast, fast_lines, fast_problems).build(node, ())
+            )
+        except Exception:  # noqa: BLE001 - whatever it refuses, the pure-Python loader explains
+            pass
+        else:
+            if not fast_problems:
+                return data, fast_lines
+        finally:
+            if fast is not None:
+                fast.dispose()
     lines = _Lines()
     problems: list[Problem] = []
     loader: _BoundedLoader | None = None
