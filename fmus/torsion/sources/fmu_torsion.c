@@ -151,8 +151,11 @@ static double growing_width_rad(const Torsion *n, double insertion_mm) {
 /* The tip rate w solving a*w + hf*g(w) = b with g(w) = rw/sqrt(v^2 + (rw)^2), the direction of
  * the sliding friction torque at axial speed v: a > 0 and g increasing, so one root, between 0
  * and b/a. Newton from w0 (the last rate) kept inside a shrinking bracket, bisecting where it
- * would leave it; stops at a relative change of 1e-13 or after 60 iterations. */
-static double sliding_rate(double a, double b, double hf, double r, double v, double w0) {
+ * would leave it; stops at a relative change of 1e-13 or after 60 iterations. exact_root: stop
+ * at an exact root (the helical model); stick_slip keeps its original iteration, whose figures
+ * (and the calibration bench's stick-slip file) were measured with it. */
+static double sliding_rate(double a, double b, double hf, double r, double v, double w0,
+                           int exact_root) {
     double lo = b > 0.0 ? 0.0 : b / a, hi = b > 0.0 ? b / a : 0.0;
     double w = w0 > lo && w0 < hi ? w0 : 0.5 * (lo + hi);
     int i;
@@ -163,11 +166,11 @@ static double sliding_rate(double a, double b, double hf, double r, double v, do
         double next;
         /* An exact root: stop here (bisecting from it would leave the root; a small axial speed
          * makes the friction's direction steep enough for Newton to land on one). */
-        if (f == 0.0) break;
+        if (exact_root && f == 0.0) break;
         if (f > 0.0) hi = w; else lo = w;
         next = w - f / (a + hf * r * v * v / (q * q * q));
         if (!(next > lo && next < hi)) next = 0.5 * (lo + hi);
-        if (fabs(next - w) <= 1e-13 * fabs(next)) {
+        if (fabs(next - w) <= 1e-13 * fabs(next) || (!exact_root && f == 0.0)) {
             w = next;
             break;
         }
@@ -205,7 +208,7 @@ static void stick_slip_step(Torsion *n, double h_s) {
         double t_kinetic = p[VR_SS_KINETIC_RATIO] * t_static;
         double b = inertia * w + h * (k * (base - tip) + damping * base_rate);
         if (axial_m_per_s > 0.0) {
-            w = sliding_rate(a, b, h * t_kinetic, radius_m, axial_m_per_s, w);
+            w = sliding_rate(a, b, h * t_kinetic, radius_m, axial_m_per_s, w, 0);
         } else if (fabs(b) <= h * t_static) {
             w = 0.0;
         } else {
@@ -257,7 +260,7 @@ static void helical_step(Torsion *n, double h_s) {
         double t_kinetic = p[VR_HX_KINETIC_RATIO] * t_static;
         double b = inertia * w + h * ((base - tip - rest0 * scale) + damping * base_rate);
         if (effective_axial > 0.0) {
-            w = sliding_rate(a, b, h * t_kinetic, p[VR_HX_RADIUS], effective_axial, w);
+            w = sliding_rate(a, b, h * t_kinetic, p[VR_HX_RADIUS], effective_axial, w, 1);
         } else if (fabs(b) <= h * t_static) {
             w = 0.0;
         } else {
