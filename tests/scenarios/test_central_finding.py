@@ -8,8 +8,8 @@ gelatin-5dof-continuous,gelatin-5dof-piecewise,gelatin-axangnet,gelatin-5dof-ekf
 each): continuous 2.88 mm against piece-wise 2.16 mm (ratio of the means 1.34, short of the
 issue's 1.5; continuous worse on 18 of the 20 paired seeds, per-seed ratios 0.77-3.17, their mean
 1.40); AxangNet 0.27 mm against the EKF's 3.51 mm (better on all 20 paired seeds). This test pins
-the small seeded case, seed 1 (ratio 1.51; AxangNet 0.11 against 4.83 mm). It costs about a
-minute of CPU: the four steers, run once for the module."""
+the small seeded case, seed 1 (ratio 1.51; AxangNet 0.11 against 4.83 mm): four steers, run once
+for the module (about 10 s here)."""
 
 from __future__ import annotations
 
