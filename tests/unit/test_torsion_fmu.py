@@ -13,7 +13,7 @@ from twin.core.errors import FmuError
 from twin.fmu.wrapper import FmuComponent
 
 PERIOD_NS = 4_000_000
-MODELS = ("rigid", "deadband", "asymmetric", "growing", "stick_slip")
+MODELS = ("rigid", "deadband", "asymmetric", "growing", "stick_slip", "helical")
 
 
 def run_torsion(fmu_path, base_deg, insertion_mm=None, twist=False, **params):
@@ -86,7 +86,7 @@ def test_the_model_is_a_named_choice_rigid_by_default(built_fmus):
     with pytest.raises(
         FmuError,
         match=r"^torsion.model: expected one of rigid, deadband, asymmetric, growing, stick_slip, "
-        r"got 'backlash'$",
+        r"helical, got 'backlash'$",
     ):
         run_torsion(built_fmus["torsion"].path, [0.0], model="backlash")
 
@@ -126,6 +126,7 @@ def test_every_port_is_a_scalar_angle_or_length_no_quaternions(built_fmus):
     assert ports == {
         "base_roll_rad": ("value",),
         "insertion_mm": ("value",),
+        "friction_scale": ("value",),
         "tip_roll_rad": ("value",),
         "twist_rad": ("value",),
     }
@@ -205,6 +206,8 @@ def test_growing_deadband_defaults_to_zero_insertion_and_is_a_filter_with_memory
 
 # The stick_slip truth model is frozen: estimators are trained and judged against it. These
 # golden values pin it; a change to them is a change of the truth and needs a reason in review.
+# (The helical model stops its release solver at an exact root; stick_slip keeps its iteration,
+# so these values and the calibration bench's stick-slip file stay as they were measured.)
 SWEEP_BASE_DEG = back_and_forth(360.0, 0.36, legs=4)  # 90 deg/s at 4 ms: quasi-static
 GOLDEN_PLATEAUS_DEG = {
     0.0: [78.48, 78.48, 78.48, 78.48],
