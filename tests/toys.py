@@ -190,3 +190,29 @@ class Raises(Component):
 
     def step(self, t_ns, inputs):
         raise ValueError(f"a bug in the component (threshold {self.params['threshold']:g})")
+
+
+class RefusesToStart(Component):
+    """Its initialize raises a TwinError, as a component whose hardware is missing does."""
+
+    def initialize(self, start_ns):
+        from twin.core.errors import TwinError
+
+        raise TwinError("refuses: its device is not connected")
+
+
+class CountsOnlyOnceStarted(Component):
+    """Its metrics assume initialize ran (they fail with AttributeError if it never did)."""
+
+    OUTPUTS = (PortSpec("count", SCALAR, "Scalar"),)
+
+    def initialize(self, start_ns):
+        self.n = 0
+        return {}
+
+    def step(self, t_ns, inputs):
+        self.n += 1
+        return {"count": [self.n]}
+
+    def metrics(self):
+        return {"steps": float(self.n)}

@@ -244,3 +244,24 @@ def test_two_sweeps_on_one_out_folder_one_waits_its_turn(tmp_path, capsys):
         holder.communicate("")
     assert twin_main(["sweep", str(campaign), "--out", str(out), "--jobs", "1"]) == 0
     assert "2 runs (2 run now, 0 resumed), 0 failed" in capsys.readouterr().out
+
+
+def test_a_component_that_never_started_does_not_hide_the_first_error(tmp_path, capsys):
+    """The run fails at initialisation; the components after the failing one never start, and
+    their metrics (which assume a start) must not replace the first error."""
+    scenario = write(
+        tmp_path,
+        """\
+        name: fails-to-start
+        duration: 1 s
+        components:
+          counter: {class: "toys:CountsOnlyOnceStarted", period: 1 ms}
+          device: {class: "toys:RefusesToStart", period: 1 ms}
+          later: {class: "toys:CountsOnlyOnceStarted", period: 1 ms}
+        """,
+        "fails.yaml",
+    )
+    assert twin_main(["run", str(scenario), "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    assert "refuses: its device is not connected" in err, err
+    assert "AttributeError" not in err and "Traceback" not in err, err

@@ -275,6 +275,11 @@ class Runner:
             for name, (component, _) in components.items():
                 try:
                     metrics.update({f"{name}.{k}": v for k, v in component.metrics().items()})
+                except Exception:
+                    # The run failed before it ended (no outcome): a component that never
+                    # started may have no metrics, and that must not hide the first error.
+                    if outcome is not None:
+                        raise
                 finally:
                     component.terminate()
             if bus is not None:
