@@ -254,7 +254,7 @@ FMU_LOOP = """
       reader: {{class: "toys:AddOne", period: 4 ms}}
     connections:
       - src.count -> torsion.base_roll_rad
-      - torsion.tip_roll_rad -> reader.x
+      - torsion.tip_roll_rad -> reader.x: {{oracle: true}}  # a scheduling test, not a decision
 """
 
 

@@ -104,7 +104,12 @@ def test_libcosim_sees_our_variables_but_not_the_enumeration(built_fmus):
     assert {"base_roll_rad", "insertion_mm", "tip_roll_rad", "twist_rad", "deadband_deg"} <= set(
         torsion
     )
-    assert {n.split(".")[0] for n in torsion if "." in n} == {"asymmetric", "growing", "stick_slip"}
+    assert {n.split(".")[0] for n in torsion if "." in n} == {
+        "asymmetric",
+        "growing",
+        "helical",
+        "stick_slip",
+    }
 
 
 def test_needle_tip_pose_matches_fmu_component_over_a_short_steer(built_fmus):

@@ -85,8 +85,11 @@ def test_a_compile_error_raises_with_gcc_messages(tmp_path):
 def test_an_invalid_model_description_fails_the_build_and_writes_nothing(tmp_path):
     source = copy_source("torsion", tmp_path)
     md = source / "modelDescription.xml"
-    md.write_text(md.read_text().replace('<Unit name="deg">', '<Unit name="degree">'))
-    with pytest.raises(FmuError, match=r"torsion: the built FMU has 5 problem\(s\)"):
+    text = md.read_text()
+    uses = text.count('unit="deg"')  # every variable in deg now names a unit nobody defines
+    assert uses >= 5
+    md.write_text(text.replace('<Unit name="deg">', '<Unit name="degree">'))
+    with pytest.raises(FmuError, match=rf"torsion: the built FMU has {uses} problem\(s\)"):
         build_all(tmp_path / "fmus")
     assert list((tmp_path / "fmus" / "build").iterdir()) == []
 
