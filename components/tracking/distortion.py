@@ -137,6 +137,18 @@ class DistortedAuroraTracker(AuroraTracker):
         ParamSpec("latency_frames", 0, "int", "", "frames of latency", minimum=0),
     )
 
+    # built from the parameters and the seed, never changed (a checkpoint leaves them out)
+    STATIC = (
+        *AuroraTracker.STATIC,
+        "_position_field",
+        "_rotation_field",
+        "_metal_direction",
+        "_metal_axis",
+        "_metal_offset",
+        "_metal_rad",
+        "_distorted",
+    )
+
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
         p = self.params
