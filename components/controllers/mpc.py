@@ -353,6 +353,9 @@ class MPCController(Component):
         Measured (or estimated) tip pose in the tracker frame.
     target : Point (x_mm, y_mm, z_mm)
         Target in the tracker frame, mm.
+    enable : Scalar (enable,)
+        Below 0.5 the command is zero and nothing is solved (a breath-hold gate's
+        ``steer_enable``); unconnected: 1.
 
     Outputs
     -------
@@ -405,6 +408,7 @@ class MPCController(Component):
     INPUTS = (
         PortSpec("tip2em", POSE_FIELDS, "Pose", POSE_IDENTITY, "measured tip pose, EM frame"),
         PortSpec("target", POINT_FIELDS, "Point", None, "target point, EM frame"),
+        PortSpec("enable", ("enable",), "Scalar", (1.0,), "< 0.5: zero command (gated)"),
     )
     OUTPUTS = (
         PortSpec(
@@ -433,6 +437,8 @@ class MPCController(Component):
         ParamSpec("min_horizon_s", 0.2, "float", "s", "shortest (shrunk) horizon", minimum=0.0),
         ParamSpec("active_phases", [], "names", "", "phases in which it controls"),
     )
+
+    STATIC = ("mpc",)  # the solver, built from the parameters; its warm start is saved apart
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
@@ -477,9 +483,29 @@ class MPCController(Component):
         self._failures = 0
         return {}
 
+    def save_state(self) -> dict[str, Any]:
+        """The attributes and the solver's warm start (initial guess, multipliers, last rate)."""
+        from twin.core.state import encode
+
+        warm = (self.mpc._guess, self.mpc._lam_x, self.mpc.last_rotation_rad_per_s)
+        return {"attributes": super().save_state(), "warm_start": encode(warm, "mpc warm start")}
+
+    def restore_state(self, state: Mapping[str, Any]) -> None:
+        from twin.core.state import decode, parts
+
+        attributes, warm = parts(state, ("attributes", "warm_start"), self.name)
+        super().restore_state(attributes)
+        guess, lam_x, rate = decode(warm, f"{self.name}: mpc warm start")
+        self.mpc._guess, self.mpc._lam_x = np.asarray(guess, float), np.asarray(lam_x, float)
+        self.mpc.last_rotation_rad_per_s = float(rate)
+
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:
         active = self.params["active_phases"]
         if active and self.ctx.phase not in active:
+            return {"command": np.zeros(2)}
+        enable = inputs.get("enable")
+        if enable is not None and enable[0] < 0.5:
+            # gated (the lung is not held): zero command, the warm start kept as it is
             return {"command": np.zeros(2)}
         tip2em = np.asarray(inputs["tip2em"], dtype=float)
         target = np.asarray(inputs["target"], dtype=float)

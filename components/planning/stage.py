@@ -130,6 +130,9 @@ class PlanningStage(Component):
         ParamSpec("plan_attempts", 4, "int", "", "searches before aborting", minimum=1),
     )
 
+    STATIC = ("limits",)
+    # built from the parameters: not saved in checkpoints (twin.state)
+
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
         super().__init__(name, period_ns, params, ctx)
         p = self.params

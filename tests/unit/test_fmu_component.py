@@ -121,7 +121,7 @@ def test_an_enumeration_parameter_is_a_choice_of_item_names_set_by_item_value(tm
     )
     # Enumeration values travel through fmi2SetInteger as the item's value, not its position.
     assert (param.fmi_type, param.value_reference, dict(param.enum_values)) == (
-        "Integer",
+        "Enumeration",
         4,
         {"low": 3, "high": 7},
     )
@@ -150,9 +150,43 @@ def test_the_enumeration_reaches_the_fmu(built_fmus):
     assert tips["bicycle"][1] == pytest.approx(tips["unicycle"][1] - 3.0 * 0.02 / 100, rel=1e-3)
 
 
-def test_non_real_inputs_are_refused_clearly(tmp_path):
-    path = write_description(tmp_path, [("enable", 0, "input", "discrete", "Boolean", "false")])
-    with pytest.raises(FmuError, match="input 'enable' is Boolean; only Real inputs and outputs"):
+def test_inputs_and_outputs_of_every_fmi_2_type_are_typed_ports(tmp_path):
+    path = write_description(
+        tmp_path,
+        [
+            ("enable", 0, "input", "discrete", "Boolean", "true"),
+            ("count", 1, "input", "discrete", "Integer", "4"),
+            ("label", 2, "output", "discrete", "String", "idle"),
+            ("level", 3, "output", "continuous", "Real", ""),
+        ],
+    )
+    interface = FmuComponent.describe({"fmu": str(path)})
+    assert [(p.name, p.kinds, p.initial) for p in interface.inputs] == [
+        ("enable", ("boolean",), (1.0,)),
+        ("count", ("integer",), (4.0,)),
+    ]
+    label, level = interface.outputs
+    assert (label.kinds, label.initial_value().tolist()) == (("string",), ["idle"])
+    assert (level.kinds, level.typed) == (None, False)
+
+
+def test_binary_and_clock_variables_are_refused_each_named(tmp_path):
+    path = tmp_path / "modelDescription.xml"
+    path.write_text(
+        '<?xml version="1.0"?><fmiModelDescription fmiVersion="3.0" modelName="m" '
+        'instantiationToken="{1}"><CoSimulation modelIdentifier="m"/><ModelVariables>'
+        '<Float64 name="time" valueReference="0" causality="independent" variability="continuous"/>'
+        '<Binary name="blob" valueReference="1" causality="input"/>'
+        '<Clock name="tick" valueReference="2" causality="input" intervalVariability="constant"/>'
+        '<Binary name="image" valueReference="3" causality="output"/>'
+        "</ModelVariables><ModelStructure>"
+        '<Output valueReference="3"/></ModelStructure></fmiModelDescription>'
+    )
+    with pytest.raises(
+        FmuError,
+        match=r"3 variable\(s\) of a type the twin cannot carry \(Binary and Clock\): input "
+        r"'blob' \(Binary\), input 'tick' \(Clock\), output 'image' \(Binary\)",
+    ):
         FmuComponent.describe({"fmu": str(path)})
 
 
@@ -251,7 +285,7 @@ def test_the_fmu_reports_an_error_naming_the_hinge_angle_instead_of_clamping(bui
 def test_the_fmu_checks_the_flexure_and_kinked_parameters(built_fmus):
     # within the modelDescription's min/max: the FMU's own checks at initialization
     for params, expected in [
-        ({"model": "flexure", "b": 0.0}, "b: expected > 0, got 0"),
+        ({"model": "flexure", "b": 0.0}, "[Error] b: expected > 0, got 0"),
         ({"model": "flexure", "theta_max_rad": 0.0}, "theta_max_rad: expected a value in"),
         ({"model": "kinked", "kinked_radius_mm": 0.0}, "kinked_radius_mm: expected > 0, got 0"),
     ]:

@@ -264,8 +264,13 @@ def test_nan_in_a_campaign_grid_is_refused_in_one_line(tmp_path, capsys):
 
 
 def write_description(tmp_path: Path) -> Path:
-    """A third-party FMU's model description: parameter e in [0.5, 2], k an Integer."""
-    path = tmp_path / "modelDescription.xml"
+    """A third-party FMU's extracted folder: parameter e in [0.5, 2], k an Integer (its binary
+    is a placeholder: validation reads the model description and sees that the binary is
+    there; nothing here loads it)."""
+    folder = tmp_path / "m_fmu"
+    (folder / "binaries" / "linux64").mkdir(parents=True)
+    (folder / "binaries" / "linux64" / "m.so").write_bytes(b"")
+    path = folder / "modelDescription.xml"
     path.write_text(
         '<?xml version="1.0"?><fmiModelDescription fmiVersion="2.0" modelName="m" guid="{1}">'
         '<CoSimulation modelIdentifier="m"/><ModelVariables>'
@@ -277,7 +282,7 @@ def write_description(tmp_path: Path) -> Path:
         '<Integer start="1"/></ScalarVariable>'
         "</ModelVariables><ModelStructure/></fmiModelDescription>"
     )
-    return path
+    return folder
 
 
 def test_fmu_parameters_are_checked_against_the_model_description_min_max(tmp_path):

@@ -16,11 +16,11 @@ stamp has not arrived yet is held until the reply that carries it (the barrier).
 
 Keys, all under ``twin/<run>/``:
 
-- ``<service>/@tick``: master to service, ``{"t_ns", "phase", "inputs": {input: [values]}}`` or
-  ``{"stop": true}``;
+- ``<service>/@tick``: master to service, ``{"t_ns", "phase", "inputs": {input: [values]}}``,
+  ``{"stop": true}``, or between two ticks ``{"save": n}`` (a checkpoint: :class:`Save`);
 - ``<service>/@ack``: service to master, ``{"t_ns", "outputs": {output: [values]}, "events":
   [[name, data], ...], "error"}``; after a stop ``{"t_ns": null, "stopped": true, "metrics":
-  {...}, "error"}``;
+  {...}, "error"}``; after a save ``{"t_ns": null, "saved": n, "error"}``;
 - ``@alive/<name>``: liveliness tokens of the master (``master``) and of each service;
 - ``<component>/<port>``: values that no service reads in lock-step but a device does (the side
   channel of an emulated device, :mod:`twin.hardware.emulation`),
@@ -63,7 +63,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import msgspec
@@ -75,6 +75,7 @@ from twin.bus.security import PrivateBus, apply_security
 from twin.core.component import Interface, PortSpec
 from twin.core.errors import BusError
 from twin.core.messages import encode_value, encoding_tag
+from twin.core.state import save_inputs
 
 MASTER = "master"
 """Name of the master's liveliness token (``twin/<run>/@alive/master``)."""
@@ -203,12 +204,29 @@ class Final(msgspec.Struct, forbid_unknown_fields=True):
     error: str | None
 
 
+class Save(msgspec.Struct, forbid_unknown_fields=True):
+    """Master to service, between two ticks: write the host's state (a checkpoint,
+    :mod:`twin.runner.checkpoints`) to ``<state_dir>/<name>.<save>.json``."""
+
+    save: int
+
+
+class Saved(msgspec.Struct, forbid_unknown_fields=True):
+    """Service to master: the state of save ``saved`` is written, or why it is not."""
+
+    t_ns: None
+    saved: int
+    error: str | None
+
+
 STOP = b'{"stop":true}'
 """Master to service: terminate."""
 _encode = msgspec.json.Encoder().encode
 decode_tick = msgspec.json.Decoder(Tick).decode
 _decode_reply = msgspec.json.Decoder(Reply).decode
 _decode_final = msgspec.json.Decoder(Final).decode
+decode_save = msgspec.json.Decoder(Save).decode
+_decode_saved = msgspec.json.Decoder(Saved).decode
 
 
 def select_inputs(
@@ -476,6 +494,8 @@ class _Service:
     reply: tuple[int, TickResult] | None = None
     error: tuple[int, str] | None = None
     final: Final | None = None
+    saved: dict[int, Saved] = field(default_factory=dict)
+    """Answers to state saves (:meth:`BusMaster.save_state`), by the save's index."""
     lost_at: float | None = None
     """When its liveliness token dropped (monotonic s), before any final ack."""
 
@@ -516,6 +536,8 @@ class BusMaster:
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._closed = False
         self.guard = MessageGuard()  # replies and messages that do not fit: dropped, counted
+        self._saves = 0
+        self.state_dir: Any = None  # where services write their state when asked (a Path)
         # Every service's replies in one FIFO channel: zenoh's thread queues them without the
         # GIL, the master's loop takes them (measured 41-45 against 65-72 us of this
         # process's CPU per reply through a Python callback and a queue)
@@ -693,6 +715,47 @@ class BusMaster:
                 )
             self._pump(deadline - now)
 
+    def save_state(self, name: str, timeout_s: float) -> dict[str, Any]:
+        """A service's state between two ticks (a checkpoint, :mod:`twin.runner.checkpoints`):
+        its host writes its component's ``<state_dir>/<name>.<n>.json`` and answers; the
+        inputs the master keeps for it are added (``values``), as the direct calls save them."""
+        service = self._service(name)
+        if self.state_dir is None:
+            raise BusError(f"service '{name}': no state folder to save into")
+        self._saves += 1
+        index = self._saves
+        self._put(service, _encode(Save(index)))
+        deadline = time.monotonic() + timeout_s
+        while index not in service.saved:
+            if service.lost_at is not None:
+                raise BusError(f"service '{name}' lost (liveliness token dropped) while saving")
+            now = time.monotonic()
+            if now > deadline:
+                raise BusError(f"service '{name}' did not save its state within {timeout_s:g} s")
+            self._pump(deadline - now)
+        answer = service.saved.pop(index)
+        if answer.error:
+            raise BusError(f"service '{name}' failed to save its state: {answer.error}")
+        path = self.state_dir / f"{name}.{index}.json"
+        try:
+            state = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise BusError(f"service '{name}': cannot read its saved state {path}: {exc}") from None
+        path.unlink(missing_ok=True)
+        if not isinstance(state, dict):
+            raise BusError(f"service '{name}': its saved state {path} is not an object")
+        state["values"] = save_inputs(service.values, name)
+        return state
+
+    def restore_inputs(self, name: str, values: Mapping[str, Mapping[int, np.ndarray]]) -> None:
+        """Give a service the inputs it kept at a checkpoint (a resumed run)."""
+        service = self._service(name)
+        unknown = sorted(set(values) - set(service.values))
+        if unknown:
+            raise BusError(f"service '{name}': no connected input {', '.join(unknown)}")
+        for port, kept in values.items():
+            service.values[port] = dict(kept)
+
     def stop(self, name: str, timeout_s: float) -> dict[str, float]:
         """Ask a service to terminate; return its metrics. BusError if it does not answer."""
         service = self._service(name)
@@ -843,7 +906,12 @@ class BusMaster:
         try:
             final = _decode_final(payload)
         except msgspec.DecodeError:
-            self.guard.reject(key, "out of schema")
+            try:
+                saved = _decode_saved(payload)
+            except msgspec.DecodeError:
+                self.guard.reject(key, "out of schema")
+                return
+            service.saved[saved.saved] = saved
             return
         if final.stopped:
             service.final = final

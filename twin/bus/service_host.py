@@ -37,12 +37,14 @@ from twin.bus.lockstep import (
     Final,
     Inbox,
     Reply,
+    Saved,
     Waker,
     ack_key,
     alive_key,
     attachment_bytes,
     check_name,
     declare_lockstep_publisher,
+    decode_save,
     decode_tick,
     enqueue,
     open_session,
@@ -57,6 +59,7 @@ from twin.bus.safety import MAX_PAYLOAD_BYTES, MessageGuard
 from twin.bus.security import BusSecurity
 from twin.core.component import ComponentContext, Interface, as_port_value, load_class
 from twin.core.errors import BusError, PortError
+from twin.core.state import restore_service_host, save_service_host
 
 _encode = msgspec.json.Encoder().encode
 STARTUP_TIMEOUT_S = 10.0
@@ -95,6 +98,12 @@ class ServiceSpec:
     key : str
         The service's signing key, 64 hex digits, from :meth:`twin.bus.BusMaster.register_service`:
         a secret, never on a command line (``twin serve --spec -`` reads the spec from stdin).
+    state_dir : str
+        Where the host writes its state when the master asks (:class:`twin.bus.lockstep.Save`:
+        ``<state_dir>/<name>.<n>.json``); empty: it cannot save (:mod:`twin.runner.checkpoints`).
+    restore_path : str
+        A JSON file ``{"host": <saved host>, "keep": [attributes]}`` to start from (a run resumed
+        from a checkpoint, :mod:`twin.runner.checkpoints`); empty: the initial state.
     """
 
     run_id: str
@@ -107,6 +116,8 @@ class ServiceSpec:
     inputs: dict[str, str] = field(default_factory=dict)
     security: dict[str, Any] = field(default_factory=dict)
     key: str = ""
+    state_dir: str = ""
+    restore_path: str = ""
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
@@ -135,7 +146,8 @@ class ServiceSpec:
             )
         spec = cls(**data)
         kinds = (("params", dict), ("inputs", dict), ("security", dict), ("period_ns", int))
-        for name, kind in (*kinds, ("seed", int)):
+        paths = (("state_dir", str), ("restore_path", str))
+        for name, kind in (*kinds, ("seed", int), *paths):
             if not isinstance(getattr(spec, name), kind):
                 raise BusError(
                     f"service spec: expected {name} to be {kind.__name__}, "
@@ -255,6 +267,39 @@ class ServiceHost:
         self._last_ns = -1
         self._master_seen = False
         self.guard = MessageGuard()  # unsigned, stale, malformed, out-of-schema ticks: counted
+        if spec.restore_path:
+            self._restore(Path(spec.restore_path))
+
+    def _restore(self, path: Path) -> None:
+        """Start from a checkpoint's saved host (the inputs it kept are the master's)."""
+        try:
+            saved = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise BusError(f"service '{self.spec.name}': cannot read {path}: {exc}") from None
+        if not isinstance(saved, dict) or set(saved) != {"host", "keep"}:
+            raise BusError(f"service '{self.spec.name}': {path}: expected host and keep")
+        core = self.core
+        core.held, _, core.initialized = restore_service_host(
+            core.component, core.ctx, saved["host"], self.spec.name, frozenset(saved["keep"])
+        )
+
+    def _save(self, index: int) -> None:
+        """Write the host's state where the master asked, then answer :class:`Saved`."""
+        error = None
+        try:
+            if not self.spec.state_dir:
+                raise BusError("this service has no state folder")
+            core = self.core
+            state = save_service_host(
+                core.component, core.ctx, core.held, {}, core.initialized, self.spec.name
+            )
+            target = Path(self.spec.state_dir) / f"{self.spec.name}.{index}.json"
+            tmp = target.with_suffix(".tmp")
+            tmp.write_text(json.dumps(state, allow_nan=False), encoding="utf-8")
+            os.replace(tmp, target)
+        except Exception as exc:
+            error = one_line(exc)
+        self._reply(_encode(Saved(None, index, error)))
 
     def run(self) -> None:
         """Serve ticks until a stop message; BusError if the master vanishes or never appears."""
@@ -343,7 +388,12 @@ class ServiceHost:
         try:
             tick = decode_tick(payload)
         except msgspec.ValidationError:
-            self.guard.reject(key, "out of schema")
+            try:
+                save = decode_save(payload)
+            except msgspec.DecodeError:
+                self.guard.reject(key, "out of schema")
+                return
+            self._save(save.save)  # after every tick before it: the channel keeps their order
             return
         except msgspec.DecodeError:
             self.guard.reject(key, "malformed")

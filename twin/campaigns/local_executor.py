@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.campaigns.campaign import Campaign, RunSpec
-from twin.campaigns.worker import INTERRUPTED_REASON, _execute, _worker_init
+from twin.campaigns.worker import INTERRUPTED_REASON, _execute, _worker_init, execute_swapped
 
 
 class _Pool:
@@ -73,15 +73,27 @@ def _dispatch(
                 spec = queue.popleft()
                 run_dir = out_dir / "runs" / spec.key
                 run_dir.mkdir(parents=True, exist_ok=True)
-                future = pool.executor.submit(
-                    _execute,
-                    str(campaign.scenario_path),
-                    spec.seed,
-                    spec.overrides,
-                    str(run_dir),
-                    campaign.services,
-                    campaign.record,
-                )
+                if spec.swaps:
+                    future = pool.executor.submit(
+                        execute_swapped,
+                        str(campaign.scenario_path),
+                        spec.seed,
+                        spec.overrides,
+                        spec.swaps,
+                        str(run_dir),
+                        campaign.services,
+                        campaign.record,
+                    )
+                else:
+                    future = pool.executor.submit(
+                        _execute,
+                        str(campaign.scenario_path),
+                        spec.seed,
+                        spec.overrides,
+                        str(run_dir),
+                        campaign.services,
+                        campaign.record,
+                    )
                 in_flight[future] = spec
             ready, _ = wait(in_flight, return_when=FIRST_COMPLETED)
             broken = False

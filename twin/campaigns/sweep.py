@@ -23,6 +23,7 @@ from twin.campaigns.campaign import (
     expand,
 )
 from twin.campaigns.dask_executor import dispatch_dask
+from twin.campaigns.forked import dispatch_forked
 from twin.campaigns.local_executor import _dispatch
 from twin.campaigns.outlock import hold_out_dir
 from twin.campaigns.progress import _prepare, _ProgressLog, read_progress
@@ -33,7 +34,7 @@ from twin.scenario.load import load_scenario
 
 def _build_fmus(scenario_path: Path) -> None:
     for decl in load_scenario(scenario_path).components:
-        if decl.kind == "fmu":
+        if decl.kind == "fmu" and not Path(decl.source).is_dir():  # a folder runs as it is
             ensure_built(Path(decl.source))
 
 
@@ -134,8 +135,12 @@ def _run_locked(
                 if progress is not None:
                     progress(n_done, len(specs), _row(entry, parameters))
 
-            if scheduler is None:
+            if campaign.fork is not None and scheduler is None:
+                dispatch_forked(campaign, todo, out_dir, jobs, finished)
+            elif scheduler is None:
                 _dispatch(campaign, todo, out_dir, jobs, finished)
+            elif campaign.swaps or campaign.fork is not None:
+                raise CampaignError("swap: and fork: campaigns run on the local executor only")
             else:
                 dispatch_dask(
                     scheduler,

@@ -13,7 +13,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from twin.runner.run import RunOptions, run_scenario
+from twin.runner.fork import swapped_text
+from twin.runner.run import Runner, RunOptions, run_scenario
+from twin.scenario.load import load_scenario, load_scenario_text
 
 INTERRUPTED_REASON = "interrupted (Ctrl-C)"
 MAX_ERROR_CHARS = 500
@@ -56,5 +58,27 @@ def _execute(
     )
     try:
         return run_scenario(scenario_path, options).to_json(), None
+    except Exception as exc:
+        return None, _one_line(exc)
+
+
+def execute_swapped(
+    scenario_path: str,
+    seed: int,
+    overrides: Mapping[str, Mapping[str, Any]],
+    swaps: Mapping[str, Mapping[str, Any]],
+    out_dir: str,
+    services: str,
+    record: bool,
+) -> tuple[dict[str, Any] | None, str | None]:
+    """One run of a ``swap:`` campaign without ``fork:``: the scenario with its swaps written
+    in (:func:`twin.runner.fork.swapped_text`), run whole."""
+    try:
+        text, _ = swapped_text(load_scenario(scenario_path), swaps)
+        scenario = load_scenario_text(text, scenario_path, seed=seed, overrides=overrides)
+        options = RunOptions(
+            seed=seed, overrides=overrides, out_dir=Path(out_dir), services=services, record=record
+        )
+        return Runner(scenario, options).run().to_json(), None
     except Exception as exc:
         return None, _one_line(exc)

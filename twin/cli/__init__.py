@@ -36,6 +36,8 @@ VERBS = (
     "report",
     "import",
     "emulate",
+    "export",
+    "fork",
 )
 VERB_GROUP = "twin.verbs"
 

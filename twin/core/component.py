@@ -6,6 +6,12 @@ the scenario seed and the component's name, so runs repeat exactly.
 
 Values on ports are float64 vectors whose elements are named by the port's ``fields`` (names carry
 units: ``x_mm``, ``roll_rad``). A connection joins an output to an input with the same fields.
+
+A port may type its fields (``PortSpec.kinds``, what FMUs with Integer, Boolean, String and
+Enumeration variables declare): ``integer``, ``boolean`` and ``enumeration`` fields still travel in
+the float64 vector, with whole values (exact up to 2**53) and 0/1 for booleans; a port with a
+``string`` field carries an object array whose string fields hold ``str``. Recordings write each
+field as its JSON type (``3``, ``true``, ``"text"``).
 """
 
 from __future__ import annotations
@@ -21,6 +27,13 @@ from typing import Any, ClassVar
 import numpy as np
 
 from twin.core.errors import PortError, Problem, ScenarioError, TwinError
+from twin.core.state import restore_attributes, save_attributes
+
+PORT_KINDS = ("real", "integer", "boolean", "enumeration", "string")
+"""What a port field holds; every field of a port without ``kinds`` is ``real``."""
+NUMERIC_KINDS = ("real", "integer", "boolean", "enumeration")
+MAX_EXACT_INTEGER = 2**53
+"""Largest magnitude an integer field keeps exactly in the float64 vector."""
 
 
 @dataclass(frozen=True)
@@ -35,10 +48,15 @@ class PortSpec:
         Names of the vector's elements, with units (``("x_mm", "y_mm", "z_mm")``).
     msg_type : str
         Message type name, used for the JSON schema and the encoding tag ``twin.<msg_type>``.
-    initial : tuple of float or None
-        Value held before the first step publishes one; zeros when None.
+    initial : tuple or None
+        Value held before the first step publishes one (floats; ``str`` for string fields);
+        zeros (empty strings) when None.
     description : str
         One line for docs and ``twin info``.
+    kinds : tuple of str or None
+        Per field, one of :data:`PORT_KINDS`; None: every field ``real``.
+    items : tuple of (field, ((name, value), ...))
+        The items of each ``enumeration`` field, for the schema and the docs.
     truth : bool or None
         Whether the port carries truth (:mod:`twin.core.truth`); None: the component's role says.
     nan_means_unknown : bool
@@ -50,8 +68,10 @@ class PortSpec:
     name: str
     fields: tuple[str, ...]
     msg_type: str = "Vector"
-    initial: tuple[float, ...] | None = None
+    initial: tuple[Any, ...] | None = None
     description: str = ""
+    kinds: tuple[str, ...] | None = None
+    items: tuple[tuple[str, tuple[tuple[str, int], ...]], ...] = ()
     truth: bool | None = None
     nan_means_unknown: bool = False
 
@@ -61,12 +81,43 @@ class PortSpec:
                 f"port {self.name}: expected {len(self.fields)} initial values, "
                 f"got {len(self.initial)}"
             )
+        if self.kinds is not None:
+            if len(self.kinds) != len(self.fields):
+                raise PortError(
+                    f"port {self.name}: expected {len(self.fields)} kinds, got {len(self.kinds)}"
+                )
+            unknown = [k for k in self.kinds if k not in PORT_KINDS]
+            if unknown:
+                raise PortError(
+                    f"port {self.name}: expected kinds among {', '.join(PORT_KINDS)}, "
+                    f"got {', '.join(map(repr, unknown))}"
+                )
 
     @property
     def size(self) -> int:
         return len(self.fields)
 
+    @property
+    def field_kinds(self) -> tuple[str, ...]:
+        """Each field's kind (``real`` for a port without ``kinds``)."""
+        return self.kinds if self.kinds is not None else ("real",) * len(self.fields)
+
+    @property
+    def typed(self) -> bool:
+        """Whether any field is not ``real``."""
+        return self.kinds is not None and any(k != "real" for k in self.kinds)
+
+    @property
+    def has_strings(self) -> bool:
+        return self.kinds is not None and "string" in self.kinds
+
     def initial_value(self) -> np.ndarray:
+        if self.has_strings:
+            start = self.initial if self.initial is not None else (None,) * self.size
+            value = np.empty(self.size, dtype=object)
+            for i, (kind, x) in enumerate(zip(self.field_kinds, start, strict=True)):
+                value[i] = (x if x is not None else "") if kind == "string" else float(x or 0.0)
+            return value
         if self.initial is None:
             return np.zeros(self.size)
         return np.asarray(self.initial, dtype=float)
@@ -184,6 +235,9 @@ class Component:
     INPUTS: ClassVar[tuple[PortSpec, ...]] = ()
     OUTPUTS: ClassVar[tuple[PortSpec, ...]] = ()
     PARAMETERS: ClassVar[tuple[ParamSpec, ...]] = ()
+    STATIC: ClassVar[tuple[str, ...]] = ()
+    """Attributes built from the parameters and never changed (models, compiled functions,
+    tables): a checkpoint leaves them out (:mod:`twin.state`); every other attribute is state."""
     ROLE: ClassVar[str] = "decision"
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
@@ -227,6 +281,16 @@ class Component:
     def metrics(self) -> dict[str, float]:
         """Figures of merit at the end of a run (merged into the run's result)."""
         return {}
+
+    def save_state(self) -> dict[str, Any]:
+        """The component's state as JSON data, for a checkpoint (:mod:`twin.state`): by default
+        every attribute but the framework's and those in ``STATIC``."""
+        return save_attributes(self)
+
+    def restore_state(self, state: Mapping[str, Any]) -> None:
+        """Put back a state from :meth:`save_state` into an instance built with the same name
+        and period, after its ``initialize``; StateError when it does not fit."""
+        restore_attributes(self, state)
 
     def terminate(self) -> None:
         """Release resources; called once, also after an error."""
@@ -325,15 +389,24 @@ def _finite(value: int | float, unit: str) -> float:
     return out
 
 
-def as_port_value(port: PortSpec, value: Sequence[float], owner: str) -> np.ndarray:
-    """Convert a step's output to a float vector, with a clear error when it does not fit."""
+def as_port_value(port: PortSpec, value: Sequence[Any], owner: str) -> np.ndarray:
+    """Convert a step's output to a float vector (an object array for a port with string
+    fields), with a clear error when it does not fit."""
+    if port.has_strings:
+        return _typed_value(port, value, owner)
     if (
         type(value) is np.ndarray
         and value.dtype == np.float64
         and value.shape == (len(port.fields),)
     ):
         return value  # what FMUs return: the conversion below would give this very array
-    array = np.asarray(value, dtype=float)
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise PortError(
+            f"{owner}.{port.name}: expected {port.size} numbers ({', '.join(port.fields)}), "
+            f"got {value!r}"
+        ) from None
     if array.ndim != 1:
         array = array.reshape(-1)
     if array.shape[0] != port.size:
@@ -342,6 +415,28 @@ def as_port_value(port: PortSpec, value: Sequence[float], owner: str) -> np.ndar
             f"got {array.shape[0]}"
         )
     return array
+
+
+def _typed_value(port: PortSpec, value: Sequence[Any], owner: str) -> np.ndarray:
+    items = list(value.tolist() if isinstance(value, np.ndarray) else value)
+    if len(items) != port.size:
+        raise PortError(
+            f"{owner}.{port.name}: expected {port.size} values ({', '.join(port.fields)}), "
+            f"got {len(items)}"
+        )
+    out = np.empty(port.size, dtype=object)
+    for i, (field_name, kind, x) in enumerate(
+        zip(port.fields, port.field_kinds, items, strict=True)
+    ):
+        if kind == "string":
+            if not isinstance(x, str):
+                raise PortError(f"{owner}.{port.name}.{field_name}: expected a string, got {x!r}")
+            out[i] = x
+        elif isinstance(x, str) or isinstance(x, bool) and kind == "real":
+            raise PortError(f"{owner}.{port.name}.{field_name}: expected a number, got {x!r}")
+        else:
+            out[i] = float(x)
+    return out
 
 
 CLASS_PATH_RE = re.compile(r"^[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*:[A-Za-z_]\w*$")

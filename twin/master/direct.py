@@ -27,6 +27,7 @@ from twin.bus.service_host import ServiceCore, one_line
 from twin.core.component import PortSpec
 from twin.core.errors import BusError
 from twin.core.messages import decode_json, encode_json
+from twin.core.state import restore_service_host, save_service_host
 from twin.scenario.model import ComponentDecl, Scenario
 
 
@@ -49,14 +50,25 @@ class DirectBus:
     scenario : Scenario
         Its services (``host == "service"``) are built here, each with the context
         (name, seed) a service host would give it.
+    restore : mapping, optional
+        Service name -> (its saved host, the attributes it keeps): a run resumed from a
+        checkpoint (:mod:`twin.runner.checkpoints`).
     """
 
-    def __init__(self, scenario: Scenario):
+    def __init__(
+        self, scenario: Scenario, restore: Mapping[str, tuple[Any, frozenset[str]]] | None = None
+    ):
         self._services: dict[str, _DirectService] = {}
         self._consumers: dict[tuple[str, str], list[tuple[_DirectService, str]]] = {}
         for decl in scenario.components:
             if decl.host == "service":
                 self._add(decl, scenario)
+        for name, (saved, keep) in (restore or {}).items():
+            service = self._service(name)
+            core = service.core
+            core.held, service.values, core.initialized = restore_service_host(
+                core.component, core.ctx, saved, name, keep
+            )
         for service in self._services.values():
             for port_name, source in service.sources.items():
                 self._consumers.setdefault(source, []).append((service, port_name))
@@ -125,6 +137,14 @@ class DirectBus:
             for consumer, input_name in self._consumers.get((service.name, port_name), ()):
                 consumer.values[input_name][t_ns] = value
         return dict(held), [(str(e[0]), dict(e[1])) for e in events]
+
+    def save_state(self, name: str, timeout_s: float) -> dict[str, Any]:
+        """Service ``name``'s host state for a checkpoint (:mod:`twin.runner.checkpoints`)."""
+        s = self._service(name)
+        core = s.core
+        return save_service_host(
+            core.component, core.ctx, core.held, s.values, core.initialized, name
+        )
 
     def stop(self, name: str, timeout_s: float) -> dict[str, float]:
         """Terminate a service; return its metrics (as floats, as over the bus)."""

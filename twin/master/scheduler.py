@@ -218,7 +218,14 @@ def _check_finite(owner: str, stamp_ns: int, values: list[tuple[PortSpec, np.nda
     that overflowed to infinity from finite values is no reason). NaN passes on a port that
     declares it its "not known" (``PortSpec.nan_means_unknown``); an infinity never does."""
     for port, value in values:
-        bad = np.flatnonzero(np.isinf(value) if port.nan_means_unknown else ~np.isfinite(value))
+        if value.dtype == object:  # a port with string fields: its numbers
+            kinds = port.field_kinds
+            bad = np.array(
+                [i for i, x in enumerate(value) if kinds[i] != "string" and not math.isfinite(x)],
+                dtype=int,
+            )
+        else:
+            bad = np.flatnonzero(np.isinf(value) if port.nan_means_unknown else ~np.isfinite(value))
         if bad.size:
             field = port.fields[int(bad[0])] if bad[0] < len(port.fields) else str(bad[0])
             raise RunAborted(
@@ -275,6 +282,9 @@ class Master:
         self.events: list[Event] = []
         self.phase_index = 0
         self.now_ns = 0  # the instant being stepped (where an interrupt stopped the run)
+        # called after each instant that does not end the run (a checkpointer,
+        # twin.runner.checkpoints); a reason it returns ends the run there as completed
+        self.after_instant: Callable[[int], str | None] | None = None
         self.nodes: dict[str, Node] = {}
         order = {name: i for i, name in enumerate(scenario.order)}
         for decl in scenario.components:
@@ -411,7 +421,7 @@ class Master:
                 value = raw
             else:
                 value = as_port_value(signal.port, raw, node.name)
-            if not math.isfinite(sum(value.tolist())):
+            if value.dtype == object or not math.isfinite(sum(value.tolist())):
                 _check_finite(node.name, stamp_ns, [(signal.port, value)])
             signal.append(stamp_ns, value)
             if signal.record is not None:
@@ -541,9 +551,12 @@ class Master:
         start_ns: int = 0,
         progress: Callable[[int], None] | None = None,
         progress_every_ns: int = 100_000_000,
+        end_ns: int | None = None,
     ) -> Outcome:
-        """Step every node until the duration, the last phase's event, or an abort."""
-        end_ns = start_ns + self.scenario.duration_ns
+        """Step every node until ``end_ns`` (default: the duration after ``start_ns``), the last
+        phase's event, or an abort. A run resumed from a checkpoint starts at its first instant
+        after the checkpoint's (``twin.runner.checkpoints``)."""
+        end_ns = start_ns + self.scenario.duration_ns if end_ns is None else end_ns
         heap: list[tuple[int, int, str]] = []
         for node in self.nodes.values():
             first = node.offset_ns
@@ -592,6 +605,10 @@ class Master:
                     next_progress = t_ns + progress_every_ns
                 if stop is not None:
                     return self._outcome("completed", stop, t_ns, steps)
+                if self.after_instant is not None:
+                    stop = self.after_instant(t_ns)
+                    if stop is not None:
+                        return self._outcome("completed", stop, t_ns, steps)
         except RunAborted as exc:
             ended = time.perf_counter()
             self._record_abort(t_ns, exc.reason)

@@ -327,6 +327,35 @@ class Recorder:
         if self._clock() - self._last_flush >= self._flush_interval_s:
             self.flush()
 
+    @property
+    def message_count(self) -> int:
+        """Messages written so far (what the next message's sequence number counts)."""
+        if self._appender is not None:  # its committed messages and the pending ones
+            return self._appender.sequence + len(self._appender.times)
+        return self._sequence
+
+    def add_attachment(self, name: str, media_type: str, data: bytes, log_time_ns: int) -> None:
+        """Write an attachment (a checkpoint, :mod:`twin.recording.checkpoints`) after the chunk in
+        progress, so the file holds it beside the messages written before it."""
+        self._check_open()
+        try:
+            if self._appender is not None:
+                self._appender.commit()
+            self._writer.flush()
+            self._writer.add_attachment(
+                create_time=log_time_ns,
+                log_time=log_time_ns,
+                name=name,
+                media_type=media_type,
+                data=data,
+            )
+            self._file.flush()
+        except OSError as exc:
+            raise self._failed(exc) from None
+        if self._appender is not None:
+            self._appender.sync()  # the chunk was closed
+        self._last_flush = self._clock()
+
     def port_writer(
         self, channel_id: int, encode: Callable[[int, Any], bytes]
     ) -> Callable[[int, Any], None]:

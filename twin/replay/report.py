@@ -15,7 +15,10 @@ component means:
   ``steer_enable``, ``gate_state``, ``volume_ml``, ``pressure_*``) form the gating timeline, the
   runner's phases are shaded;
 - the ``twin.result`` metadata gives the targeting errors (``*targeting_error*_mm``) and any
-  ``*deadline_miss*`` counts; events named ``*deadline*`` are counted too.
+  ``*deadline_miss*`` counts; events named ``*deadline*`` are counted too;
+- a run made by ``twin fork`` (``twin.fork`` metadata) is reported beside its parent (the
+  parent's file is added when it is not given and still exists), and the time plots mark the
+  fork instant.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import numpy as np
 
 from twin.core.errors import TwinError
 from twin.core.messages import decode_json
+from twin.recording.checkpoints import FORK_METADATA
 from twin.recording.reader import RESULT_METADATA, RUN_METADATA, channel_schemas, open_recording
 from twin.replay.bus_replay import iter_batches
 
@@ -77,6 +81,8 @@ class RunData:
     events: list[tuple[float, str, str]]
     duration_s: float
     pairs: list[tuple[str, str]] = field(default_factory=list)  # (estimate topic, truth topic)
+    fork_at_s: float | None = None  # a fork: its fork instant (s from the recording's start)
+    parent: Path | None = None  # a fork: its parent's recording
     unreadable: int = 0  # messages that do not fit their channel's schema, left out
 
 
@@ -133,6 +139,13 @@ def load_run(path: str | Path) -> RunData:
     run = recording.metadata.get(RUN_METADATA, {})
     name = run.get("scenario_name", recording.path.stem)
     label = f"{name} seed {run.get('seed', '?')} ({recording.path.stem})"
+    fork = recording.metadata.get(FORK_METADATA)
+    fork_at_s = parent = None
+    if fork:
+        fork_at_s = (int(fork.get("at_ns", "0")) - origin) / 1e9
+        parent = Path(fork.get("parent_recording", ""))
+        swaps = re.sub(r"\S+:(\w+)", r"\1", fork.get("swaps") or "") or "nothing swapped"
+        label = f"fork of {parent.stem} at {fork.get('at', '?')} ({swaps})"
     data = RunData(
         recording.path,
         label,
@@ -142,6 +155,8 @@ def load_run(path: str | Path) -> RunData:
         phases,
         events,
         recording.duration_ns / 1e9,
+        fork_at_s=fork_at_s,
+        parent=parent,
     )
     data.pairs = _pairs(series)
     data.unreadable = unreadable
@@ -149,8 +164,9 @@ def load_run(path: str | Path) -> RunData:
 
 
 def _number_fields(schema_data: bytes) -> tuple[str, ...] | None:
-    """The required number fields of a JSON Schema (``stamp_ns`` aside), or None when the
-    schema is not an object whose required fields are all numbers."""
+    """The required number fields of a JSON Schema (``stamp_ns`` aside; integers and booleans,
+    a typed FMU port's, count), or None when the schema is not an object whose required fields
+    are all numbers."""
     try:
         schema = decode_json(schema_data) if schema_data else {}
     except ValueError:
@@ -166,7 +182,7 @@ def _number_fields(schema_data: bytes) -> tuple[str, ...] | None:
         return None
     for f in fields:
         spec = properties.get(f)
-        if not isinstance(spec, dict) or spec.get("type") != "number":
+        if not isinstance(spec, dict) or spec.get("type") not in ("number", "integer", "boolean"):
             return None
     return fields
 
@@ -439,6 +455,8 @@ def _legend(ax: Any, loc: str = "best") -> None:
 
 
 def _shade_phases(ax: Any, run: RunData, labels: bool = False) -> None:
+    if run.fork_at_s is not None:
+        ax.axvline(run.fork_at_s, color="k", linestyle="--", linewidth=0.8)
     if not run.phases:  # an imported or foreign recording has no runner/phase channel
         return
     ends = [t for t, _ in run.phases[1:]] + [run.duration_s]
@@ -460,6 +478,7 @@ class Report:
     html_path: Path
     plots: tuple[Path, ...]
     metrics: tuple[dict[str, str], ...]
+    recordings: tuple[Path, ...] = ()  # the runs reported, in column order (a fork's parent too)
 
 
 def write_report(paths: Sequence[str | Path], out_dir: str | Path) -> Report:
@@ -467,6 +486,12 @@ def write_report(paths: Sequence[str | Path], out_dir: str | Path) -> Report:
     if not paths:
         raise ReportError("expected at least one recording")
     runs = [load_run(p) for p in paths]
+    given = {r.path.resolve() for r in runs}
+    for index, run in reversed(list(enumerate(runs))):
+        # a fork beside its parent: the parent's file, when it is not given and still exists
+        if run.parent is not None and run.parent.is_file() and run.parent.resolve() not in given:
+            runs.insert(index, load_run(run.parent))
+            given.add(run.parent.resolve())
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     plots = (
@@ -479,7 +504,7 @@ def write_report(paths: Sequence[str | Path], out_dir: str | Path) -> Report:
     table = [metrics(r) for r in runs]
     page = out / "report.html"
     page.write_text(_html(runs, table, plots), encoding="utf-8")
-    return Report(page, plots, tuple(table))
+    return Report(page, plots, tuple(table), tuple(r.path for r in runs))
 
 
 def _html(runs: Sequence[RunData], table: Sequence[dict[str, str]], plots: Sequence[Path]) -> str:

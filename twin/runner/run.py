@@ -20,13 +20,16 @@ from twin.bus.lockstep import BusMaster, source_key
 from twin.bus.service_host import ServiceSpec, spawn_service_process, start_service_thread
 from twin.core.component import ComponentContext, load_class
 from twin.core.errors import TwinError
-from twin.fmu.build import ensure_built, fmu_sha256
-from twin.fmu.wrapper import FmuComponent
+from twin.core.state import service_inputs
+from twin.fmu.build import ensure_built
+from twin.fmu.wrapper import FmuComponent, fmu_digest
 from twin.hardware.sources import SOURCES_METADATA
 from twin.master.direct import DirectBus
 from twin.master.scheduler import Master, Outcome
+from twin.recording.checkpoints import CHECKPOINTS_METADATA, FORK_METADATA
 from twin.recording.foxglove import start_views
 from twin.recording.recorder import Recorder, result_metadata, run_metadata
+from twin.runner.checkpoints import index_metadata, start_checkpoints, write_restore_file
 from twin.runner.hil import HilSession
 from twin.scenario.load import load_scenario
 from twin.scenario.model import ComponentDecl, Scenario
@@ -74,6 +77,11 @@ class RunOptions:
     live_port : int or None
         Serve the Foxglove view live on ``ws://127.0.0.1:<port>`` (0: a free port, see
         ``Runner.live_server``); None: no server.
+    checkpoints : twin.scenario.checkpoints.CheckpointPolicy or None
+        When to store checkpoints in the recording; None: the scenario's ``checkpoints:`` (by
+        default at the start of each phase).
+    resume : twin.runner.checkpoints.Resume or None
+        Start from a checkpoint instead of the initial state (``twin fork``).
     """
 
     seed: int | None = None
@@ -83,6 +91,8 @@ class RunOptions:
     record: bool = True
     foxglove: bool = True
     live_port: int | None = None
+    checkpoints: Any = None
+    resume: Any = None
 
 
 @dataclass(frozen=True)
@@ -155,7 +165,8 @@ def _instantiate(decl: ComponentDecl, seed: int) -> tuple[Any, ComponentContext]
     ctx = ComponentContext(decl.name, seed)
     if decl.kind == "fmu":
         params = {"fmu": decl.source, **decl.params}
-        return FmuComponent(decl.name, decl.period_ns, params, ctx), ctx
+        component = FmuComponent(decl.name, decl.period_ns, params, ctx, offset_ns=decl.offset_ns)
+        return component, ctx
     cls = load_class(decl.source)
     return cls(decl.name, decl.period_ns, decl.params, ctx), ctx
 
@@ -189,19 +200,28 @@ class Runner:
         self.outcome: Outcome | None = None
         self.hil = HilSession(scenario, self.run_id)  # hardware, emulators, replays, real time
         self.live_server: Any = None
+        self.checkpointer: Any = None  # a twin.runner.checkpoints.Checkpointer, or None
+        self._state_folder: Path | None = None
+        self.checkpoint_note = ""  # why the run takes no checkpoints ("" when it does)
+        if options.resume is not None:
+            options.resume.check(scenario)
 
     def run(self) -> RunResult:
         scenario = self.scenario
         fmu_hashes = {}
         for decl in scenario.components:
             if decl.kind == "fmu":
-                built = ensure_built(Path(decl.source))
-                fmu_hashes[decl.name] = fmu_sha256(built)
+                source = Path(decl.source)
+                built = source if source.is_dir() else ensure_built(source)
+                fmu_hashes[decl.name] = fmu_digest(built)
         components: dict[str, tuple[Any, ComponentContext]] = {}
         recorder = bus = view_sink = None
         hosts: list[Any] = []
         outcome: Outcome | None = None
         metrics: dict[str, float] = {}
+        resume = self.options.resume
+        checkpointer = None
+        checkpoint_note = ""
         wall_start = time.perf_counter()
         self.hil.prepare()
         try:
@@ -228,6 +248,9 @@ class Runner:
                         },
                     ),
                 )
+                if resume is not None:
+                    recorder.add_metadata(FORK_METADATA, dict(resume.metadata))
+                    resume.copy_prefix(recorder)
             for decl in scenario.components:
                 if decl.host == "master" and HilSession.hosts(decl):
                     components[decl.name] = self.hil.instantiate(decl, scenario.seed)
@@ -248,9 +271,18 @@ class Runner:
             sink = view_sink or recorder
             pacer = self.hil.make_pacer(recorder)
             self.master = Master(scenario, components, bus=bus, sink=sink, pacer=pacer)
-            self.master.initialize(0)
+            start_ns = 0
+            if resume is not None:
+                start_ns = resume.apply(self.master, components, view_sink, bus)
+            else:
+                self.master.initialize(0)
             if view_sink is not None:
-                view_sink.add_component_shapes({n: c for n, (c, _) in components.items()})
+                shapes = {n: c for n, (c, _) in components.items()}
+                view_sink.add_component_shapes(shapes, draw=resume is None)
+            checkpointer, checkpoint_note = self._checkpointer(
+                components, bus, view_sink, recorder, start_ns
+            )
+            self.checkpoint_note = checkpoint_note
             progress = None
             if self.on_progress is not None:
                 hook = self.on_progress
@@ -259,7 +291,7 @@ class Runner:
                     hook(t_ns, self)
 
             try:
-                outcome = self.master.run(0, progress=progress)
+                outcome = self.master.run(start_ns, progress=progress, end_ns=scenario.duration_ns)
             except KeyboardInterrupt:
                 outcome = self.master.interrupted("interrupted (Ctrl-C)")
             if outcome.status == "aborted":
@@ -286,6 +318,10 @@ class Runner:
                 bus.close()
             for host in hosts:
                 _reap(host)
+            if self._state_folder is not None:
+                import shutil
+
+                shutil.rmtree(self._state_folder, ignore_errors=True)
             self.hil.close()
             wall = time.perf_counter() - wall_start
             # a recorder that failed (disk full) keeps what it wrote; nothing more goes in
@@ -299,6 +335,8 @@ class Runner:
                 if recorder is not None:
                     try:
                         if recorder.failure is None:
+                            index = index_metadata(checkpointer, checkpoint_note)
+                            recorder.add_metadata(CHECKPOINTS_METADATA, index)
                             recorder.add_metadata(
                                 "twin.result",
                                 result_metadata(
@@ -325,9 +363,19 @@ class Runner:
             mcap=str(self.mcap_path) if self.mcap_path else None,
             run_id=self.run_id,
             metrics=metrics,
-            steps=outcome.steps,
+            steps=outcome.steps + (resume.steps_before(scenario) if resume is not None else 0),
             oracle_connections=scenario.oracle_connections,
         )
+
+    def _checkpointer(
+        self, components: Any, bus: Any, views: Any, recorder: Any, start_ns: int
+    ) -> tuple[Any, str]:
+        """The run's checkpointer, hooked to the master (None, and why, when it has none)."""
+        policy = self.options.checkpoints or self.scenario.checkpoints
+        self.checkpointer, note = start_checkpoints(
+            self.scenario, policy, self.master, components, bus, views, recorder, start_ns
+        )
+        return self.checkpointer, note
 
     def _start_services(self, services: list[ComponentDecl]) -> tuple[Any, list[Any]]:
         # in-process services are called directly, unless something else needs the zenoh bus:
@@ -338,10 +386,14 @@ class Runner:
             and self.scenario.bus_security is None
             and all(d.origin.origin != "remote" for d in services)
         ):
-            return DirectBus(self.scenario), []
+            resume = self.options.resume
+            return DirectBus(self.scenario, resume.services_restore() if resume else None), []
 
         bus = BusMaster(self.run_id, security=self.scenario.bus_security)
         hosts: list[Any] = []
+        state_dir = self._state_dir()
+        bus.state_dir = state_dir
+        restore = self.options.resume.services_restore() if self.options.resume else {}
         try:
             for decl in services:
                 sources = {
@@ -350,6 +402,9 @@ class Runner:
                     if c.dst == decl.name
                 }
                 key = bus.register_service(decl.name, decl.interface, sources)
+                if decl.name in restore:  # the inputs it kept are the master's
+                    kept = service_inputs(restore[decl.name][0], decl.name)
+                    bus.restore_inputs(decl.name, kept)
                 inputs = {port: source_key(self.run_id, *src) for port, src in sources.items()}
                 spec = ServiceSpec(
                     run_id=self.run_id,
@@ -362,6 +417,8 @@ class Runner:
                     inputs=inputs,
                     security=bus.security.to_mapping(),
                     key=key,
+                    state_dir=str(state_dir),
+                    restore_path=self._restore_file(state_dir, decl.name, restore),
                 )
                 if self.options.services == "process" or decl.origin.origin == "remote":
                     proc = spawn_service_process(spec)
@@ -377,6 +434,18 @@ class Runner:
                 _reap(host)
             raise
         return bus, hosts
+
+    def _state_dir(self) -> Path:
+        """A private folder for the service hosts' saved states (removed when the run ends)."""
+        import tempfile
+
+        folder = Path(tempfile.mkdtemp(prefix=f"twin-state-{self.run_id}-"))
+        self._state_folder = folder
+        return folder
+
+    @staticmethod
+    def _restore_file(folder: Path, name: str, restore: Mapping[str, Any]) -> str:
+        return write_restore_file(folder, name, restore)
 
     def _stop_service(self, bus: Any, name: str, outcome: Outcome) -> dict[str, float]:
         try:

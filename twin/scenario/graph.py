@@ -7,7 +7,11 @@ from twin.scenario.model import Connection
 
 
 def ports_compatible(out: PortSpec, inp: PortSpec) -> str | None:
-    """None when an output may feed an input, else why not."""
+    """None when an output may feed an input, else why not.
+
+    Field kinds must be the same, except that any number (integer, boolean, enumeration) may
+    feed a real field; a real value feeds no integer, boolean or enumeration field (it would
+    need rounding) and only a string feeds a string."""
     if out.size != inp.size:
         return (
             f"expected {inp.size} values ({', '.join(inp.fields)}), "
@@ -15,6 +19,24 @@ def ports_compatible(out: PortSpec, inp: PortSpec) -> str | None:
         )
     if out.size > 1 and out.fields != inp.fields:
         return f"fields differ: output ({', '.join(out.fields)}) vs input ({', '.join(inp.fields)})"
+    for name, have, want in zip(inp.fields, out.field_kinds, inp.field_kinds, strict=True):
+        if have != want and not (want == "real" and have != "string"):
+            where = f" ({name})" if inp.size > 1 else ""
+            return f"kinds differ{where}: the output is {have}, the input takes {want}"
+    return None
+
+
+_BUS_KINDS = ("real", "integer", "enumeration")
+
+
+def bus_problem(port: PortSpec) -> str | None:
+    """Why a port cannot travel on the bus to or from a service, or None."""
+    kinds = sorted({k for k in port.field_kinds if k not in _BUS_KINDS})
+    if kinds:
+        return (
+            f"a service's messages carry numbers only; port '{port.name}' has "
+            f"{' and '.join(kinds)} fields (connect it between components in the master)"
+        )
     return None
 
 

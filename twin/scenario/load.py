@@ -20,11 +20,12 @@ from twin.core.timebase import parse_duration
 from twin.core.truth import SCENARIO_KEYS as FIREWALL_KEYS
 from twin.core.truth import check_firewall, resolve_firewall
 from twin.core.yamlfile import _Lines, decode_text, parse_yaml, read_yaml_file
-from twin.fmu.wrapper import FmuComponent
+from twin.fmu.wrapper import FmuComponent, check_runnable
 from twin.hardware.realtime import check_realtime
 from twin.hardware.sources import check_source
 from twin.scenario.calibrated import CalibrationFile, resolve_calibrated
-from twin.scenario.graph import find_loop, ports_compatible, topological_order
+from twin.scenario.checkpoints import check_policy
+from twin.scenario.graph import bus_problem, find_loop, ports_compatible, topological_order
 from twin.scenario.model import ComponentDecl, Connection, PhaseDecl, Scenario, SignalCondition
 
 NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
@@ -46,6 +47,7 @@ TOP_LEVEL_KEYS = (
     "record",
     "bus",
     "realtime",
+    "checkpoints",
 )
 COMPONENT_KEYS = (
     "class",
@@ -67,6 +69,7 @@ CONDITION_RE = re.compile(
 
 def _describe_fmu(path: Path) -> Interface:
     if path.exists():
+        check_runnable(path)  # a model description alone, or a folder without the binary
         return FmuComponent.describe({"fmu": str(path)})
     # fmus/build/<name>.fmu that is not built yet: its interface is in the sources.
     source = path.parent.parent / path.stem / "modelDescription.xml"
@@ -322,6 +325,7 @@ def _validate(
                 problem(f"bus.deadline: {exc}", "bus", "deadline")
 
     realtime = check_realtime(data.get("realtime"), decls, problem)
+    checkpoints = check_policy(data.get("checkpoints"), declared, problem)
 
     if problems:
         raise ScenarioError(source, problems)
@@ -341,6 +345,7 @@ def _validate(
         order=order,
         realtime=realtime,
         bus_security=bus_security,
+        checkpoints=checkpoints,
         oracle_connections=oracle_connections,
         truth_timed_phases=tuple(truth_timed),
         calibrations=tuple(calibrations.values()),
@@ -611,6 +616,10 @@ def _connections(
         if not line_ok or out_spec is None or in_spec is None:
             continue
         why = ports_compatible(out_spec, in_spec)
+        if why is None:
+            for comp, spec in ((src, out_spec), (dst, in_spec)):
+                if known[comp].host == "service" and why is None:
+                    why = bus_problem(spec)
         if why:
             problem(f"ports do not fit: {why}", *at, where=text.strip())
             continue

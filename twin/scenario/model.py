@@ -109,6 +109,7 @@ class Scenario:
     order: tuple[str, ...] = field(default=())
     realtime: RealtimeSpec | None = None
     bus_security: BusSecurity | None = None
+    checkpoints: Any = None  # twin.scenario.checkpoints.CheckpointPolicy (None: the default)
     oracle_connections: tuple[str, ...] = ()
     """Connections (and phases) marked ``oracle: true``: the truth they give a decision."""
     truth_timed_phases: tuple[str, ...] = ()

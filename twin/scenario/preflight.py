@@ -40,10 +40,11 @@ def initialize_fmus(scenario: Scenario) -> None:
         try:
             outputs = fmu.initialize(0)
             for port, value in outputs.items():
+                spec = fmu.interface.output(port)
                 bad = [
                     f
-                    for f, v in zip(fmu.interface.output(port).fields, value, strict=True)
-                    if not math.isfinite(v)
+                    for f, kind, v in zip(spec.fields, spec.field_kinds, value, strict=True)
+                    if kind != "string" and not math.isfinite(v)
                 ]
                 if bad:
                     problems.append(
