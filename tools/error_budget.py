@@ -27,8 +27,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
@@ -37,7 +35,7 @@ from validate_against_seed import (  # noqa: E402
     ERROR_METRIC,
     EXPERIMENTS,
     _fmt,
-    _number,
+    completed_values,
     run_experiment,
 )
 
@@ -74,8 +72,8 @@ def needle_of(scenario_text: str) -> str:
 
 
 def _mean(rows: list[dict[str, Any]], key: str) -> float:
-    values = np.array([_number(r.get(key)) for r in rows])
-    values = values[np.isfinite(values)]
+    """The mean of ``key`` over the completed runs (aborted ones are not trials)."""
+    values = completed_values(rows, key)
     return float(values.mean()) if values.size else math.nan
 
 

@@ -269,17 +269,23 @@ def _number(value: Any) -> float:
     return number
 
 
+def completed_values(rows: list[dict[str, Any]], key: str) -> np.ndarray:
+    """``key``'s finite values over the completed runs only: an aborted run (a planner that
+    found no path, a stop rule that fired early) carries a figure too, and it is not a trial."""
+    values = np.array(
+        [_number(r.get(key)) for r in rows if r.get("status") == "completed"], dtype=float
+    )
+    return values[np.isfinite(values)]
+
+
 def _fmt(value: float, digits: int = 2) -> str:
     return "-" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
 
 def summarize(experiment: Experiment, rows: list[dict[str, Any]]) -> dict[str, Any]:
     """The experiment's figure, the twin's mean and interval, and whether it falls inside."""
-    errors = np.array([_number(r.get(ERROR_METRIC)) for r in rows], dtype=float)
-    completed = np.array([r.get("status") == "completed" for r in rows], dtype=bool)
-    values = errors[completed & np.isfinite(errors)]
-    angles = np.array([_number(r.get(ANGLE_METRIC)) for r in rows], dtype=float)
-    angles = angles[completed & np.isfinite(angles)]
+    values = completed_values(rows, ERROR_METRIC)
+    angles = completed_values(rows, ANGLE_METRIC)
     entry: dict[str, Any] = {
         "name": experiment.name,
         "section": experiment.section,
@@ -310,11 +316,9 @@ def summarize(experiment: Experiment, rows: list[dict[str, Any]]) -> dict[str, A
 
 def diagnostics(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """:data:`DIAGNOSTICS` over the completed runs, and why the others failed."""
-    done = [r for r in rows if r.get("status") == "completed"]
     out: dict[str, Any] = {}
     for name, key in DIAGNOSTICS:
-        values = np.array([_number(r.get(key)) for r in done], dtype=float)
-        values = values[np.isfinite(values)]
+        values = completed_values(rows, key)
         out[name] = float(values.mean()) if values.size else None
     reasons: dict[str, int] = {}
     for r in rows:
@@ -402,8 +406,7 @@ def plot(entries: list[dict[str, Any]], path: Path) -> None:
 
 def central_finding(rows: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     def mean(name: str) -> float | None:
-        values = np.array([_number(r.get(ERROR_METRIC)) for r in rows.get(name, [])])
-        values = values[np.isfinite(values)]
+        values = completed_values(rows.get(name, []), ERROR_METRIC)
         return float(values.mean()) if values.size else None
 
     continuous = mean("gelatin-5dof-continuous")

@@ -1,6 +1,7 @@
 """The error budget's variants: which sources each experiment holds, and that every source-off
 variant is a campaign the scenario accepts (no run: the campaigns are only loaded)."""
 
+import math
 import sys
 from pathlib import Path
 
@@ -49,3 +50,14 @@ def test_seeds_are_one_count_or_one_per_experiment():
     for bad in ("0", "x", "c=3", "a=0"):
         with pytest.raises(ValueError, match="--seeds"):
             b.seeds_per_experiment(bad, names)
+
+
+def test_a_source_costs_the_mean_of_completed_runs_only():
+    rows = [
+        {"status": "completed", v.ERROR_METRIC: 1.0},
+        {"status": "completed", v.ERROR_METRIC: 2.0},
+        {"status": "aborted", "reason": "planner: no path", v.ERROR_METRIC: 63.0},
+        {"status": "completed", v.ERROR_METRIC: float("nan")},
+    ]
+    assert b._mean(rows, v.ERROR_METRIC) == pytest.approx(1.5)
+    assert math.isnan(b._mean(rows[2:3], v.ERROR_METRIC))

@@ -113,3 +113,15 @@ def test_the_diagnostics_are_means_of_the_completed_runs_and_count_why_others_fa
     assert d["stop_depth_mm"] == pytest.approx(0.1)
     assert d["ct_frame_mm"] is None  # no CT frame in gelatin
     assert d["failed_reasons"] == {"planner": 1}
+
+
+def test_the_central_finding_leaves_out_aborted_runs():
+    rows = {
+        "gelatin-5dof-continuous": [row(1, 3.0), row(2, 78.0, "aborted")],
+        "gelatin-5dof-piecewise": [row(1, 2.0), row(2, 50.0, "aborted"), row(3, 1.0)],
+    }
+    finding = v.central_finding(rows)
+    assert finding["continuous_smc_mm"] == pytest.approx(3.0)
+    assert finding["piecewise_smc_mm"] == pytest.approx(1.5)
+    assert finding["ratio"] == pytest.approx(2.0)
+    assert finding["learned_5dof_mm"] is None
