@@ -6,9 +6,9 @@ setting for all), over seeded runs, and asks for each: does the figure the disse
 lie inside the twin's 95 % prediction interval for that figure? The figure is the mean targeting
 error of as many trials as the dissertation ran (3 in vivo, 10 or 14 ex vivo, ...), in the EM
 tracker frame as the dissertation measured it (the tracked tip against the target the robot aimed
-at: ``scorer.measured_error_mm``), so the interval is that of the mean of ``n`` runs drawn from
-the twin's runs: a bootstrap. The angular error of the estimate is shown beside where the
-dissertation gives one.
+at: ``scorer.measured_error_mm``), so the interval is that of the mean of ``n`` new trials,
+predicted from the twin's runs: a two-level bootstrap (:func:`bootstrap_interval`). The angular
+error of the estimate is shown beside where the dissertation gives one.
 
 It also runs the central finding (section 2.3.3, 3.1.2): on the helical needle in gelatin,
 continuous SMC with the model-based EKF against piece-wise SMC with it, and the learned 5DOF
@@ -182,11 +182,33 @@ CENTRAL: tuple[Experiment, ...] = (
 def bootstrap_interval(
     values: np.ndarray, n: int, draws: int = BOOTSTRAP_DRAWS, seed: int = BOOTSTRAP_SEED
 ) -> tuple[float, float]:
-    """The 95 % prediction interval of the mean of ``n`` runs drawn from ``values``."""
+    """The 95 % prediction interval of the mean of ``n`` new trials, from the twin's ``N`` runs
+    ``values``: a two-level bootstrap. The ``N`` runs are a sample of the twin's population,
+    not the population: each draw resamples them (``N`` with replacement: another sample the
+    twin could have given), then draws the ``n`` trials from that resample, so the interval
+    carries the uncertainty of the twin's own mean (variance about ``s^2 (1/n + 1/N)``) beside
+    the trials' spread. The percentile bootstrap still under-covers for small ``N``; its
+    deviations from the runs' mean are widened by ``t_{N-1} / z * sqrt(N / (N - 1))`` (the
+    Student-t factor for an estimated spread, and the bootstrap's ``1/N`` variance), which
+    brings the coverage of seeded synthetic populations to 93.5-94.2 % (normal) and
+    92.7-93.5 % (skewed, log-normal sigma 0.5; 1,500 repeats each) for ``(N, n)`` = (9, 3),
+    (16, 14), (16, 3), (20, 10), where the one-level bootstrap (``n`` drawn from the runs as if
+    they were the population) gave 81-85 %: still a little short of 95 %. With one run there
+    is no spread to go on: the interval is that run."""
+    from scipy import stats
+
+    values = np.asarray(values, dtype=float)
+    size = values.size
+    if size < 2:
+        return float(values[0]), float(values[0])
     rng = np.random.default_rng(seed)
-    means = rng.choice(values, size=(draws, n), replace=True).mean(axis=1)
+    resampled = values[rng.integers(0, size, size=(draws, size))]
+    picks = rng.integers(0, size, size=(draws, n))
+    means = np.take_along_axis(resampled, picks, axis=1).mean(axis=1)
     lo, hi = np.percentile(means, [2.5, 97.5])
-    return float(lo), float(hi)
+    widen = stats.t.ppf(0.975, size - 1) / stats.norm.ppf(0.975) * math.sqrt(size / (size - 1))
+    centre = float(values.mean())
+    return centre + widen * (float(lo) - centre), centre + widen * (float(hi) - centre)
 
 
 def campaign_text(experiment: Experiment, seeds: int, overrides: dict) -> str:
@@ -303,6 +325,13 @@ def summarize(experiment: Experiment, rows: list[dict[str, Any]]) -> dict[str, A
         "twin_angle_deg": float(angles.mean()) if angles.size else None,
         "angle_interval": None,
     }
+    if 0 < values.size < experiment.trials:
+        print(
+            f"warning: {experiment.name}: {values.size} completed runs, fewer than the "
+            f"{experiment.trials} trials its figure is the mean of: the interval is wide and "
+            "rests on few runs",
+            file=sys.stderr,
+        )
     if values.size:
         lo, hi = bootstrap_interval(values, experiment.trials)
         entry["interval"] = [lo, hi]

@@ -125,3 +125,25 @@ def test_the_central_finding_leaves_out_aborted_runs():
     assert finding["piecewise_smc_mm"] == pytest.approx(1.5)
     assert finding["ratio"] == pytest.approx(2.0)
     assert finding["learned_5dof_mm"] is None
+
+
+def test_the_prediction_interval_covers_about_95_percent_of_new_means():
+    # A seeded synthetic population: the twin's N runs and the n real trials are both drawn
+    # from it; the interval from the N runs must hold the mean of the n trials about 95 % of
+    # the time (measured over 1,500 repeats a case: 0.935-0.942; the one-level bootstrap, n
+    # drawn from the N runs as if they were the population, gave 0.81-0.85).
+    rng = np.random.default_rng(14)
+    hits = total = 0
+    for twin_runs, trials in [(9, 3), (16, 14), (16, 3), (20, 10)]:
+        for r in range(250):
+            population = rng.normal(1.0, 0.5, twin_runs + trials)
+            lo, hi = v.bootstrap_interval(population[:twin_runs], trials, draws=1000, seed=r)
+            hits += lo <= population[twin_runs:].mean() <= hi
+            total += 1
+    assert 0.915 <= hits / total <= 0.975
+
+
+def test_fewer_runs_than_trials_warn(capsys):
+    experiment = v.Experiment("few", "s.yaml", 2.0, 10, 4, "a section")
+    v.summarize(experiment, [row(1, 1.0), row(2, 3.0), row(3, 2.0)])
+    assert "few: 3 completed runs, fewer than the 10 trials" in capsys.readouterr().err
