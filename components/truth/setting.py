@@ -337,6 +337,7 @@ def off_overrides(key: str, needle: str, robot_radius_mm: float) -> dict[str, An
             "curvature.mean_scale": 1.0,
             "curvature.per_insertion_std": 0.0,
             "curvature.layer_length_mm": 0.0,
+            "curvature.layer_std": 0.0,
             "curvature.septum_spacing_mm": [0.0, 0.0],
         },
         "tracker_field": {"tracker.field_error_mm": 0.0, "tracker.field_error_deg": 0.0},

@@ -14,6 +14,7 @@ from components.needle.tissue import TissueCurvature
 from components.planning.launch import LaunchJoint
 from components.rotations import join_pose, quat_about_z, quat_multiply, quat_z_axis
 from components.tracking.distortion import DistortedAuroraTracker
+from components.truth.setting import curvature_parameters, off_overrides
 from twin.core.component import ComponentContext
 from twin.core.errors import FmuError, ScenarioError
 from twin.fmu.wrapper import FmuComponent
@@ -251,6 +252,16 @@ def test_friction_spread_is_one_lognormal_draw_per_insertion_after_the_profile()
     # drawn after the curvature profile: the seed's profile does not depend on the spread
     plain = curvature(5, layer_length_mm=10.0, layer_std=0.2)
     assert plain.scale_at(30.0) == c.scale_at(30.0)
+
+
+@pytest.mark.parametrize("tissue", ["exvivo", "invivo"])
+def test_curvature_off_is_the_mean_scale_one_for_every_seed(tissue):
+    # the lung's layer_std (0.15) drew one random factor per insertion even with no layers
+    off = off_overrides("curvature", "lung5dof", 77.0)
+    params = {**curvature_parameters(tissue)}
+    params.update({key.partition(".")[2]: value for key, value in off.items()})
+    for seed in range(20):
+        np.testing.assert_array_equal(profile(curvature(seed, **params), [0, 10, 40, 75]), 1.0)
 
 
 def test_layers_and_septa_vary_the_scale_along_the_path():
