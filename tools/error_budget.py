@@ -1,12 +1,13 @@
 """The error budget: which source of the truth world costs how much, per experiment.
 
-Each experiment runs in its realistic scenario with every source on, with all of them off (the
-idealised truth: the truth equals the robot's models), and with each source off in turn
-(:func:`components.truth.setting.off_overrides`: the truth then equals the robot's model for
-that source). A source's cost is the mean targeting error with everything on minus the mean with
-that source off (the same seeds: common random numbers), in the EM tracker frame as the seed
-measured it (``scorer.measured_error_mm``); the true-tip error and the CT-frame error are beside
-where the scenario has them. Costs do not add up: sources interact.
+Each experiment runs in its realistic scenario with every source on, with all of them off, and
+with each source off in turn (:func:`components.truth.setting.off_overrides`, which says
+exactly what "off" is per source: the robot's model for some, the idealised truth for others,
+e.g. the needle off still follows the tissue's curvature scale, the torsion off keeps the
+truth's own band as a backlash). A source's cost is the mean targeting error with everything
+on minus the mean with that source off (the same seeds: common random numbers), in the EM
+tracker frame as the seed measured it (``scorer.measured_error_mm``); the true-tip error and
+the CT-frame error are beside where the scenario has them. Costs do not add up: sources interact.
 
     python tools/error_budget.py --json                          # in vivo and ex vivo 5DOF
     python tools/error_budget.py --only exvivo-5dof-piecewise --seeds 4

@@ -316,13 +316,24 @@ INVIVO_TISSUE_PARAMETERS = {
 
 
 def off_overrides(key: str, needle: str, robot_radius_mm: float) -> dict[str, Any]:
-    """The ``--set`` overrides that switch one source off: the truth then equals the robot's
-    model for it (the idealised truth), so the difference is what the source costs.
+    """The ``--set`` overrides that switch one source off, each in the truth alone; the
+    difference it makes is what the error budget calls the source's cost. "Off" is not the
+    robot's model for every source; exactly:
 
-    ``torsion`` off keeps the helix's static asymmetric band at the reference insertion (what
-    the robot calibrates) as a pure backlash: no stick-slip, no growth, no release. ``needle``
-    off is the unicycle at the robot's calibrated radius (``robot_radius_mm``). The others turn
-    their magnitudes to zero (``ct_volume``: the CT at the procedure's volume)."""
+    - ``needle``: the unicycle at the robot's calibrated radius (``robot_radius_mm``), but the
+      needle FMU still divides that radius by the tissue's ``curvature_scale`` (the curvature
+      source, when on, keeps varying it per insertion and along the path);
+    - ``torsion``: the truth's own helical band (``helical.left_deg`` / ``right_deg`` at the
+      reference insertion) as a pure asymmetric backlash: no stick-slip, no growth with the
+      inserted length, no release. It is not the robot's calibrated band;
+    - ``curvature``: the tissue scale 1 everywhere (no per-insertion draw, no layers and their
+      factors, no septa): the gelatin's curvature, not the robot's calibrated radius;
+    - ``channel``: the bronchoscope channel's friction factor 1;
+    - ``friction_spread``: no per-insertion friction draw;
+    - ``tracker_field``, ``tracker_metal``: those error fields zero (the white noise stays);
+      ``tracker_timing``: no latency, no dropouts;
+    - ``launch``, ``cardiac``, ``scope``: their magnitudes zero; ``ct_shift``: no lung motion
+      since the CT; ``ct_volume``: the CT at the procedure's volume (750 ml)."""
     torsion = torsion_parameters(needle)
     table: dict[str, dict[str, Any]] = {
         "channel": {"torsion.helical.channel_factor": 1.0},
