@@ -16,7 +16,7 @@ estimator against the EKF under continuous SMC.
 
     python tools/validate_against_seed.py --json                    # everything, local workers
     python tools/validate_against_seed.py --scheduler local-dask    # on a local Dask cluster
-    python tools/validate_against_seed.py --only invivo --seeds 3   # a quick look
+    python tools/validate_against_seed.py --only invivo-5dof-piecewise --seeds 3  # a quick look
     python tools/validate_against_seed.py --doc docs/validation.md \
         --plot docs/figures/validation.png
 
