@@ -319,6 +319,64 @@ def test_distorted_5dof_sensor_stays_blind_to_the_true_roll():
     assert reports(0.4) == reports(-2.2)
 
 
+def test_latency_delays_every_output_by_its_frames():
+    # output k of a tracker with n frames of latency is output k - n of the same tracker without
+    # (the same seed: the noise and dropout streams are drawn alike); nothing before frame n
+    rng = np.random.default_rng(8)
+    poses = [
+        join_pose(
+            rng.normal(scale=30.0, size=3), Rotation.from_rotvec(rng.normal(size=3)).as_quat()
+        )
+        for _ in range(12)
+    ]
+    params = {"field_error_mm": 0.7, "metal_error_mm": 1.0, "dropout_probability": 0.2}
+    now = tracker(6, **params)
+    late = tracker(6, latency_frames=3, **params)
+    direct = [now.step(0, {"true_tip2em": p}) for p in poses]
+    delayed = [late.step(0, {"true_tip2em": p}) for p in poses]
+    assert delayed[:3] == [{}, {}, {}]
+    for k in range(3, len(poses)):
+        assert delayed[k].keys() == direct[k - 3].keys()
+        for port, value in direct[k - 3].items():
+            np.testing.assert_array_equal(delayed[k][port], value)
+    assert any(
+        not np.array_equal(delayed[k]["measured_tip2em"], direct[k]["measured_tip2em"])
+        for k in range(3, len(poses))
+        if "measured_tip2em" in direct[k] and "measured_tip2em" in delayed[k]
+    )
+
+
+def test_a_moving_metal_moves_its_distortion_with_it():
+    params = {
+        "noise_std_mm": 0.0,
+        "noise_std_deg": 0.0,
+        "metal_error_mm": 1.0,
+        "metal_error_deg": 1.0,
+        "metal_reference_mm": 10.0,
+        "metal_center_mm": [0.0, 0.0, -10.0],
+        "metal_moves": True,
+    }
+    tip = np.array([5.0, -3.0, 12.0])
+    pose = join_pose(tip, quat_about_z(0.3))
+
+    def error(metal2em, at=tip):
+        t = tracker(2, **params)
+        out = t.step(0, {"true_tip2em": join_pose(at, quat_about_z(0.3)), "metal2em": metal2em})
+        return np.asarray(out["measured_tip2em"][:3]) - at
+
+    near = error(np.array([5.0, -3.0, 12.0]))  # metal 10 mm below the tip: the full 1 mm
+    assert np.linalg.norm(near) == pytest.approx(1.0, rel=1e-9)
+    far = error(np.array([5.0, -3.0, 2.0]))  # 20 mm: (10 / 20)^3
+    assert np.linalg.norm(far) == pytest.approx(0.125, rel=1e-9)
+    np.testing.assert_allclose(far, near * 0.125, rtol=1e-9)
+    # metal and tip moved together: the same error
+    shifted = error(np.array([25.0, 17.0, 32.0]), at=tip + 20.0)
+    np.testing.assert_allclose(shifted, near, atol=1e-12)
+    fixed = tracker(2, **{**params, "metal_moves": False})  # metal at metal_center_mm: 22 mm away
+    out = fixed.step(0, {"true_tip2em": pose, "metal2em": np.array([5.0, -3.0, 12.0])})
+    assert np.linalg.norm(np.asarray(out["measured_tip2em"][:3]) - tip) < 0.2
+
+
 def test_no_distortion_is_the_plain_tracker_bit_for_bit():
     from components.tracking.aurora import AuroraTracker
 
