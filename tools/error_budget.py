@@ -176,7 +176,7 @@ def markdown(entries: list[dict[str, Any]]) -> str:
         lines += [
             f"**{entry['name']}** ({entry['seeds']} seeds): all sources on "
             f"{_fmt(entry['all_on_mm'])} mm (true tip {_fmt(entry['all_on_true_mm'])} mm, CT "
-            f"frame {_fmt(entry['all_on_ct_mm'])} mm); all off (the idealised truth) "
+            f"frame {_fmt(entry['all_on_ct_mm'])} mm); all sources off "
             f"{_fmt(entry['all_off_mm'])} mm.",
             "",
             "| source switched off | error (mm) | cost (mm) | true tip (mm) | CT frame (mm) |",
