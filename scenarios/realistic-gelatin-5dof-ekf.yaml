@@ -10,8 +10,9 @@
 # (Table 4.3) with the tissue's curvature, the helical torsion (asymmetric, growing, stick-slip,
 # windup kept while inserting), the Aurora's static field error, the bronchoscope's distortion,
 # one frame of latency and dropouts. Every truth value is components.truth.setting's, set once
-# for all experiments (tests/scenarios/test_realistic.py checks it). scorer.measured_error_mm is
-# the targeting error as the seed measured it (tracked tip to the target, EM frame).
+# for all experiments (tests/unit/test_realistic_scenarios.py checks it).
+# scorer.measured_error_mm is the targeting error as the seed measured it (tracked tip to the
+# target, EM frame).
 name: realistic-gelatin-5dof-ekf
 description: Realistic truth, gelatin, helical lung needle, 5DOF Aurora, EKF + continuous SMC
 duration: 60 s

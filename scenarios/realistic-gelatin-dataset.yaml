@@ -11,8 +11,9 @@
 # (Table 4.3) with the tissue's curvature, the helical torsion (asymmetric, growing, stick-slip,
 # windup kept while inserting), the Aurora's static field error, the bronchoscope's distortion,
 # one frame of latency and dropouts. Every truth value is components.truth.setting's, set once
-# for all experiments (tests/scenarios/test_realistic.py checks it). scorer.measured_error_mm is
-# the targeting error as the seed measured it (tracked tip to the target, EM frame).
+# for all experiments (tests/unit/test_realistic_scenarios.py checks it).
+# scorer.measured_error_mm is the targeting error as the seed measured it (tracked tip to the
+# target, EM frame).
 name: realistic-gelatin-dataset
 description: Realistic truth, training steer for AxangNet and QuatNet3D (6DOF SMC, chapter 3 needle)
 duration: 30 s

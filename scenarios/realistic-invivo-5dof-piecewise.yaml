@@ -10,8 +10,9 @@
 # (Table 4.3) with the tissue's curvature, the helical torsion (asymmetric, growing, stick-slip,
 # windup kept while inserting), the Aurora's static field error, the bronchoscope's distortion,
 # one frame of latency and dropouts. Every truth value is components.truth.setting's, set once
-# for all experiments (tests/scenarios/test_realistic.py checks it). scorer.measured_error_mm is
-# the targeting error as the seed measured it (tracked tip to the target, EM frame).
+# for all experiments (tests/unit/test_realistic_scenarios.py checks it).
+# scorer.measured_error_mm is the targeting error as the seed measured it (tracked tip to the
+# target, EM frame).
 name: realistic-invivo-5dof-piecewise
 description: Realistic truth, in vivo breathing lung, breath-hold gating, helical lung needle, 5DOF EKF + piece-wise SMC
 duration: 400 s
@@ -272,3 +273,6 @@ phases:
   - {name: steer, until: stop.steer_finished}
 
 record: {path: "runs/{name}-{seed}.mcap"}
+# a checkpoint per breath hold (the plan hold, then each steer window) besides the phases':
+# `twin fork RUN.mcap --at gate.steer#2` (the third hold) starts from one without running on
+checkpoints: {events: [gate.plan, gate.steer]}
