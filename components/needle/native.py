@@ -4,19 +4,20 @@ A CasADi call from Python converts its arguments and results between numpy and C
 type: about 50-100 us for the EKF's step and Jacobians, of which the evaluation is a few. The
 function's generated C (``CodeGenerator``, the same code path as the needle FMU's C), compiled
 with gcc and called through ctypes on preallocated arrays, does the same IEEE operations (``-O2``
-without ``-ffast-math``, no FMA on the default x86-64 target) in a few microseconds;
+without ``-ffast-math``, no fused multiply-add: ``-ffp-contract=off``) in a few microseconds;
 ``tests/unit/test_needle_model.py`` compares the bits with CasADi's own evaluation.
 
 Libraries are built on first use into ``$NEEDLE_TWIN_CACHE`` (default
 ``~/.cache/needle-twin``)/``casadi/<name>-<digest>.so``, the digest being over the generated C
-and the compiler flags; written to a temporary name and moved into place, so parallel campaign
-workers never load half a file. Without gcc, or when the build fails, :func:`compiled_library`
-returns None and callers keep CasADi's call.
+and the compiler flags; built under a lock and moved into place, so parallel campaign workers
+build it once and never load half a file. Without gcc, or when the build fails,
+:func:`compiled_library` returns None and callers keep CasADi's call.
 """
 
 from __future__ import annotations
 
 import ctypes
+import fcntl
 import hashlib
 import os
 import subprocess
@@ -27,7 +28,9 @@ import casadi as ca
 import numpy as np
 
 CC = "gcc"
-CFLAGS = ("-shared", "-fPIC", "-O2")
+# -ffp-contract=off: no fused multiply-add (gcc fuses by default where the target has it, as
+# aarch64 does), so the bits are CasADi's on every machine
+CFLAGS = ("-shared", "-fPIC", "-O2", "-ffp-contract=off")
 CACHE_ENV = "NEEDLE_TWIN_CACHE"
 _OPTIONS = {"with_header": False, "casadi_real": "double", "casadi_int": "long long"}
 
@@ -98,23 +101,45 @@ def _build(source: str, target: Path) -> None:
 _LIBRARIES: dict[tuple[str, str], ctypes.CDLL | None] = {}
 
 
+def _load(target: Path, name: str) -> ctypes.CDLL:
+    library = ctypes.CDLL(str(target))
+    getattr(library, name)  # AttributeError: a cached file that is not this function's
+    return library
+
+
 def compiled_library(function: ca.Function) -> ctypes.CDLL | None:
     """The compiled C of ``function`` (built, or taken from the cache; loaded once per process),
     or None when that is not possible (no gcc, a failed build). Make a :class:`NativeFunction`
-    of it per caller: each has its own buffers."""
+    of it per caller: each has its own buffers.
+
+    A cached file that does not load, or lacks the function, is built again once. Processes that
+    start together (pytest-xdist workers, campaign workers) build it once: the build holds a lock
+    next to the file."""
     name = function.name()
-    with tempfile.TemporaryDirectory() as tmp:
-        generator = ca.CodeGenerator(f"{name}.c", _OPTIONS)
-        generator.add(function)
-        source = Path(generator.generate(tmp + os.sep)).read_text()
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            generator = ca.CodeGenerator(f"{name}.c", _OPTIONS)
+            generator.add(function)
+            source = Path(generator.generate(tmp + os.sep)).read_text()
+    except (OSError, RuntimeError):
+        return None
     digest = hashlib.sha256((source + "\0" + " ".join((CC, *CFLAGS))).encode()).hexdigest()
     key = (name, digest)
     if key not in _LIBRARIES:
-        target = cache_dir() / f"{name}-{digest[:16]}.so"
+        _LIBRARIES[key] = None
         try:
-            if not target.exists():
-                _build(source, target)
-            _LIBRARIES[key] = ctypes.CDLL(str(target))
-        except (OSError, subprocess.CalledProcessError):
+            target = cache_dir() / f"{name}-{digest[:16]}.so"
+            target.parent.mkdir(parents=True, exist_ok=True)
+            with open(target.with_suffix(".lock"), "a") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+                if target.exists():
+                    try:
+                        _LIBRARIES[key] = _load(target, name)
+                    except (OSError, AttributeError):
+                        target.unlink(missing_ok=True)
+                if _LIBRARIES[key] is None:
+                    _build(source, target)
+                    _LIBRARIES[key] = _load(target, name)
+        except (OSError, AttributeError, subprocess.CalledProcessError):
             _LIBRARIES[key] = None
     return _LIBRARIES[key]

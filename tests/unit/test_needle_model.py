@@ -3,6 +3,7 @@ eqs 4.9-4.25) and their generated C."""
 
 import importlib.util
 import math
+import os
 import re
 import shutil
 from pathlib import Path
@@ -452,3 +453,37 @@ def test_compiled_step_outputs_and_jacobians_give_casadis_bits(kind):
     native = shutil.which("gcc") is not None
     assert all(isinstance(c, NativeFunction) == native for c in model._flat_calls.values())
     assert set(model._flat_calls) == {"step", "step_jac", "outputs"}
+
+
+def _tiny_function():
+    import casadi as ca
+
+    z = ca.SX.sym("z", 2)
+    return ca.Function("tiny_twice", [z], [2 * z])
+
+
+def test_a_damaged_cached_library_is_built_again_and_without_gcc_casadi_is_kept(
+    tmp_path, monkeypatch
+):
+    from components.needle import native
+
+    monkeypatch.setenv(native.CACHE_ENV, str(tmp_path))
+    monkeypatch.setattr(native, "_LIBRARIES", {})
+    function = _tiny_function()
+    library = native.compiled_library(function)
+    if shutil.which("gcc") is None:
+        assert library is None
+        return
+    (built,) = (tmp_path / "casadi").glob("tiny_twice-*.so")
+    damaged = tmp_path / "damaged"
+    damaged.write_bytes(b"not a shared library")
+    os.replace(damaged, built)  # a new file in its place (the loaded one stays mapped)
+    monkeypatch.setattr(native, "_LIBRARIES", {})
+    again = native.compiled_library(function)
+    assert again is not None
+    np.testing.assert_array_equal(
+        native.NativeFunction(function, again)(np.array([1.0, 2.0])), [2, 4]
+    )
+    monkeypatch.setattr(native, "_LIBRARIES", {})
+    monkeypatch.setattr(native, "CC", str(tmp_path / "no-such-compiler"))
+    assert native.compiled_library(function) is None  # a new digest, nothing to build it with
