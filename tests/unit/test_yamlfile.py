@@ -75,3 +75,29 @@ def test_libyaml_gives_the_pure_python_values_and_lines(text, monkeypatch):
     want, want_lines = _pure_python(text, "x.yaml", monkeypatch)
     assert repr(data) == repr(want)
     assert lines.by_path == want_lines.by_path
+
+
+def _outcome(parse, text):
+    try:
+        data, lines = parse(text)
+    except ScenarioError as exc:
+        return ("refused", str(exc))
+    return ("parsed", repr(data), lines.by_path)
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "a:\t1\n",  # tabs: libyaml takes some that the pure-Python parser refuses
+        "a: 1\t# c\n",
+        "a: x\ty\n",
+        "a: !\n",  # an empty tag
+        "a: |#\n  x\n",  # a comment right after a block scalar's indicator
+        "---\na: 1\n",  # a document marker moves libyaml's root line
+        "a: 1\n\ufeffb: 2\n",  # a byte-order mark inside the text
+    ],
+)
+def test_a_file_means_the_same_with_and_without_libyaml(text, monkeypatch):
+    fast = _outcome(lambda t: yamlfile.parse_yaml(t, "x.yaml"), text)
+    slow = _outcome(lambda t: _pure_python(t, "x.yaml", monkeypatch), text)
+    assert fast == slow

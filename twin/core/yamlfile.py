@@ -122,10 +122,14 @@ class _Constructor:
 
 
 # libyaml's parser when PyYAML has it: the same nodes, lines and values (the same resolvers and
-# constructor), about ten times faster. libyaml caps nesting itself (1,000 levels), and the
-# constructor caps depth and node count; a document it refuses, or one with a problem, is parsed
-# again by the pure-Python loader, whose messages the errors quote.
+# constructor), about ten times faster. The constructor caps depth and node count; libyaml caps
+# nesting itself (1,000 levels) from version 0.2.6 on, so the fast path is used only where a probe
+# shows that cap. A document it refuses, or one with a problem, is parsed again by the pure-Python
+# loader, whose messages the errors quote. Where the two parsers differ (tabs, tags, a byte-order
+# mark inside the text, document markers, a comment right after a block scalar's indicator), the
+# text goes to the pure-Python loader alone, so that a file means the same on every install.
 _FastLoader: type | None = None
+_PURE_ONLY = ("\t", "!", "\ufeff", "---", "...", "|#", ">#")
 if hasattr(yaml, "CSafeLoader"):
 
     class _FastLoader(yaml.CSafeLoader):  # type: ignore[no-redef]
@@ -137,11 +141,25 @@ if hasattr(yaml, "CSafeLoader"):
         list("-+0123456789."),
     )
 
+    def _libyaml_caps_nesting() -> bool:
+        probe = _FastLoader("[" * 1001)
+        try:
+            probe.get_single_node()
+        except yaml.YAMLError:
+            return True
+        finally:
+            probe.dispose()
+        return False
+
+    if not _libyaml_caps_nesting():
+        _FastLoader = None
+
 
 def parse_yaml(text: str, source: str) -> tuple[Any, _Lines]:
     """Parse YAML keeping each key's line; syntax errors, and a file over the caps of
     :mod:`twin.core.limits` (nesting, nodes after alias expansion), become a ScenarioError."""
-    if _FastLoader is not None:
+    body = text[1:] if text.startswith("\ufeff") else text
+    if _FastLoader is not None and not any(mark in body for mark in _PURE_ONLY):
         fast = None
         try:
             fast = _FastLoader(text)
