@@ -189,6 +189,27 @@ def test_a_finished_file_damaged_in_its_data_says_so(tmp_path):
         list(rec.messages())
 
 
+def test_a_damaged_chunk_compression_name_is_one_line_not_a_traceback(tmp_path):
+    path = tmp_path / "ports.mcap"
+    _write_ports(path, "ports")
+    data = bytearray(path.read_bytes())
+    at = min(i for i in (data.find(b"zstd"), data.find(b"lz4")) if i >= 0)  # the first chunk's
+    data[at : at + 2] = b"\xff\xfe"  # not UTF-8
+    path.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match="damaged record before byte"):
+        list(open_recording(path).messages())
+
+
+def test_a_payload_that_is_not_bytes_is_refused_when_written(tmp_path):
+    rec = Recorder(tmp_path / "run.mcap")
+    channel = rec.add_channel("needle/tip2em", "twin.Position", port_schema(TIP))
+    with pytest.raises(RecordingError, match="expected the message payload as bytes, got str"):
+        rec.write(channel, 0, "not bytes")
+    rec.write(channel, 0, value_encoder(TIP)(0, np.zeros(3)))
+    rec.close()
+    assert open_recording(tmp_path / "run.mcap").complete
+
+
 def test_port_writer_refuses_unknown_channels_and_writes_after_close(tmp_path):
     rec = Recorder(tmp_path / "run.mcap")
     tip = rec.add_channel("needle/tip2em", "twin.Position", port_schema(TIP))

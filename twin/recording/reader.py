@@ -420,7 +420,7 @@ def _fast_messages(
                 if held is None or wanted is None or not held.isdisjoint(wanted):
                     yield from _chunk_messages(data, pos + 9, end, wanted, topic_of)
             pos = end
-    except (McapError, struct.error, KeyError) as exc:
+    except DAMAGE_ERRORS as exc:
         raise RecordingError(
             f"{path}: damaged record before byte {pos} ({exc}), although the file has a summary"
         ) from exc

@@ -309,6 +309,13 @@ class Recorder:
             )
         if log_time_ns < 0:
             raise RecordingError(f"{self.path}: expected log_time_ns >= 0, got {log_time_ns}")
+        if self.failure is not None:  # the first failure stays the one reported
+            raise self.failure
+        if not isinstance(payload, bytes | bytearray | memoryview):
+            # checked here: the batched appender would only meet it as the chunk closes
+            raise RecordingError(
+                f"{self.path}: expected the message payload as bytes, got {type(payload).__name__}"
+            )
         self._last_time_ns = log_time_ns
         try:
             if self._appender is not None:
@@ -479,7 +486,9 @@ class Recorder:
 
     def _failed(self, exc: OSError) -> RecordingError:
         """Remember a write failure (disk full, device gone) as a one-line error; later calls
-        raise it again and :meth:`close` only closes the file."""
+        raise it again and :meth:`close` only closes the file. The first failure is kept."""
+        if self.failure is not None:
+            return self.failure
         try:
             kept = self.path.stat().st_size
         except OSError:
