@@ -272,3 +272,6 @@ phases:
   - {name: steer, until: stop.steer_finished}
 
 record: {path: "runs/{name}-{seed}.mcap"}
+# a checkpoint per breath hold (the plan hold, then each steer window) besides the phases':
+# `twin fork RUN.mcap --at gate.steer#2` (the third hold) starts from one without running on
+checkpoints: {events: [gate.plan, gate.steer]}
