@@ -134,6 +134,22 @@ def arc_step(transform, insertion_mm, roll_rad):
     return arc_plant.arc_step(transform, insertion_mm, roll_rad, RADIUS_MM)
 
 
+@pytest.mark.parametrize(
+    ("insertion_mm", "roll_rad"), [(0.02, 0.025), (1e-6, 1e-5), (0.0, 0.5), (3.0, 0.0), (5.0, -2.0)]
+)
+def test_the_closed_form_arc_step_is_scipys_exponential_of_the_twist(insertion_mm, roll_rad):
+    """The plant the closed loops step against (tests/arc_plant.py) is expm of the twist."""
+    twist = np.zeros((4, 4))
+    twist[:3, :3] = skew([insertion_mm / RADIUS_MM, 0.0, roll_rad])
+    twist[2, 3] = insertion_mm
+    start = np.eye(4)
+    start[:3, :3] = Rotation.from_rotvec([0.3, -0.2, 0.9]).as_matrix()
+    start[:3, 3] = [1.0, -2.0, 30.0]
+    np.testing.assert_allclose(
+        arc_step(start, insertion_mm, roll_rad), start @ expm(twist), rtol=0, atol=1e-12
+    )
+
+
 def steer(seed, noise_std_mm=0.0, noise_std_deg=0.0, duration_s=40.0):
     """One steer, stopped by the stop rule on the MEASURED tip; returns the stop rule's event
     data, the target and the monitor's metrics (the true tip scored at the stop)."""
