@@ -1,12 +1,13 @@
 """The error budget: which source of the truth world costs how much, per experiment.
 
-Each experiment runs in its realistic scenario with every source on, with all of them off (the
-idealised truth: the truth equals the robot's models), and with each source off in turn
-(:func:`components.truth.setting.off_overrides`: the truth then equals the robot's model for
-that source). A source's cost is the mean targeting error with everything on minus the mean with
-that source off (the same seeds: common random numbers), in the EM tracker frame as the seed
-measured it (``scorer.measured_error_mm``); the true-tip error and the CT-frame error are beside
-where the scenario has them. Costs do not add up: sources interact.
+Each experiment runs in its realistic scenario with every source on, with all of them off, and
+with each source off in turn (:func:`components.truth.setting.off_overrides`, which says
+exactly what "off" is per source: the robot's model for some, the idealised truth for others,
+e.g. the needle off still follows the tissue's curvature scale, the torsion off keeps the
+truth's own band as a backlash). A source's cost is the mean targeting error with everything
+on minus the mean with that source off (the same seeds: common random numbers), in the EM
+tracker frame as the seed measured it (``scorer.measured_error_mm``); the true-tip error and
+the CT-frame error are beside where the scenario has them. Costs do not add up: sources interact.
 
     python tools/error_budget.py --json                          # in vivo and ex vivo 5DOF
     python tools/error_budget.py --only exvivo-5dof-piecewise --seeds 4
@@ -27,8 +28,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
@@ -37,7 +36,7 @@ from validate_against_seed import (  # noqa: E402
     ERROR_METRIC,
     EXPERIMENTS,
     _fmt,
-    _number,
+    completed_values,
     run_experiment,
 )
 
@@ -74,8 +73,8 @@ def needle_of(scenario_text: str) -> str:
 
 
 def _mean(rows: list[dict[str, Any]], key: str) -> float:
-    values = np.array([_number(r.get(key)) for r in rows])
-    values = values[np.isfinite(values)]
+    """The mean of ``key`` over the completed runs (aborted ones are not trials)."""
+    values = completed_values(rows, key)
     return float(values.mean()) if values.size else math.nan
 
 
@@ -177,7 +176,7 @@ def markdown(entries: list[dict[str, Any]]) -> str:
         lines += [
             f"**{entry['name']}** ({entry['seeds']} seeds): all sources on "
             f"{_fmt(entry['all_on_mm'])} mm (true tip {_fmt(entry['all_on_true_mm'])} mm, CT "
-            f"frame {_fmt(entry['all_on_ct_mm'])} mm); all off (the idealised truth) "
+            f"frame {_fmt(entry['all_on_ct_mm'])} mm); all sources off "
             f"{_fmt(entry['all_off_mm'])} mm.",
             "",
             "| source switched off | error (mm) | cost (mm) | true tip (mm) | CT frame (mm) |",
