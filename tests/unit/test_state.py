@@ -114,6 +114,14 @@ def ndarray(**over):
         ({"$": "float", "v": "1e999"}, "expected nan, inf or -inf"),
         ({"$": "rng", "v": {"$": "dict", "v": {"bit_generator": "Evil"}}}, "expected a bit"),
         ({"$": "set", "v": [[1]]}, "not hashable"),
+        # importing a __main__ runs its program: twin.__main__ would run the CLI (SystemExit)
+        ({"$": "record", "class": "twin.__main__:X", "v": {}}, "a __main__ module holds no"),
+        ({"$": "record", "class": "components.__main__:X", "v": {}}, "a __main__ module"),
+        # a walk through what a twin module imported reaches a foreign named tuple
+        (
+            {"$": "record", "class": "twin.core.state:np.linalg._linalg.SVDResult", "v": {}},
+            "is defined outside twin, components",
+        ),
     ],
 )
 def test_malformed_or_hostile_data_is_refused_saying_where(data, message):

@@ -27,7 +27,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from twin.core.errors import PortError, Problem, ScenarioError, TwinError
-from twin.core.state import restore_attributes, save_attributes
+from twin.core.state import restore_attributes, runs_a_program, save_attributes
 
 PORT_KINDS = ("real", "integer", "boolean", "enumeration", "string")
 """What a port field holds; every field of a port without ``kinds`` is ``real``."""
@@ -447,7 +447,7 @@ def load_class(path: str) -> type[Component]:
     if not isinstance(path, str) or not CLASS_PATH_RE.match(path):
         raise TwinError(f"expected a class path 'package.module:Class', got {path!r}")
     module_name, _, attr = path.partition(":")
-    if "__main__" in module_name.split("."):
+    if runs_a_program(module_name):
         # importing a __main__ module runs its program (twin.__main__ would run the CLI again)
         raise TwinError(f"'{path}': a __main__ module holds no component classes")
     try:

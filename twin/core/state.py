@@ -72,6 +72,12 @@ class StateError(TwinError):
     """A state cannot be saved (a value the codec does not know) or read back (malformed)."""
 
 
+def runs_a_program(module_name: str) -> bool:
+    """Whether importing ``module_name`` would run a program: a ``__main__`` module
+    (``twin.__main__`` runs the CLI). Neither a class path nor a checkpoint may name one."""
+    return "__main__" in module_name.split(".")
+
+
 def encode(value: Any, where: str = "state") -> Any:
     """Plain values (see the module doc) as JSON data; StateError naming ``where`` otherwise."""
     return _encode(value, where, 0)
@@ -267,14 +273,21 @@ def _decode_rng(state: Any, where: str) -> np.random.Generator:
 def _decode_record(data: Mapping[str, Any], where: str, depth: int) -> Any:
     path = _field(data, "class", str, where)
     module_name, _, qualname = path.partition(":")
-    if module_name.partition(".")[0] not in ALLOWED_PACKAGES or not qualname:
+    if not _allowed_module(module_name) or not qualname:
         raise StateError(f"{where}: class {path!r} is outside {', '.join(ALLOWED_PACKAGES)}")
+    if runs_a_program(module_name):
+        raise StateError(f"{where}: class {path!r}: a __main__ module holds no saved classes")
     try:
         cls: Any = importlib.import_module(module_name)
         for part in qualname.split("."):
             cls = getattr(cls, part)
     except (ImportError, AttributeError):
         raise StateError(f"{where}: unknown class {path!r}") from None
+    # the walk may reach what a module imported (``twin.x:np.linalg...``): its own module counts
+    if isinstance(cls, type) and not _allowed_module(cls.__module__):
+        raise StateError(
+            f"{where}: class {path!r} is defined outside {', '.join(ALLOWED_PACKAGES)}"
+        )
     fields = _field(data, "v", dict, where)
     values = {str(k): _decode(v, f"{where}.{k}", depth + 1) for k, v in fields.items()}
     if isinstance(cls, type) and issubclass(cls, tuple) and hasattr(cls, "_fields"):
@@ -290,6 +303,10 @@ def _decode_record(data: Mapping[str, Any], where: str, depth: int) -> Any:
     for name, value in values.items():
         object.__setattr__(instance, name, value)
     return instance
+
+
+def _allowed_module(module_name: Any) -> bool:
+    return isinstance(module_name, str) and module_name.partition(".")[0] in ALLOWED_PACKAGES
 
 
 def rng_state(rng: np.random.Generator) -> dict[str, Any]:
