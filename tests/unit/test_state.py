@@ -12,7 +12,16 @@ from toys import Counter
 
 from components.planning.planner import NeedleLimits
 from twin.core.component import Component, ComponentContext, PortSpec
-from twin.core.state import StateError, decode, encode, restore_rng, rng_state
+from twin.core.state import (
+    CheckpointError,
+    StateError,
+    decode,
+    encode,
+    restore_component,
+    restore_rng,
+    rng_state,
+    save_component,
+)
 
 
 def roundtrip(value):
@@ -175,3 +184,36 @@ def test_a_state_holding_framework_or_static_attributes_is_refused():
     s = Stateful("s", 1, {}, ComponentContext("s", 1))
     with pytest.raises(StateError, match="Stateful: expected a mapping of attributes, got list"):
         s.restore_state([])
+
+
+@pytest.mark.parametrize("key", ["__dict__", "__class__", "step", "not_an_attribute"])
+def test_a_state_naming_anything_but_a_state_attribute_is_refused(key):
+    s = Stateful("s", 1, {}, ComponentContext("s", 1))
+    with pytest.raises(StateError, match=rf"Stateful: the saved state holds {key}, which is not"):
+        s.restore_state({"count": encode(2), key: encode(1)})
+    assert s.count == 0 and type(s) is Stateful
+
+
+class Picky(Component):
+    """A toy whose own restore_state takes a length-3 vector and fails with numpy's ValueError."""
+
+    OUTPUTS = (PortSpec("x", ("value",), "Scalar"),)
+
+    def __init__(self, name, period_ns, params, ctx):
+        super().__init__(name, period_ns, params, ctx)
+        self.x = np.zeros(3)
+
+    def step(self, t_ns, inputs):
+        return {"x": [self.x[0]]}
+
+    def restore_state(self, state):
+        self.x = np.asarray(decode(state["x"]), dtype=float).reshape(3)
+
+
+def test_a_component_s_own_restore_failing_on_a_forged_value_is_one_checkpoint_error():
+    ctx = ComponentContext("p", 1)
+    p = Picky("p", 1, {}, ctx)
+    saved = save_component(p, ctx, "p")
+    saved["state"] = {"x": encode(np.arange(5.0))}
+    with pytest.raises(CheckpointError, match="p: cannot restore its state: ValueError: cannot"):
+        restore_component(Picky("p", 1, {}, ctx), ctx, saved, "p")

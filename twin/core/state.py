@@ -361,6 +361,12 @@ def restore_attributes(component: Any, state: Any, keep: frozenset[str] = frozen
     )
     if static:
         raise StateError(f"{name}: the saved state holds {', '.join(static)}, which it never saves")
+    unknown = sorted(map(str, set(state) - set(state_attributes(component))))
+    if unknown:
+        raise StateError(
+            f"{name}: the saved state holds {', '.join(unknown)}, which is not one of its state "
+            f"attributes ({', '.join(state_attributes(component)) or 'none'})"
+        )
     for key, data in state.items():
         if key in keep:
             continue
@@ -427,6 +433,11 @@ def restore_component(
         restore_rng(ctx.rng, saved["rng"], f"{owner} rng")
     except (StateError, TwinError) as exc:
         raise CheckpointError(f"{owner}: cannot restore its state: {exc}") from None
+    except (TypeError, ValueError, RuntimeError) as exc:
+        # a component's own restore_state meeting a value it cannot take (a forged checkpoint)
+        raise CheckpointError(
+            f"{owner}: cannot restore its state: {type(exc).__name__}: {exc}"
+        ) from None
     if not isinstance(saved["phase"], str):
         raise CheckpointError(f"{owner}: expected its phase as a string")
     ctx.phase = saved["phase"]
