@@ -93,8 +93,8 @@ def resolve_at(recording: Recording, scenario: Scenario, at: str) -> ForkPoint:
             raise ForkError(f"--at {at!r}: nothing steps before it; fork at a later time")
         return ForkPoint(before, f"time {format_duration(t_ns)}")
     phases = [
-        (int(m["stamp_ns"]), str(m["phase"]))
-        for _, _, m in recording.decoded_messages([PHASE_TOPIC])
+        (_stamp(recording, topic, log_time, m), _text(recording, topic, log_time, m, "phase"))
+        for topic, log_time, m in _messages(recording, PHASE_TOPIC)
     ]
     for index, (stamp, name) in enumerate(phases):
         if name == text and index == 0:
@@ -113,13 +113,15 @@ def resolve_at(recording: Recording, scenario: Scenario, at: str) -> ForkPoint:
     name, nth = match.group(1), int(match.group(2) or 1)
     seen = 0
     names: dict[str, int] = {}
-    for _, _, event in recording.decoded_messages([EVENTS_TOPIC]):
-        full = f"{event['source']}.{event['name']}"
+    for topic, log_time, event in _messages(recording, EVENTS_TOPIC):
+        source = _text(recording, topic, log_time, event, "source")
+        short = _text(recording, topic, log_time, event, "name")
+        full = f"{source}.{short}"
         names[full] = names.get(full, 0) + 1
-        if name in (full, event["name"]):
+        if name in (full, short):
             seen += 1
             if seen == nth:
-                return ForkPoint(int(event["stamp_ns"]), f"event {name}#{nth}")
+                return ForkPoint(_stamp(recording, topic, log_time, event), f"event {name}#{nth}")
     if seen:
         raise ForkError(f"--at {at!r}: the recording has {seen} {name} event(s), not {nth}")
     listing = ", ".join(f"{k} ({v})" for k, v in list(names.items())[:15]) or "none"
@@ -127,6 +129,34 @@ def resolve_at(recording: Recording, scenario: Scenario, at: str) -> ForkPoint:
         f"--at {at!r}: no such phase or event; phases: {', '.join(p for _, p in phases)}; "
         f"events (count): {listing}"
     )
+
+
+def _messages(recording: Recording, topic: str) -> Any:
+    """The decoded messages of a topic; none when the recording has no such channel."""
+    if topic not in recording.topics:
+        return iter(())
+    return recording.decoded_messages([topic])
+
+
+def _malformed(recording: Recording, topic: str, log_time: int, what: str, message: Any) -> Any:
+    return ForkError(
+        f"{recording.path}: {topic} at {log_time / 1e9:.3f} s: expected {what}, got "
+        f"{json.dumps(message, default=repr)[:80]}"
+    )
+
+
+def _stamp(recording: Recording, topic: str, log_time: int, message: Any) -> int:
+    value = message.get("stamp_ns") if isinstance(message, dict) else None
+    if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+        raise _malformed(recording, topic, log_time, "a non-negative integer 'stamp_ns'", message)
+    return value
+
+
+def _text(recording: Recording, topic: str, log_time: int, message: Any, key: str) -> str:
+    value = message.get(key) if isinstance(message, dict) else None
+    if not isinstance(value, str):
+        raise _malformed(recording, topic, log_time, f"a string '{key}'", message)
+    return value
 
 
 def fit_connections(text: str, classes: Mapping[str, str]) -> tuple[str, list[str]]:
