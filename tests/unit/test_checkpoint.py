@@ -1,6 +1,7 @@
 """Checkpoints on their own: our FMUs' saved state, checkpoints in a recording read back and
 checked, a toy run resumed from each of its checkpoints in every service mode."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -236,3 +237,20 @@ def test_a_component_that_cannot_save_its_state_leaves_the_run_going_without_che
     index = open_recording(result.mcap).metadata["twin.checkpoints"]
     assert index["count"] == "0"
     assert index["failed"].startswith("at 0.39 s (phase main): noise: Unsaveable.handle: cannot")
+
+
+@pytest.mark.parametrize(("moved", "into"), [("counter", "services"), ("add", "components")])
+def test_a_component_saved_in_the_other_section_is_refused_in_one_line(
+    toy_recording, tmp_path, moved, into
+):
+    # a forged checkpoint: an in-master component under services (or a service under components)
+    checkpoint = read_checkpoints(toy_recording.path)[0]
+    data = json.loads(json.dumps(checkpoint.data))
+    source = "components" if into == "services" else "services"
+    data[into][moved] = data[source].pop(moved)
+    forged = dataclasses.replace(checkpoint, data=data)
+    options = RunOptions(out_dir=tmp_path, resume=Resume(forged, parent=toy_recording.path))
+    with pytest.raises(
+        CheckpointError, match=rf"does not fit this scenario: (components|services) .*{moved}"
+    ):
+        Runner(recorded_scenario(toy_recording), options).run()

@@ -282,15 +282,21 @@ class Resume:
 
     def check(self, scenario: Any) -> None:
         """CheckpointError unless the checkpoint holds every component this run restores."""
-        names = {d.name for d in scenario.components}
-        saved = set(self.checkpoint.components) | set(self.checkpoint.services)
-        missing = sorted(names - saved - self.fresh)
-        extra = sorted(saved - names)
-        if missing or extra:
-            raise CheckpointError(
-                f"the checkpoint ({self.checkpoint.label}) does not fit this scenario: "
-                f"missing {', '.join(missing) or 'none'}; unknown {', '.join(extra) or 'none'}"
-            )
+        # each section on its own: a component saved as a service (or the other way round) has
+        # the other section's shape and is restored by the other host
+        for section, host, saved in (
+            ("components", "master", self.checkpoint.components),
+            ("services", "service", self.checkpoint.services),
+        ):
+            names = {d.name for d in scenario.components if d.host == host}
+            missing = sorted(names - set(saved) - self.fresh)
+            extra = sorted(set(saved) - names)
+            if missing or extra:
+                raise CheckpointError(
+                    f"the checkpoint ({self.checkpoint.label}) does not fit this scenario: "
+                    f"{section} missing {', '.join(missing) or 'none'}; unknown "
+                    f"{', '.join(extra) or 'none'}"
+                )
         if self.checkpoint.t_ns >= scenario.duration_ns:
             raise CheckpointError(
                 f"the checkpoint at {self.checkpoint.t_ns / 1e9:g} s lies past the scenario's "
