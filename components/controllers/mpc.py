@@ -496,7 +496,12 @@ class MPCController(Component):
         attributes, warm = parts(state, ("attributes", "warm_start"), self.name)
         super().restore_state(attributes)
         guess, lam_x, rate = decode(warm, f"{self.name}: mpc warm start")
-        self.mpc._guess, self.mpc._lam_x = np.asarray(guess, float), np.asarray(lam_x, float)
+        guess, lam_x = np.asarray(guess, float), np.asarray(lam_x, float)
+        self.mpc.reset()
+        if guess.shape == self.mpc._guess.shape and lam_x.shape == self.mpc._lam_x.shape:
+            self.mpc._guess, self.mpc._lam_x = guess, lam_x
+        # else a warm start for another horizon (a fork with --set controller.steps=...): the
+        # solver starts cold, as at the start of a run; the last applied rate still holds
         self.mpc.last_rotation_rad_per_s = float(rate)
 
     def step(self, t_ns: int, inputs: Mapping[str, np.ndarray]) -> Mapping[str, Sequence[float]]:

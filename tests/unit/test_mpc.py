@@ -141,3 +141,22 @@ def test_closed_loop_reaches_a_sampled_target_within_a_millimetre():
     assert error_mm < 1.0, error_mm
     # measured, not asserted: the machine's load decides
     assert metrics["solves"] > 0 and np.isfinite(metrics["solve_ms_mean"])
+
+
+def test_a_warm_start_saved_for_another_horizon_restores_cold_and_solves():
+    # twin fork --set controller.steps=15 restores the 10-step solver's warm start into a
+    # 15-step solver: the warm start is dropped (a cold start), the rest restored
+    inputs = {"tip2em": IDENTITY, "target": np.array([5.0, 4.0, 45.0])}
+    saved_by = make(MPCController, "controller", CONTROL_PERIOD_NS)
+    saved_by.initialize(0)
+    saved_by.step(0, inputs)
+    saved = saved_by.save_state()
+    forked = make(MPCController, "controller", CONTROL_PERIOD_NS, steps=15)
+    forked.initialize(0)
+    forked.restore_state(saved)
+    assert forked.mpc._guess.shape == (31,) and forked._solve_ms == saved_by._solve_ms
+    cold = make(MPCController, "controller", CONTROL_PERIOD_NS, steps=15)
+    cold.initialize(0)
+    cold.mpc.last_rotation_rad_per_s = saved_by.mpc.last_rotation_rad_per_s
+    expected = cold.step(CONTROL_PERIOD_NS, inputs)["command"]
+    assert np.array_equal(forked.step(CONTROL_PERIOD_NS, inputs)["command"], expected)
