@@ -375,3 +375,28 @@ def test_instances_share_one_extraction_removed_with_the_last(built_fmus):
     assert second.step(0, {"base_roll_rad": np.array([0.5])})["tip_roll_rad"][0] == 0.5
     second.terminate()
     assert not folder.exists()
+
+
+@pytest.mark.parametrize(
+    ("fmu", "value", "message"),
+    [
+        ("typed", 2**31, r"plant.count_in: 2147483648 is outside the FMU's Integer range"),
+        ("typed", -(2**31) - 1, r"plant.count_in: -2147483649 is outside the FMU's Integer"),
+        ("typed3", 40000, r"plant.count_in: 40000 is outside the FMU's Int16 range"),
+    ],
+)
+def test_an_integer_input_outside_its_fmi_type_is_refused_not_wrapped(
+    test_fmus, fmu, value, message
+):
+    # ctypes wraps silently: 2**31 reached the FMU as -2**31, 40000 as Int16 -25536
+    plant = make(test_fmus[fmu], name="plant", period_ns=125_000_000)
+    try:
+        plant.initialize(0)
+        ports = FmuComponent.describe({"fmu": str(test_fmus[fmu])}).inputs
+        inputs = {p.name: np.array(p.initial_value()) for p in ports}
+        in_range = plant.step(0, {**inputs, "count_in": np.array([7.0], dtype=object)})
+        assert in_range["count_out"][0] > 0
+        with pytest.raises(FmuError, match=message):
+            plant.step(125_000_000, {**inputs, "count_in": np.array([value], dtype=object)})
+    finally:
+        plant.terminate()

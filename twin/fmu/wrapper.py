@@ -103,6 +103,15 @@ _INTEGER_RANGE = {
     "UInt64": (0.0, 2.0**64 - 1),
 }
 """The range of each FMI integer type (a parameter's bounds when its variable declares none)."""
+_EXACT_INTEGER_RANGE = {
+    t: (-(2**31), 2**31 - 1)
+    if t == "Integer"
+    else (0, 2 ** int(t[4:]) - 1)
+    if t.startswith("UInt")
+    else (-(2 ** (int(t[3:]) - 1)), 2 ** (int(t[3:]) - 1) - 1)
+    for t in _INTEGER_RANGE
+}
+"""The same ranges as Python integers (2.0**63 - 1 is 2**63 as a float)."""
 _PARAM_KINDS = {"real": "float", "integer": "int", "boolean": "bool", "string": "str"}
 # The accessor an FMI type is read and written with (FMI 2.0 Enumerations go through Integer).
 _ACCESSOR_FMI2 = {
@@ -530,8 +539,9 @@ def _batches(ports: tuple[_Port, ...], version: str) -> tuple[_Batch, ...]:
     return tuple(out)
 
 
-def _to_fmi(kind: str, value: Any, where: str) -> Any:
-    """A port field's value as the FMI accessor takes it."""
+def _to_fmi(kind: str, value: Any, where: str, accessor: str = "") -> Any:
+    """A port field's value as the FMI accessor takes it; an integer outside the accessor's
+    type (``Integer``, ``Int8`` ... ``UInt64``) is refused: ctypes would wrap it silently."""
     if kind == "string":
         if not isinstance(value, str):
             raise FmuError(f"{where}: expected a string, got {value!r}")
@@ -545,7 +555,16 @@ def _to_fmi(kind: str, value: Any, where: str) -> Any:
         return number == 1.0
     if not number.is_integer():
         raise FmuError(f"{where}: expected a whole number for an {kind}, got {value!r}")
-    return int(number)
+    return _in_range(int(number), accessor, where)
+
+
+def _in_range(number: int, fmi_type: str, where: str) -> int:
+    bounds = _EXACT_INTEGER_RANGE.get(fmi_type)
+    if bounds is not None and not bounds[0] <= number <= bounds[1]:
+        raise FmuError(
+            f"{where}: {number} is outside the FMU's {fmi_type} range ({bounds[0]} to {bounds[1]})"
+        )
+    return number
 
 
 def _from_fmi(kind: str, value: Any, where: str) -> Any:
@@ -834,7 +853,7 @@ class FmuComponent:
                 values = value if isinstance(value, list) else [value]
                 accessor = _ACCESSOR_FMI3[param.fmi_type]
                 kind = _KINDS[param.fmi_type]
-                converted = [_to_fmi(kind, v, f"{self.name}.{key}") for v in values]
+                converted = [_to_fmi(kind, v, f"{self.name}.{key}", accessor) for v in values]
                 self._slave_call(f"set{accessor}", None, [param.value_reference], converted)
             return
         for key, value in self.params.items():
@@ -844,6 +863,7 @@ class FmuComponent:
                 self._call("fmi2SetReal", vr, 1, (ctypes.c_double * 1)(value))
             elif param.fmi_type in ("Integer", "Enumeration"):
                 number = param.enum_values[value] if param.enum_values is not None else value
+                number = _in_range(number, "Integer", f"{self.name}.{key}")
                 self._call("fmi2SetInteger", vr, 1, (ctypes.c_int * 1)(number))
             elif param.fmi_type == "Boolean":
                 self._call("fmi2SetBoolean", vr, 1, (ctypes.c_int * 1)(1 if value else 0))
@@ -917,7 +937,7 @@ class FmuComponent:
             return
         for batch in self._in_batches:
             values = [
-                _to_fmi(kind, self._inputs_now[port][index], f"{self.name}.{port}")
+                _to_fmi(kind, self._inputs_now[port][index], f"{self.name}.{port}", batch.accessor)
                 for (port, index), kind in zip(batch.targets, batch.kinds, strict=True)
             ]
             self._slave_call(f"set{batch.accessor}", t_ns, list(batch.value_references), values)
