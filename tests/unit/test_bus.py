@@ -356,3 +356,50 @@ def test_neither_the_key_nor_the_password_is_on_a_service_processs_command_line(
         master.stop("doubler", DEADLINE_S)
     finally:
         proc.wait(timeout=DEADLINE_S)
+
+
+def test_a_state_save_answer_not_asked_for_is_dropped_and_counted(master, tmp_path):
+    # a signed Saved the master did not ask for (its next index) would have been taken as the
+    # answer to that save, with no state file behind it
+    master.state_dir = tmp_path
+    spec = dataclasses.replace(spec_for(master, "doubler"), state_dir=str(tmp_path))
+    start(master, spec, "thread")
+    rogue = rogue_session(master)
+    try:
+        acks = f"twin/{master.run_id}/doubler/@ack"
+        for index in (1, 2):
+            put_signed(rogue, spec.key, acks, {"t_ns": None, "saved": index, "error": None})
+        master.publish("src", X, 0, np.array([1.0]))
+        master.tick("doubler", 0, "steer", {"x": 0})
+        master.wait("doubler", 0, DEADLINE_S)
+        state = master.save_state("doubler", DEADLINE_S)
+        assert sorted(state) == ["component", "held", "initialized", "values"]
+        assert master.guard.metrics() == {"rejected_messages": 2.0, "rejected.unasked_save": 2.0}
+    finally:
+        rogue.close()
+
+
+def test_a_replayed_state_save_is_dropped_by_the_service_and_counted(master, tmp_path):
+    master.state_dir = tmp_path
+    spec = dataclasses.replace(spec_for(master, "doubler"), state_dir=str(tmp_path))
+    start(master, spec, "thread")
+    rogue = rogue_session(master)
+    try:
+        master.publish("src", X, 0, np.array([1.0]))
+        master.tick("doubler", 0, "steer", {"x": 0})
+        master.wait("doubler", 0, DEADLINE_S)
+        master.save_state("doubler", DEADLINE_S)
+        ticks = f"twin/{master.run_id}/doubler/@tick"
+        for index in (1, 0):  # the same save again, and an older one: never written twice
+            put_signed(rogue, spec.key, ticks, {"save": index})
+        master.publish("src", X, 25_000_000, np.array([2.0]))
+        master.tick("doubler", 25_000_000, "steer", {"x": 25_000_000})
+        assert master.wait("doubler", 25_000_000, DEADLINE_S)[0]["y"].tolist() == [4.0]
+        assert sorted(p.name for p in tmp_path.iterdir()) == []
+        assert master.stop("doubler", DEADLINE_S) == {
+            "steps": 2.0,
+            "rejected_messages": 2.0,
+            "rejected.stale_save": 2.0,
+        }
+    finally:
+        rogue.close()

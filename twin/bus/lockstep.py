@@ -36,7 +36,9 @@ and answers the tick it is waiting for; a service takes a tick only when it is s
 than the last one it stepped. Everything else is dropped and counted by reason
 (``bus.rejected.<reason>`` in the run's result, ``<service>.rejected.<reason>`` for what a
 service dropped): ``unsigned``, ``bad signature``, ``unasked stamp`` (a reply to a tick the
-master did not send: a future or a replayed stamp), ``stale tick``, ``unexpected key`` (anything
+master did not send: a future or a replayed stamp), ``stale tick``, ``unasked save`` (a state
+save's answer other than the one the master waits for), ``stale save`` (at a service: a save not
+later than its last), ``unexpected key`` (anything
 a remote session puts under a service's keys but its own replies), ``oversized``, ``malformed``,
 ``out of schema``.
 
@@ -496,6 +498,8 @@ class _Service:
     final: Final | None = None
     saved: dict[int, Saved] = field(default_factory=dict)
     """Answers to state saves (:meth:`BusMaster.save_state`), by the save's index."""
+    saving: int | None = None
+    """The index of the save asked for and not answered yet: any other answer is dropped."""
     lost_at: float | None = None
     """When its liveliness token dropped (monotonic s), before any final ack."""
 
@@ -724,15 +728,21 @@ class BusMaster:
             raise BusError(f"service '{name}': no state folder to save into")
         self._saves += 1
         index = self._saves
+        service.saving = index
         self._put(service, _encode(Save(index)))
         deadline = time.monotonic() + timeout_s
-        while index not in service.saved:
-            if service.lost_at is not None:
-                raise BusError(f"service '{name}' lost (liveliness token dropped) while saving")
-            now = time.monotonic()
-            if now > deadline:
-                raise BusError(f"service '{name}' did not save its state within {timeout_s:g} s")
-            self._pump(deadline - now)
+        try:
+            while index not in service.saved:
+                if service.lost_at is not None:
+                    raise BusError(f"service '{name}' lost (liveliness token dropped) while saving")
+                now = time.monotonic()
+                if now > deadline:
+                    raise BusError(
+                        f"service '{name}' did not save its state within {timeout_s:g} s"
+                    )
+                self._pump(deadline - now)
+        finally:
+            service.saving = None
         answer = service.saved.pop(index)
         if answer.error:
             raise BusError(f"service '{name}' failed to save its state: {answer.error}")
@@ -910,6 +920,9 @@ class BusMaster:
                 saved = _decode_saved(payload)
             except msgspec.DecodeError:
                 self.guard.reject(key, "out of schema")
+                return
+            if saved.saved != service.saving or saved.saved in service.saved:
+                self.guard.reject(key, "unasked save")  # a replayed, future or repeated answer
                 return
             service.saved[saved.saved] = saved
             return

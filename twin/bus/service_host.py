@@ -265,6 +265,7 @@ class ServiceHost:
         self._tick_prefix = signing_prefix(tick_key(spec.run_id, spec.name))
         self._ack_prefix = signing_prefix(ack_key(spec.run_id, spec.name))
         self._last_ns = -1
+        self._last_save = 0  # the master numbers its saves from 1
         self._master_seen = False
         self.guard = MessageGuard()  # unsigned, stale, malformed, out-of-schema ticks: counted
         if spec.restore_path:
@@ -393,6 +394,10 @@ class ServiceHost:
             except msgspec.DecodeError:
                 self.guard.reject(key, "out of schema")
                 return
+            if save.save <= self._last_save:  # a replayed save: never write a state twice
+                self.guard.reject(key, "stale save")
+                return
+            self._last_save = save.save
             self._save(save.save)  # after every tick before it: the channel keeps their order
             return
         except msgspec.DecodeError:
