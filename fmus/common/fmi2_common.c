@@ -2,6 +2,7 @@
  * See fmi2_common.h for how an FMU plugs in (FmuBase first in its instance, FMU_MODEL). */
 #include "fmi2_common.h"
 
+#include <math.h>
 #include <stdarg.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -190,6 +191,41 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 static size_t state_offset(void) { return offsetof(FmuBase, mode); }
 static size_t state_bytes(void) { return FMU_MODEL.instance_size - state_offset(); }
 
+int fmu_finite(const double *values, size_t n, const char *what, char *why, size_t size) {
+    size_t i;
+    for (i = 0; i < n; i++) {
+        if (!isfinite(values[i])) {
+            snprintf(why, size, "%s[%zu] is %g", what, i, values[i]);
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* fmi2Error (logged, naming the call) unless the state's bytes keep the FMU's invariants. */
+static fmi2Status check_state(FmuBase *b, const void *bytes, const char *call) {
+    char why[256] = "";
+    int mode, bad = 0;
+    FmuBase *candidate = malloc(FMU_MODEL.instance_size);
+    if (candidate == NULL) return fmu_fail(b, "%s: out of memory", call);
+    memcpy(candidate, b, state_offset()); /* the importer's name, callbacks, logging */
+    memcpy((char *)candidate + state_offset(), bytes, state_bytes());
+    memcpy(&mode, &candidate->mode, sizeof mode);
+    if (mode < (int)FMU_INSTANTIATED || mode > (int)FMU_ERROR) {
+        snprintf(why, sizeof why, "mode %d is not one of 0 to %d", mode, (int)FMU_ERROR);
+        bad = 1;
+    } else if (!fmu_finite(&candidate->start_time, 1, "start_time", why, sizeof why) ||
+               !fmu_finite(&candidate->time, 1, "time", why, sizeof why)) {
+        bad = 1;
+    } else if (FMU_MODEL.check_state != NULL) {
+        bad = FMU_MODEL.check_state(candidate, why, sizeof why) != 0;
+    }
+    free(candidate);
+    if (bad) return fmu_fail(b, "%s: the state breaks an invariant of %s: %s", call,
+                             FMU_MODEL.name, why);
+    return fmi2OK;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
     FmuBase *b = (FmuBase *)c;
     if (s == NULL) return fail_fixed(b, "getFMUstate: expected a place for the state, got NULL");
@@ -204,6 +240,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
     FmuBase *b = (FmuBase *)c;
     if (s == NULL) return fail_fixed(b, "setFMUstate: expected a state, got NULL");
+    if (check_state(b, s, "setFMUstate") != fmi2OK) return fmi2Error;
     memcpy((char *)b + state_offset(), s, state_bytes());
     return fmi2OK;
 }
@@ -257,6 +294,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t s
         return fmu_fail(base, "deSerializeFMUstate: expected %zu state bytes, got %zu "
                         "(another build of %s?)", state_bytes(), size - STATE_HEADER,
                         FMU_MODEL.name);
+    if (check_state(base, b + STATE_HEADER, "deSerializeFMUstate") != fmi2OK) return fmi2Error;
     if (*s == NULL) {
         *s = malloc(n);
         if (*s == NULL) return fail_fixed(base, "deSerializeFMUstate: out of memory");

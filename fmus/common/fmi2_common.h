@@ -17,7 +17,12 @@
  * struct from FmuBase.mode to its end, so an instance struct must hold plain values only (no
  * pointers; strings in fixed char arrays). fmi2SerializeFMUstate writes a header (magic, the
  * GUID, the byte count) before those bytes; fmi2DeSerializeFMUstate refuses a state of another
- * FMU, GUID or size with a logged reason.
+ * FMU, GUID or size with a logged reason. Before a state is taken (fmi2SetFMUstate,
+ * fmi2DeSerializeFMUstate), its FmuBase part is checked (mode in range, finite times) and so is
+ * the rest by FMU_MODEL.check_state where the FMU gives one; a state that fails is refused with
+ * fmi2Error and a logged reason. These checks catch a forged or damaged state that breaks an
+ * invariant the FMU divides by or indexes with; they cannot tell a forged state that keeps them
+ * from a real one.
  *
  * twin/fmu/build.py compiles this folder's *.c into every FMU (with -I on this folder) and ships
  * its sources in the FMU's sources/ folder, so a source FMU stays self-contained.
@@ -58,6 +63,11 @@ typedef struct {
                              fmi2String value[]);
     fmi2Status (*set_string)(FmuBase *base, const fmi2ValueReference vr[], size_t nvr,
                              const fmi2String value[]);
+    /* Optional: whether a state about to be set (fmi2SetFMUstate, fmi2DeSerializeFMUstate)
+     * keeps the model's invariants (counts >= 1, enums in range, finite numbers). ``state`` is
+     * a whole instance: the importer's instance with the state's bytes in place. Returns 0 when
+     * it does; otherwise nonzero, with the reason in ``why`` (at most ``size`` bytes). */
+    int (*check_state)(const FmuBase *state, char *why, size_t size);
 } FmuModel;
 
 /* Defined by each FMU's own source file. */
@@ -86,6 +96,9 @@ fmi2Status fmu_get_model_integer(FmuBase *base, const fmi2ValueReference vr[], s
 fmi2Status fmu_set_model_integer(FmuBase *base, const fmi2ValueReference vr[], size_t nvr,
                                  const fmi2Integer value[], fmi2ValueReference model_vr,
                                  fmi2Integer *model);
+
+/* For check_state: 1 when all n values are finite; else 0, with "<what>[i] is <value>" in why. */
+int fmu_finite(const double *values, size_t n, const char *what, char *why, size_t size);
 
 /* Whether parameters may still be set: instantiated or in initialization mode. */
 int fmu_configuring(const FmuBase *base);

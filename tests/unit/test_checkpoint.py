@@ -3,6 +3,10 @@ checked, a toy run resumed from each of its checkpoints in every service mode.""
 
 import dataclasses
 import json
+import math
+import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -254,3 +258,62 @@ def test_a_component_saved_in_the_other_section_is_refused_in_one_line(
         CheckpointError, match=rf"does not fit this scenario: (components|services) .*{moved}"
     ):
         Runner(recorded_scenario(toy_recording), options).run()
+
+
+# where the transmission's state bytes hold n_per_pid and r[0] (after the 88-byte header): the
+# struct from FmuBase.mode (x86-64: mode, start_time, time; r[270]; 7 axes of 136 bytes; h_sub,
+# t_pid, n_sub, n_per_pid). The test reads each first, so a layout change fails here, not later.
+STATE_HEADER = 88
+R0_AT = STATE_HEADER + 20
+N_PER_PID_AT = STATE_HEADER + 3156
+FORGE_SCRIPT = """
+import base64, json, struct, sys
+import numpy as np
+from twin.core.component import ComponentContext
+from twin.core.errors import FmuError
+from twin.fmu.wrapper import FmuComponent
+path, at, fmt = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+expected, forged = map(float, sys.argv[4:])
+def make(name):
+    c = FmuComponent(name, 4_000_000, {"fmu": path}, ComponentContext(name, 1))
+    c.initialize(0)
+    return c
+drive = {"host_heartbeat": np.array([1.0])}
+first = make("a")
+first.step(0, drive)
+saved = first.save_state()
+raw = bytearray(base64.b64decode(saved["state_b64"]))
+assert struct.unpack_from(fmt, raw, at)[0] == expected, struct.unpack_from(fmt, raw, at)
+struct.pack_into(fmt, raw, at, type(struct.unpack_from(fmt, raw, at)[0])(forged))
+second = make("b")
+try:
+    second.restore_state({**saved, "state_b64": base64.b64encode(bytes(raw)).decode()})
+except FmuError as exc:
+    print("REFUSED", exc)
+    sys.exit(0)
+second.step(4_000_000, drive)
+print("TOOK IT")
+"""
+
+
+@pytest.mark.parametrize(
+    ("at", "fmt", "expected", "forged", "message"),
+    [
+        (N_PER_PID_AT, "<q", 10, 0, "expected n_per_pid >= 1, n_sub >= 0, hb_tick >= 0; got 0"),
+        (R0_AT, "<d", 0.0, math.nan, r"r\[0\] is nan"),
+        (STATE_HEADER, "<i", 2, 9, "mode 9 is not one of 0 to 4"),
+    ],
+)
+def test_a_forged_transmission_state_is_refused_by_the_fmu_with_its_reason(
+    built_fmus, at, fmt, expected, forged, message
+):
+    # n_per_pid 0 crashed the whole process (SIGFPE in the PID tick) before the FMU checked
+    path = str(built_fmus["transmission"].path)
+    args = [path, str(at), fmt, str(expected), str(forged)]
+    done = subprocess.run(
+        [sys.executable, "-c", FORGE_SCRIPT, *args], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "REFUSED" in done.stdout
+    assert "deSerializeFMUstate: the state breaks an invariant of transmission" in done.stdout
+    assert re.search(message, done.stdout), done.stdout

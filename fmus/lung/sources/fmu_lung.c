@@ -21,6 +21,7 @@
  * README.md beside this folder has the equations, parameters and sources.
  */
 #include <math.h>
+#include <stdio.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -309,4 +310,18 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
 
 static void reset(FmuBase *base) { set_defaults((Lung *)base); }
 
-const FmuModel FMU_MODEL = {"lung", GUID, sizeof(Lung), reset};
+/* A state about to be set: its phase and breath index (fmi2_common.h). */
+static int check_state(const FmuBase *base, char *why, size_t size) {
+    const Lung *n = (const Lung *)base;
+    if (n->phase < PH_EXPIRATION || n->phase > PH_HOLD || n->breath < -1) {
+        snprintf(why, size, "expected a phase of 0 to 2 and a breath >= -1, got %d, %ld",
+                 n->phase, n->breath);
+        return 1;
+    }
+    return 0;
+}
+
+const FmuModel FMU_MODEL = {
+    .name = "lung", .guid = GUID, .instance_size = sizeof(Lung), .reset = reset,
+    .check_state = check_state,
+};

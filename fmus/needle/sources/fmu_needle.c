@@ -10,6 +10,7 @@
  * naming the angle (as NeedleModel.advance raises HingeLimitError). Nothing clamps the angle.
  */
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "fmi2_common.h"
@@ -274,4 +275,17 @@ static void reset(FmuBase *base) {
     load_start(n);
 }
 
-const FmuModel FMU_MODEL = {"needle", GUID, sizeof(Needle), reset};
+/* A state about to be set: its model, which sizes its state vector (fmi2_common.h). */
+static int check_state(const FmuBase *base, char *why, size_t size) {
+    const Needle *n = (const Needle *)base;
+    if (n->model < UNICYCLE || n->model > FLEXURE) {
+        snprintf(why, size, "expected a model of 0 to 3, got %d", (int)n->model);
+        return 1;
+    }
+    return 0;
+}
+
+const FmuModel FMU_MODEL = {
+    .name = "needle", .guid = GUID, .instance_size = sizeof(Needle), .reset = reset,
+    .check_state = check_state,
+};

@@ -30,6 +30,7 @@
  *   the needle inserts and releases only slowly (eps = 1 is stick_slip's isotropic contact).
  */
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "fmi2_common.h"
@@ -425,4 +426,17 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
 
 static void reset(FmuBase *base) { set_defaults((Torsion *)base); }
 
-const FmuModel FMU_MODEL = {"torsion", GUID, sizeof(Torsion), reset};
+/* A state about to be set: its model, which step() switches on (fmi2_common.h). */
+static int check_state(const FmuBase *base, char *why, size_t size) {
+    const Torsion *n = (const Torsion *)base;
+    if (n->model < 0 || n->model >= N_MODELS) {
+        snprintf(why, size, "expected a model of 0 to %d, got %d", N_MODELS - 1, (int)n->model);
+        return 1;
+    }
+    return 0;
+}
+
+const FmuModel FMU_MODEL = {
+    .name = "torsion", .guid = GUID, .instance_size = sizeof(Torsion), .reset = reset,
+    .check_state = check_state,
+};

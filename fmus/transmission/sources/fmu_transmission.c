@@ -23,6 +23,8 @@
  * modelDescription.xml). doStep allocates nothing.
  */
 #include <math.h>
+#include <stddef.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "fmi2_common.h"
@@ -483,4 +485,50 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
 
 static void reset(FmuBase *base) { set_defaults((Transmission *)base); }
 
-const FmuModel FMU_MODEL = {"transmission", GUID, sizeof(Transmission), reset};
+/* A state about to be set: the counts it divides by, its enums, its numbers (fmi2_common.h). */
+static int check_state(const FmuBase *base, char *why, size_t size) {
+    const Transmission *n = (const Transmission *)base;
+    int a;
+    if (n->n_per_pid < 1 || n->n_sub < 0 || n->hb_tick < 0) {
+        snprintf(why, size, "expected n_per_pid >= 1, n_sub >= 0, hb_tick >= 0; got %lld, %lld, "
+                 "%lld", n->n_per_pid, n->n_sub, n->hb_tick);
+        return 1;
+    }
+    if ((n->holding != 0 && n->holding != 1) || (n->homed != 0 && n->homed != 1)) {
+        snprintf(why, size, "expected holding and homed of 0 or 1, got %d, %d", n->holding,
+                 n->homed);
+        return 1;
+    }
+    if (!fmu_finite(n->r, N_VR, "r", why, size) ||
+        !fmu_finite(&n->h_sub, 1, "h_sub", why, size) ||
+        !fmu_finite(&n->t_pid, 1, "t_pid", why, size) ||
+        !fmu_finite(&n->last_hb, 1, "last_hb", why, size))
+        return 1;
+    if (!(n->h_sub > 0.0 && n->t_pid > 0.0)) {
+        snprintf(why, size, "expected h_sub and t_pid > 0, got %g, %g", n->h_sub, n->t_pid);
+        return 1;
+    }
+    for (a = 0; a < N_AXES; a++) {
+        const Axis *x = &n->ax[a];
+        int phase;
+        memcpy(&phase, &x->phase, sizeof phase);
+        if (phase < (int)H_WAIT || phase > (int)H_DONE || (x->soft_flag != 0 && x->soft_flag != 1)) {
+            snprintf(why, size, "%s: expected a homing phase of 0 to 3 and a soft flag of 0 or 1, "
+                     "got %d, %d", AXIS_NAME[a], phase, x->soft_flag);
+            return 1;
+        }
+        /* the Axis doubles: scale ... settle_left, contiguous from its start */
+        if (!fmu_finite(&x->scale, offsetof(Axis, phase) / sizeof(double), AXIS_NAME[a], why,
+                        size))
+            return 1;
+    }
+    return 0;
+}
+
+const FmuModel FMU_MODEL = {
+    .name = "transmission",
+    .guid = GUID,
+    .instance_size = sizeof(Transmission),
+    .reset = reset,
+    .check_state = check_state,
+};
