@@ -1,14 +1,16 @@
-"""`twin fork --at` on a recording whose phase and event messages are malformed (a forged or
-foreign file): one ForkError naming the file, the channel and the time, never a traceback."""
+"""`twin fork` on a recording whose phase and event messages are malformed (a forged or foreign
+file), or that does not say which FMU build it ran: one ForkError, never a traceback."""
 
 import json
 
 import pytest
 
+from twin.fmu.wrapper import fmu_digest
 from twin.master.scheduler import EVENTS_TOPIC, PHASE_TOPIC
 from twin.recording.reader import open_recording
-from twin.recording.recorder import Recorder
-from twin.runner.fork import ForkError, resolve_at
+from twin.recording.recorder import Recorder, run_metadata
+from twin.runner.fork import ForkError, check_fmus, resolve_at
+from twin.scenario.load import load_scenario
 
 
 def recording(tmp_path, phases, events):
@@ -49,3 +51,24 @@ def test_well_formed_phase_and_event_messages_resolve(tmp_path):
     assert resolve_at(rec, None, "steer").t_ns == 5
     assert resolve_at(rec, None, "gate.open").t_ns == 7
     assert resolve_at(rec, None, "open").label == "event open#1"
+
+
+def test_an_fmu_the_recording_holds_no_digest_of_is_refused(tmp_path, built_fmus):
+    # the digest says the FMU is the build whose struct the saved state is: without one, refuse
+    lung = built_fmus["lung"]
+    text = f"name: toy\nduration: 1 s\ncomponents:\n  lung: {{fmu: {lung.path}, period: 10 ms}}\n"
+    scenario_path = tmp_path / "toy.yaml"
+    scenario_path.write_text(text)
+    scenario = load_scenario(scenario_path)
+    for digests, refused in (({}, True), ({"lung": fmu_digest(lung.path)}, False)):
+        path = tmp_path / f"digests-{len(digests)}.mcap"
+        metadata = run_metadata(
+            scenario_name="toy", scenario_text=text, seed=0, run_id="r", fmu_sha256=digests
+        )
+        with Recorder(path, metadata=metadata):
+            pass
+        if refused:
+            with pytest.raises(ForkError, match="lung: the recording holds no digest of its FMU"):
+                check_fmus(open_recording(path), scenario)
+        else:
+            check_fmus(open_recording(path), scenario)

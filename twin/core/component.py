@@ -237,7 +237,8 @@ class Component:
     PARAMETERS: ClassVar[tuple[ParamSpec, ...]] = ()
     STATIC: ClassVar[tuple[str, ...]] = ()
     """Attributes built from the parameters and never changed (models, compiled functions,
-    tables): a checkpoint leaves them out (:mod:`twin.state`); every other attribute is state."""
+    tables): a checkpoint leaves them out (:mod:`twin.core.state`); every other attribute is
+    state."""
     ROLE: ClassVar[str] = "decision"
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
@@ -283,7 +284,7 @@ class Component:
         return {}
 
     def save_state(self) -> dict[str, Any]:
-        """The component's state as JSON data, for a checkpoint (:mod:`twin.state`): by default
+        """The component's state as JSON data, for a checkpoint (:mod:`twin.core.state`): by default
         every attribute but the framework's and those in ``STATIC``."""
         return save_attributes(self)
 

@@ -21,7 +21,9 @@ Plain values are what :func:`encode` turns into JSON data and :func:`decode` bac
 of these as keys), numpy arrays and scalars of numeric or boolean dtype (their bytes, base64),
 ``numpy.random.Generator`` (its bit generator and state), and instances of dataclasses and
 named tuples defined in the ``twin`` and ``components`` packages (by their fields). Anything
-else is refused with the path of the value (``TipEKF.model: cannot save a NeedleModel``). A
+else is refused with the path of the value and its class (``TipEKF.model: cannot save a
+NeedleModel (components.needle.model); a component lists what it builds from its parameters in
+STATIC, or implements save_state``). A
 checkpoint is read back as data: a class is only looked up by name inside those two packages
 and only a dataclass or named tuple is rebuilt, from its fields, without running its code; every
 array is checked against its dtype and shape; every unknown tag, malformed value or excess

@@ -194,13 +194,20 @@ def fit_connections(text: str, classes: Mapping[str, str]) -> tuple[str, list[st
 
 
 def check_fmus(recording: Recording, scenario: Scenario) -> None:
-    """ForkError when an FMU differs from the one the recording ran: its saved state is the
-    struct of that build and may not fit another."""
+    """ForkError when an FMU differs from the one the recording ran (or the recording does not
+    say which it ran): its saved state is the struct of that build and may not fit another."""
     run = recording.metadata.get(RUN_METADATA, {})
     for decl in scenario.components:
-        recorded = run.get(FMU_SHA256_PREFIX + decl.name)
-        if decl.kind != "fmu" or recorded is None:
+        if decl.kind != "fmu":
             continue
+        recorded = run.get(FMU_SHA256_PREFIX + decl.name)
+        if not isinstance(recorded, str):
+            # every `twin run` records the digest of each FMU: without it nothing says that
+            # this file is the build the saved state is of
+            raise ForkError(
+                f"{decl.name}: the recording holds no digest of its FMU ({decl.source}): cannot "
+                "tell whether it is the build the recording ran"
+            )
         path = Path(decl.source)
         now = fmu_digest(path if path.is_dir() else ensure_built(path))
         if now != recorded:
