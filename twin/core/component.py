@@ -27,7 +27,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from twin.core.errors import PortError, Problem, ScenarioError, TwinError
-from twin.core.state import restore_attributes, save_attributes
+from twin.core.state import restore_attributes, runs_a_program, save_attributes
 
 PORT_KINDS = ("real", "integer", "boolean", "enumeration", "string")
 """What a port field holds; every field of a port without ``kinds`` is ``real``."""
@@ -237,7 +237,8 @@ class Component:
     PARAMETERS: ClassVar[tuple[ParamSpec, ...]] = ()
     STATIC: ClassVar[tuple[str, ...]] = ()
     """Attributes built from the parameters and never changed (models, compiled functions,
-    tables): a checkpoint leaves them out (:mod:`twin.state`); every other attribute is state."""
+    tables): a checkpoint leaves them out (:mod:`twin.core.state`); every other attribute is
+    state."""
     ROLE: ClassVar[str] = "decision"
 
     def __init__(self, name: str, period_ns: int, params: Mapping[str, Any], ctx: ComponentContext):
@@ -283,7 +284,7 @@ class Component:
         return {}
 
     def save_state(self) -> dict[str, Any]:
-        """The component's state as JSON data, for a checkpoint (:mod:`twin.state`): by default
+        """The component's state as JSON data, for a checkpoint (:mod:`twin.core.state`): by default
         every attribute but the framework's and those in ``STATIC``."""
         return save_attributes(self)
 
@@ -447,7 +448,7 @@ def load_class(path: str) -> type[Component]:
     if not isinstance(path, str) or not CLASS_PATH_RE.match(path):
         raise TwinError(f"expected a class path 'package.module:Class', got {path!r}")
     module_name, _, attr = path.partition(":")
-    if "__main__" in module_name.split("."):
+    if runs_a_program(module_name):
         # importing a __main__ module runs its program (twin.__main__ would run the CLI again)
         raise TwinError(f"'{path}': a __main__ module holds no component classes")
     try:

@@ -21,7 +21,9 @@ Plain values are what :func:`encode` turns into JSON data and :func:`decode` bac
 of these as keys), numpy arrays and scalars of numeric or boolean dtype (their bytes, base64),
 ``numpy.random.Generator`` (its bit generator and state), and instances of dataclasses and
 named tuples defined in the ``twin`` and ``components`` packages (by their fields). Anything
-else is refused with the path of the value (``TipEKF.model: cannot save a NeedleModel``). A
+else is refused with the path of the value and its class (``TipEKF.model: cannot save a
+NeedleModel (components.needle.model); a component lists what it builds from its parameters in
+STATIC, or implements save_state``). A
 checkpoint is read back as data: a class is only looked up by name inside those two packages
 and only a dataclass or named tuple is rebuilt, from its fields, without running its code; every
 array is checked against its dtype and shape; every unknown tag, malformed value or excess
@@ -70,6 +72,12 @@ _TAG = "$"
 
 class StateError(TwinError):
     """A state cannot be saved (a value the codec does not know) or read back (malformed)."""
+
+
+def runs_a_program(module_name: str) -> bool:
+    """Whether importing ``module_name`` would run a program: a ``__main__`` module
+    (``twin.__main__`` runs the CLI). Neither a class path nor a checkpoint may name one."""
+    return "__main__" in module_name.split(".")
 
 
 def encode(value: Any, where: str = "state") -> Any:
@@ -267,14 +275,21 @@ def _decode_rng(state: Any, where: str) -> np.random.Generator:
 def _decode_record(data: Mapping[str, Any], where: str, depth: int) -> Any:
     path = _field(data, "class", str, where)
     module_name, _, qualname = path.partition(":")
-    if module_name.partition(".")[0] not in ALLOWED_PACKAGES or not qualname:
+    if not _allowed_module(module_name) or not qualname:
         raise StateError(f"{where}: class {path!r} is outside {', '.join(ALLOWED_PACKAGES)}")
+    if runs_a_program(module_name):
+        raise StateError(f"{where}: class {path!r}: a __main__ module holds no saved classes")
     try:
         cls: Any = importlib.import_module(module_name)
         for part in qualname.split("."):
             cls = getattr(cls, part)
     except (ImportError, AttributeError):
         raise StateError(f"{where}: unknown class {path!r}") from None
+    # the walk may reach what a module imported (``twin.x:np.linalg...``): its own module counts
+    if isinstance(cls, type) and not _allowed_module(cls.__module__):
+        raise StateError(
+            f"{where}: class {path!r} is defined outside {', '.join(ALLOWED_PACKAGES)}"
+        )
     fields = _field(data, "v", dict, where)
     values = {str(k): _decode(v, f"{where}.{k}", depth + 1) for k, v in fields.items()}
     if isinstance(cls, type) and issubclass(cls, tuple) and hasattr(cls, "_fields"):
@@ -290,6 +305,10 @@ def _decode_record(data: Mapping[str, Any], where: str, depth: int) -> Any:
     for name, value in values.items():
         object.__setattr__(instance, name, value)
     return instance
+
+
+def _allowed_module(module_name: Any) -> bool:
+    return isinstance(module_name, str) and module_name.partition(".")[0] in ALLOWED_PACKAGES
 
 
 def rng_state(rng: np.random.Generator) -> dict[str, Any]:
@@ -344,6 +363,12 @@ def restore_attributes(component: Any, state: Any, keep: frozenset[str] = frozen
     )
     if static:
         raise StateError(f"{name}: the saved state holds {', '.join(static)}, which it never saves")
+    unknown = sorted(map(str, set(state) - set(state_attributes(component))))
+    if unknown:
+        raise StateError(
+            f"{name}: the saved state holds {', '.join(unknown)}, which is not one of its state "
+            f"attributes ({', '.join(state_attributes(component)) or 'none'})"
+        )
     for key, data in state.items():
         if key in keep:
             continue
@@ -410,6 +435,11 @@ def restore_component(
         restore_rng(ctx.rng, saved["rng"], f"{owner} rng")
     except (StateError, TwinError) as exc:
         raise CheckpointError(f"{owner}: cannot restore its state: {exc}") from None
+    except (TypeError, ValueError, RuntimeError) as exc:
+        # a component's own restore_state meeting a value it cannot take (a forged checkpoint)
+        raise CheckpointError(
+            f"{owner}: cannot restore its state: {type(exc).__name__}: {exc}"
+        ) from None
     if not isinstance(saved["phase"], str):
         raise CheckpointError(f"{owner}: expected its phase as a string")
     ctx.phase = saved["phase"]
