@@ -125,23 +125,91 @@ def test_a_phase_ending_on_a_scorers_event_is_refused_unless_oracle(tmp_path):
     assert load_scenario(write(tmp_path, 'phases:\n  - {name: s, until: "gauge.measured >= 1"}\n'))
 
 
-def test_the_scenario_declares_roles_and_measured_ports(tmp_path):
-    base = BASE.replace(
-        'robot: {class: "toys:AddOne", period: 4 ms}',
-        'robot: {class: "toys:AddOne", period: 4 ms, role: sensor}',
-    )
-    assert load_scenario(write(tmp_path, "  - world.state -> robot.x\n", base=base))
-    base = BASE.replace(
-        'world: {class: "toys:World", period: 4 ms}',
-        'world: {class: "toys:World", period: 4 ms, measured: [state]}',
-    )
-    assert load_scenario(write(tmp_path, "  - world.state -> robot.x\n", base=base))
-    base = BASE.replace(
-        'gauge: {class: "toys:Gauge", period: 4 ms}',
-        'gauge: {class: "toys:Gauge", period: 4 ms, truth: [measured]}',
-    )
+def declare(component, block, base=BASE):
+    """BASE with ``block`` added to ``component``'s line (world, gauge, referee or robot)."""
+    classes = {"world": "World", "gauge": "Gauge", "referee": "Referee", "robot": "AddOne"}
+    line = f'{component}: {{class: "toys:{classes[component]}", period: 4 ms'
+    assert line in base
+    return base.replace(line, f"{line}, {block}")
+
+
+def test_the_scenario_may_make_a_component_stricter(tmp_path):
+    # a decision declared a model or a scorer: it may read the truth, and all it outputs is truth
+    for role in ("model", "scorer"):
+        base = declare("robot", f"role: {role}")
+        scenario = load_scenario(write(tmp_path, "  - world.state -> robot.x\n", base=base))
+        assert scenario.oracle_connections == ()
+        assert scenario.components[3].firewall.truth_outputs == {"y"}
+    # a sensor's output declared truth: it no longer reaches a decision
+    base = declare("gauge", "truth: [measured]")
     (p,) = problems_of(write(tmp_path, "  - gauge.measured -> robot.x\n", base=base))
     assert "gauge.measured is truth (gauge is a sensor)" in p.message
+    # a sensor declared a decision: it may no longer read the truth
+    base = declare("gauge", "role: decision")
+    (p,) = problems_of(write(tmp_path, "", base=base))
+    assert "world.state is truth (world is a model) and gauge.x is an input of gauge" in p.message
+
+
+@pytest.mark.parametrize(
+    ("component", "block", "key_line", "expected"),
+    [
+        ("robot", "role: sensor", 8, "robot: role sensor where it is declared a decision: it "
+         "would read the truth and output measurements"),
+        ("world", "measured: [state]", 5, "world: measured state, truth in its own declaration"),
+        ("world", "role: sensor", 5, "world: role sensor where it is declared a model: its "
+         "events and its outputs state would no longer be truth"),
+        ("world", "role: decision", 5, "world: role decision where it is declared a model"),
+        ("referee", "role: sensor", 7, "referee: role sensor where it is declared a scorer"),
+        ("robot", "role: model, measured: [y]", 8, "robot: role model where it is declared a "
+         "decision: it would read the truth and output measurements"),
+    ],
+)  # fmt: skip
+def test_a_scenario_that_loosens_a_component_is_refused_with_its_line(
+    tmp_path, component, block, key_line, expected
+):
+    base = declare(component, block)
+    problems = problems_of(write(tmp_path, "  - world.state -> robot.x\n", base=base))
+    loose = [p for p in problems if "loosens the truth firewall" in p.message]
+    assert len(loose) == 1, [p.message for p in problems]
+    assert loose[0].line == key_line
+    assert expected in loose[0].message
+    assert "mark the component `oracle: true` for an ablation" in loose[0].message
+
+
+def test_a_loosening_marked_oracle_validates_and_every_summary_names_it(tmp_path, capsys):
+    base = declare("robot", "role: sensor, oracle: true")
+    path = write(tmp_path, "  - world.state -> robot.x\n", base=base)
+    text = (
+        "component robot: role sensor where it is declared a decision: it would read the truth "
+        "and output measurements"
+    )
+    scenario = load_scenario(path)
+    assert scenario.oracle_connections == (text,)
+    result = Runner(scenario, RunOptions(out_dir=tmp_path, foxglove=False)).run()
+    assert result.to_json()["oracle_connections"] == [text]
+    meta = open_recording(result.mcap).metadata["twin.run"]
+    assert json.loads(meta["oracle_connections"]) == [text]
+    assert twin_main(["run", str(path), "--out", str(tmp_path), "--no-foxglove"]) == 0
+    assert (
+        f"ORACLE     the truth feeds a decision on purpose (1): {text}" in capsys.readouterr().out
+    )
+    assert twin_main(["validate", str(path)]) == 0
+    assert f"on purpose (1): {text}" in capsys.readouterr().out
+    # a model's port declared measured, marked oracle: the truth then reaches robot unflagged
+    base = declare("world", "measured: [state], oracle: true")
+    measured = load_scenario(write(tmp_path, "  - world.state -> robot.x\n", base=base))
+    assert measured.oracle_connections == (
+        "component world: measured state, truth in its own declaration",
+    )
+
+
+def test_oracle_on_a_component_that_loosens_nothing_is_refused(tmp_path):
+    base = declare("robot", "role: model, oracle: true")
+    (p,) = problems_of(write(tmp_path, "", base=base))
+    assert p.line == 8
+    assert "robot.oracle: true, but its declaration loosens nothing" in p.message
+    (p,) = problems_of(write(tmp_path, "", base=declare("robot", "oracle: maybe")))
+    assert "robot.oracle: expected true or false, got 'maybe'" in p.message
 
 
 @pytest.mark.parametrize(

@@ -42,12 +42,15 @@ Where roles and truth come from
 
   (``measured`` and ``truth`` are space-separated output *port* names, as the twin groups the
   variables: ``encoder`` for ``encoder.needle_roll`` and its siblings).
-- The scenario may say it for any component, a third-party FMU included, and this wins over
-  the class or the model description::
+- The scenario may say it for any component, a third-party FMU included, but only to make it
+  stricter than the class or the model description (:func:`loosenings`)::
 
-      transmission: {fmu: ..., role: model, measured: [encoder, homed]}
+      target: {class: ..., role: model}          # a decision's outputs made truth
 
-  ``role:`` one of the roles above; ``measured:`` / ``truth:`` lists of output ports.
+  ``role:`` one of the roles above; ``measured:`` / ``truth:`` lists of output ports. A
+  loosening (a decision declared a sensor, a model or a scorer declared a sensor or a
+  decision, a truth port declared measured) is refused unless the block says
+  ``oracle: true``, and then it is listed with the oracle connections.
 """
 
 from __future__ import annotations
@@ -66,7 +69,7 @@ from twin.core.errors import FmuError
 ROLES: tuple[str, ...] = ("model", "sensor", "scorer", "decision")
 READS_TRUTH: frozenset[str] = frozenset({"model", "sensor", "scorer"})
 TRUTH_BY_DEFAULT: frozenset[str] = frozenset({"model", "scorer"})
-SCENARIO_KEYS: tuple[str, ...] = ("role", "measured", "truth")
+SCENARIO_KEYS: tuple[str, ...] = ("role", "measured", "truth", "oracle")
 """Keys of a component's block in a scenario that set its role and the truth of its outputs."""
 FMU_TOOL = "twin"
 """The ``Tool`` name of the vendor annotation an FMU declares its role in."""
@@ -79,6 +82,8 @@ class Firewall:
 
     role: str = "decision"
     truth_outputs: frozenset[str] = frozenset()
+    oracle_declarations: tuple[str, ...] = ()
+    """What the scenario loosened with ``oracle: true`` on the component (:func:`loosenings`)."""
 
     @property
     def reads_truth(self) -> bool:
@@ -158,6 +163,70 @@ def apply_fmu_firewall(interface: Interface, declared: FmuFirewall, source: str)
     return replace(interface, outputs=tuple(flagged), role=declared.role)
 
 
+def _flags(interface: Interface, role: str, measured=(), truth=()) -> frozenset[str]:
+    flagged = set()
+    for port in interface.outputs:
+        flag = port.truth if port.truth is not None else role in TRUTH_BY_DEFAULT
+        if role == "scorer" or port.name in truth:
+            flag = True
+        elif port.name in measured:
+            flag = False
+        if flag:
+            flagged.add(port.name)
+    return frozenset(flagged)
+
+
+def loosenings(
+    name: str,
+    interface: Interface,
+    role: str,
+    truth_outputs: frozenset[str],
+    measured: Sequence[str] = (),
+) -> list[tuple[str, str]]:
+    """What a scenario's declaration lets through that the component's own declaration (its
+    class's ``ROLE`` and ports, or its model description) does not: ``(key, text)`` pairs, the
+    key being the scenario key that loosens (``role`` or ``measured``).
+
+    A declaration may make a component stricter (a decision declared a model or a scorer, an
+    output declared truth) but not looser: a component that reads the truth where its own
+    declaration does not and outputs measurements (a decision declared a sensor, or a model
+    with ``measured:`` ports), a model's or a scorer's events and outputs no longer truth
+    (declared a sensor or a decision), or an output that is truth in its own declaration
+    declared measured.
+    """
+    base_role = interface.role or "decision"
+    cleared = [p.name for p in interface.outputs if p.name in _flags(interface, base_role)]
+    cleared = [p for p in cleared if p not in truth_outputs]
+    listed = [p for p in cleared if p in measured]
+    by_role = [p for p in cleared if p not in measured]
+    found: list[tuple[str, str]] = []
+    if role != base_role:
+        newly_reads = role in READS_TRUTH and base_role not in READS_TRUTH
+        measures = role == "sensor" or any(p.name not in truth_outputs for p in interface.outputs)
+        if newly_reads and measures:
+            found.append(
+                (
+                    "role",
+                    f"{name}: role {role} where it is declared a {base_role}: it would read "
+                    "the truth and output measurements",
+                )
+            )
+        elif base_role in TRUTH_BY_DEFAULT and role not in TRUTH_BY_DEFAULT:
+            ports = f" and its outputs {', '.join(by_role)}" if by_role else ""
+            found.append(
+                (
+                    "role",
+                    f"{name}: role {role} where it is declared a {base_role}: its events{ports} "
+                    "would no longer be truth",
+                )
+            )
+    if listed:
+        found.append(
+            ("measured", f"{name}: measured {', '.join(listed)}, truth in its own declaration")
+        )
+    return found
+
+
 def resolve_firewall(
     name: str,
     interface: Interface,
@@ -166,10 +235,20 @@ def resolve_firewall(
     at: Sequence[Any],
 ) -> Firewall | None:
     """A component's firewall from its interface and its scenario block (``role``,
-    ``measured``, ``truth``); None after a problem (reported through ``problem``)."""
+    ``measured``, ``truth``, ``oracle``); None after a problem (reported through ``problem``).
+
+    The scenario may make a component stricter than its own declaration, never looser
+    (:func:`loosenings`) unless the block says ``oracle: true``: then the loosening is an
+    oracle declaration, returned in :attr:`Firewall.oracle_declarations` and listed with the
+    oracle connections by :func:`check_firewall`.
+    """
     role = spec.get("role", interface.role or "decision")
     if role not in ROLES:
         problem(f"{name}.role: expected one of {', '.join(ROLES)}, got {role!r}", *at, "role")
+        return None
+    oracle = spec.get("oracle", False)
+    if not isinstance(oracle, bool):
+        problem(f"{name}.oracle: expected true or false, got {oracle!r}", *at, "oracle")
         return None
     outputs = [p.name for p in interface.outputs]
     lists: dict[str, tuple[str, ...]] = {}
@@ -206,16 +285,27 @@ def resolve_firewall(
             "measured",
         )
         return None
-    truth = set()
-    for port in interface.outputs:
-        flag = port.truth if port.truth is not None else role in TRUTH_BY_DEFAULT
-        if role == "scorer" or port.name in lists["truth"]:
-            flag = True
-        elif port.name in lists["measured"]:
-            flag = False
-        if flag:
-            truth.add(port.name)
-    return Firewall(role, frozenset(truth))
+    truth = _flags(interface, role, lists["measured"], lists["truth"])
+    loose = loosenings(name, interface, role, truth, lists["measured"])
+    if loose and not oracle:
+        for key, text in loose:
+            problem(
+                f"the scenario loosens the truth firewall: {text}; a scenario may make a "
+                "component stricter, not looser: fix its class (or model description), or "
+                "mark the component `oracle: true` for an ablation",
+                *at,
+                key if key in spec else "role",
+            )
+        return None
+    if oracle and not loose:
+        problem(
+            f"{name}.oracle: true, but its declaration loosens nothing (an oracle connection "
+            "says `oracle: true` on the connection)",
+            *at,
+            "oracle",
+        )
+        return None
+    return Firewall(role, truth, tuple(text for _, text in loose))
 
 
 def check_firewall(
@@ -252,7 +342,9 @@ def check_firewall(
     tuple of str
         The oracle connections and phases, one line of text each.
     """
-    oracles: list[str] = []
+    oracles: list[str] = [
+        f"component {text}" for wall in firewalls.values() for text in wall.oracle_declarations
+    ]
     for c in connections:
         src, dst = firewalls.get(c.src), firewalls.get(c.dst)
         if src is None or dst is None:
