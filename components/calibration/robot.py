@@ -355,7 +355,7 @@ def fit_needle_radius(
     planner take, per commanded insertion), and, beside it, the radius of the circle through the
     two averaged positions with that turn (``chord_radius_mm``, a check).
     """
-    name = tracker or _six_dof(bench)
+    name = _six_dof(bench, tracker)
     mask = _in_window(bench, window)
     insertion = bench.insertion_mm
     start = float(np.nanmin(insertion[mask]))
@@ -392,11 +392,27 @@ def fit_needle_radius(
     }
 
 
-def _six_dof(bench: BenchRecording) -> str:
-    for name, dof in bench.dofs.items():
-        if dof == 6:
-            return name
-    raise BenchCalibrationError(f"{bench.path}: expected a 6DOF tracker (status.dof 6)")
+def _six_dof(bench: BenchRecording, tracker: str | None = None) -> str:
+    """``tracker`` if the recording has it and it is 6DOF, else the first 6DOF tracker."""
+    six = [name for name, dof in bench.dofs.items() if dof == 6]
+    listed = ", ".join(f"{n} ({d}DOF)" for n, d in bench.dofs.items()) or "none"
+    if tracker is None:
+        if six:
+            return six[0]
+        raise BenchCalibrationError(
+            f"{bench.path}: expected a 6DOF tracker (status.dof 6); trackers: {listed}"
+        )
+    if tracker not in bench.dofs:
+        raise BenchCalibrationError(
+            f"{bench.path}: --tracker {tracker}: no such tracker in the recording "
+            f"(trackers: {listed})"
+        )
+    if bench.dofs[tracker] != 6:
+        raise BenchCalibrationError(
+            f"{bench.path}: --tracker {tracker}: expected a 6DOF tracker (the fit needs the "
+            f"roll), {tracker} is {bench.dofs[tracker]}DOF (6DOF: {', '.join(six) or 'none'})"
+        )
+    return tracker
 
 
 def _leg_levels(
@@ -442,7 +458,7 @@ def fit_torsion(
     state ``initial_hysteresis_deg`` (``r``) and the controllers' ``initial_twist_deg``
     (``base - tip = -r``).
     """
-    name = tracker or _six_dof(bench)
+    name = _six_dof(bench, tracker)
     poses = bench.poses[name]
     good = np.all(np.isfinite(poses), axis=1)
     roll = np.full(len(poses), np.nan)

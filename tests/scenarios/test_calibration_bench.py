@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from components.calibration.robot import BenchCalibrationError, run_fit
 from components.cli.calibrate import bench_calibration
 from twin.recording.reader import open_recording
 from twin.runner.run import RunOptions, run_scenario
@@ -125,3 +126,15 @@ def test_on_another_truth_the_same_command_gives_that_truths_parameters():
     assert params["roll_offset_deg"] == pytest.approx(centre, abs=2.0)
     stick_slip, _ = file_named("torsion-stick-slip.json")
     assert abs(params["deadband_deg"] - stick_slip["parameters"]["deadband_deg"]) > 100.0
+
+
+@pytest.mark.parametrize("fit", ["torsion", "needle-radius"])
+def test_a_fit_refuses_a_tracker_that_is_not_there_or_not_6dof(recordings, fit):
+    _, key = file_named("torsion-stick-slip.json")
+    with pytest.raises(BenchCalibrationError, match=r"--tracker tracker3: expected a 6DOF tracker"):
+        run_fit(fit, recordings[key], "tracker3")
+    listed = r"\(trackers: tracker \(6DOF\), tracker3 \(3DOF\), tracker5 \(5DOF\)\)"
+    with pytest.raises(
+        BenchCalibrationError, match=r"--tracker nosuch: no such tracker.*" + listed
+    ):
+        run_fit(fit, recordings[key], "nosuch")
