@@ -8,6 +8,9 @@ from pathlib import Path
 import pytest
 
 from twin.core.errors import ScenarioError
+from twin.recording.reader import open_recording
+from twin.replay.swaps import recorded_scenario
+from twin.runner.run import Runner, RunOptions
 from twin.scenario.load import load_scenario
 
 SCENARIO = """\
@@ -72,3 +75,16 @@ def test_a_file_without_parameters_is_refused(tmp_path):
     (tmp_path / "cal" / "bench.json").write_text("[1, 2]")
     with pytest.raises(ScenarioError, match="expected a mapping with 'parameters'"):
         load_scenario(path)
+
+
+def test_a_replay_resolves_the_calibration_the_run_read_not_todays_file(tmp_path):
+    scenario = load_scenario(setup(tmp_path, "{calibrated: cal/bench.json}"))
+    result = Runner(scenario, RunOptions(out_dir=tmp_path, foxglove=False)).run()
+    # the file is recalibrated after the run, then removed: the replay reads what the run read
+    setup(tmp_path, "{calibrated: cal/bench.json}", {"value": 99.0})
+    again = recorded_scenario(open_recording(result.mcap))
+    assert again.component("src").params["value"] == 3.25
+    (tmp_path / "cal" / "bench.json").unlink()
+    gone = recorded_scenario(open_recording(result.mcap))
+    assert gone.component("src").params["value"] == 3.25
+    assert gone.calibrations == scenario.calibrations

@@ -27,6 +27,7 @@ from twin.recording.reader import (
     RUN_METADATA,
     Recording,
 )
+from twin.runner.run import CALIBRATION_PREFIX
 from twin.scenario.load import load_scenario_text
 from twin.scenario.model import Scenario
 from twin.scenario.swaps import (
@@ -92,7 +93,20 @@ def recorded_scenario(
         path,
         seed=int(seed),
         overrides=merged,
+        calibrations=recorded_calibrations(recording),
     )
+
+
+def recorded_calibrations(recording: Recording) -> dict[Path, str]:
+    """The calibration files a run read, by resolved path, as the recording carries them
+    (``calibration:<path>`` in its run metadata): a replay, a resimulation or a fork resolves
+    the scenario's ``{calibrated: FILE}`` references from these, not from today's files."""
+    run = recording.metadata.get(RUN_METADATA, {})
+    return {
+        Path(key[len(CALIBRATION_PREFIX) :]): text
+        for key, text in run.items()
+        if key.startswith(CALIBRATION_PREFIX)
+    }
 
 
 def recorded_overrides(recording: Recording) -> dict[str, dict[str, Any]]:

@@ -47,18 +47,20 @@ def is_reference(value: Any) -> bool:
     return "calibrated" in value and set(value) <= set(REFERENCE_KEYS)
 
 
-def read_calibration(path: Path) -> tuple[dict[str, Any], str]:
-    """A calibration file's mapping and its text.
+def read_calibration(path: Path, text: str | None = None) -> tuple[dict[str, Any], str]:
+    """A calibration file's mapping and its text (``text``: the file's text as a recording
+    carries it, read instead of the file).
 
     Raises
     ------
     ValueError
         The file cannot be read, is not JSON/YAML, or has no ``parameters`` mapping.
     """
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ValueError(f"cannot read calibration file {path}: {exc.strerror}") from None
+    if text is None:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ValueError(f"cannot read calibration file {path}: {exc.strerror}") from None
     try:
         data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
     except (json.JSONDecodeError, yaml.YAMLError) as exc:
@@ -73,13 +75,16 @@ def resolve_calibrated(
     base_dir: Path,
     problem: Callable[[str, str], None],
     files: dict[Path, CalibrationFile],
+    recorded: Mapping[Path, str] | None = None,
 ) -> dict[str, Any]:
     """``params`` with every calibration reference replaced by its value.
 
     ``problem(message, parameter)`` is called for each bad reference (the parameter keeps its
     reference, and the caller's parameter check reports nothing more for it); ``files`` collects
-    the files read, by resolved path.
+    the files read, by resolved path. ``recorded``: file texts by resolved path (those a
+    recording carries), read instead of today's files (a replay resolves what the run read).
     """
+    recorded = recorded or {}
     cache: dict[Path, dict[str, Any]] = {}
 
     def value_of(ref: Mapping[str, Any], name: str, top: str) -> Any:
@@ -93,7 +98,7 @@ def resolve_calibrated(
         path = (base_dir / raw).resolve()
         if path not in cache:
             try:
-                data, text = read_calibration(path)
+                data, text = read_calibration(path, recorded.get(path))
             except ValueError as exc:
                 problem(str(exc), top)
                 return ref

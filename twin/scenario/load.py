@@ -149,13 +149,18 @@ def load_scenario_text(
     *,
     seed: int | None = None,
     overrides: Mapping[str, Mapping[str, Any]] | None = None,
+    calibrations: Mapping[Path, str] | None = None,
 ) -> Scenario:
     """Like :func:`load_scenario` for scenario text that is not (or no longer) in ``path``,
-    e.g. the one a recording carries; its paths resolve relative to ``path``."""
+    e.g. the one a recording carries; its paths resolve relative to ``path``.
+    ``calibrations``: calibration file texts by resolved path (the recording's), read instead
+    of the files."""
     path = Path(path)
     text = decode_text(text.encode("utf-8", "surrogatepass"), str(path), "scenario")
     data, lines = parse_yaml(text, str(path))
-    return _validate(path, text, data, lines, seed=seed, overrides=overrides or {})
+    return _validate(
+        path, text, data, lines, seed=seed, overrides=overrides or {}, recorded=calibrations
+    )
 
 
 def _validate(
@@ -166,6 +171,7 @@ def _validate(
     *,
     seed: int | None,
     overrides: Mapping[str, Mapping[str, Any]],
+    recorded: Mapping[Path, str] | None = None,
 ) -> Scenario:
     source = str(path)
     problems: list[Problem] = []
@@ -235,7 +241,7 @@ def _validate(
         for comp_name, spec in block.items():
             declared.add(str(comp_name))
             decl = _component(
-                path, section, host, comp_name, spec, overrides, problem, calibrations
+                path, section, host, comp_name, spec, overrides, problem, calibrations, recorded
             )
             if decl is not None and not _fits_duration(decl, duration_ns, section, problem):
                 decl = None
@@ -419,6 +425,7 @@ def _component(
     overrides: Mapping[str, Mapping[str, Any]],
     problem: Any,
     calibrations: dict[Path, CalibrationFile],
+    recorded: Mapping[Path, str] | None = None,
 ) -> ComponentDecl | None:
     at = (section, name)
     if not isinstance(name, str) or not NAME_RE.match(name):
@@ -499,7 +506,7 @@ def _component(
         problem(f"{name}.{key}: {message}", *at, "parameters", key)
 
     merged = resolve_calibrated(
-        {**given, **overrides.get(name, {})}, path.parent, bad_reference, calibrations
+        {**given, **overrides.get(name, {})}, path.parent, bad_reference, calibrations, recorded
     )
     if bad:
         return None
