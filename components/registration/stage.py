@@ -75,7 +75,10 @@ NAN3 = (math.nan, math.nan, math.nan)
 
 
 def _airway_skeleton() -> np.ndarray:
-    """The CT's airway segmentation reduced to its 1-voxel skeleton, CT frame, mm (N, 3)."""
+    """The CT's airway segmentation reduced to its 1-voxel skeleton, CT frame, mm (N, 3).
+
+    A named idealisation (docs/truth.md, the sensor table): the segmentation is exact, the true
+    tree itself; :class:`RegistrationFit` reads it from code, not through a sensor's output."""
     skeleton, _ = porcine_airway_tree().skeleton_points(1.0)
     return skeleton
 
