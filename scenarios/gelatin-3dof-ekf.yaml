@@ -73,6 +73,9 @@ services:
       deadband: asymmetric
       left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      # the state at rest, -32.5 deg, was measured against the quasi-static band (111.6 deg
+      # wide); it lies outside the loop seen while inserting, [-26.05, 38.92]: the
+      # estimator starts clamped to its right edge, -26.05 (DeadbandModel.initial_state)
       initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
@@ -92,6 +95,9 @@ services:
       deadband: asymmetric
       left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
+      # the state at rest, -32.5 deg, was measured against the quasi-static band (111.6 deg
+      # wide); it lies outside the loop seen while inserting, [-26.05, 38.92]: the
+      # estimator starts clamped to its right edge, -26.05 (DeadbandModel.initial_state)
       initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}

@@ -72,7 +72,13 @@ class DeadbandModel:
 
     def initial_state(self, where: str, measured_deg: float = 0.0) -> float:
         """The hysteresis state ``r`` (rad) at ``where``, one of :data:`INITIAL_HYSTERESIS`;
-        ``measured``: ``measured_deg``, clamped to the band."""
+        ``measured``: ``measured_deg``, clamped to the band.
+
+        The clamp is deliberate, not an error: the bench measures the state at rest against the
+        quasi-static band, and a scenario whose band is the narrower loop seen while inserting
+        (``deadband: asymmetric`` with the bench's ``left_deg`` / ``right_deg``) starts at the
+        edge the measured state lies beyond (gelatin-3dof-ekf and gelatin-5dof-ekf: -32.5 deg
+        into [-26.05, 38.92], so -26.05; each says so beside the parameter)."""
         if where == "measured":
             return self.clamp(math.radians(measured_deg))
         if where == "right_edge":
