@@ -7,7 +7,9 @@ import pytest
 
 from components.planning.vessels import NO_VESSELS, vessels_from_vector
 from components.registration import RegistrationFit, RegistrationMeasurements
+from components.registration.point import register_points
 from components.registration.targeting import TwoFrameTargetingMonitor
+from components.registration.transforms import transform_points
 from twin.core.component import ComponentContext
 
 PERIOD_NS = 4_000_000
@@ -22,8 +24,8 @@ def measurements(seed=1, initial=None, **params):
     return scan, scan.initialize(0)
 
 
-def fit(outputs):
-    reg = RegistrationFit("registration", PERIOD_NS, {}, ComponentContext("registration", 0))
+def fit(outputs, **params):
+    reg = RegistrationFit("registration", PERIOD_NS, params, ComponentContext("registration", 0))
     reg.set_initial_inputs(outputs)
     return reg, reg.initialize(0)
 
@@ -41,6 +43,24 @@ def test_measured_at_initialize_and_fit_near_the_true_placement():
     assert [name for name, _ in reg.ctx.drain_events()] == ["registered"]
     # the fit holds its result: later steps publish nothing new
     assert reg.step(PERIOD_NS, {**out}) == {}
+
+
+def test_without_icp_the_registration_is_the_fiducial_fit_alone():
+    _, out = measurements(seed=3, lung_motion=True)
+    plain, registered = fit(out, use_icp=False)
+    fiducial = register_points(
+        out["fiducials_ct"].reshape(-1, 3), out["fiducials_em"].reshape(-1, 3)
+    )
+    np.testing.assert_array_equal(plain.ct2em, fiducial)
+    assert set(plain.metrics()) == {"fre_mm"}
+    (event,) = plain.ctx.drain_events()
+    assert event[0] == "registered" and set(event[1]) == {"fre_mm"}
+    np.testing.assert_allclose(
+        registered["target_registered"], transform_points(fiducial, out["target_ct"])
+    )
+    refined, _ = fit(out)  # the default refines by ICP: another transform, the same FRE
+    assert not np.allclose(refined.ct2em, fiducial)
+    assert refined.metrics()["fre_mm"] == plain.metrics()["fre_mm"]
 
 
 def test_repeats_with_the_seed_and_differs_between_seeds():
