@@ -180,7 +180,8 @@ _AXIS_DOC = """
         (default 0.5): a chord of pure noise has no heading.
     roll_offset_deg : float
         Registration of the roll: tip roll (EM frame) = estimated roll + offset, deg (default 0;
-        the twin's scenarios: 57.2958, see ``components.estimators.deadband.ROLL_OFFSET``).
+        the twin's scenarios read it from ``calibration/torsion-stick-slip.json``: 57.35, see
+        ``components.estimators.deadband.ROLL_OFFSET``).
     initial_axis : list of 3 floats
         The axis before the first one, EM frame (default [0, 0, 1]: the needle's start).
 """

@@ -121,7 +121,9 @@ ROLL_OFFSET = ParamSpec(
 )
 """The registration of the roll: tip roll (EM frame) = base roll + r + offset. In the twin's
 scenarios the needle FMU's tip frame is the EM identity at power-up, untwisted, when the roll
-carriage sits ``start_offset_needle_roll`` (1 rad) before its home mark: offset 57.2958 deg."""
+carriage sits ``start_offset_needle_roll`` (1 rad) before its home mark: the true offset is
+57.2958 deg. The scenarios do not copy it: they read the bench's fit,
+``calibration/torsion-stick-slip.json`` (57.35 deg, docs/calibration-bench.md)."""
 
 
 def deadband_parameters() -> tuple[ParamSpec, ...]:

@@ -176,7 +176,9 @@ class TipEKF(Component):
         the state ``initial_hysteresis_deg`` (the bench's torsion calibration).
     roll_offset_deg : float
         Registration of the roll for the prior: tip roll (EM frame) = base roll + r + offset,
-        deg (default 0; the twin's scenarios: 57.2958, see ``deadband.ROLL_OFFSET``).
+        deg (default 0; the twin's scenarios read it from the bench's torsion calibration,
+        ``calibration/torsion-stick-slip.json``: 57.35, against the truth's 57.30; see
+        ``deadband.ROLL_OFFSET`` and docs/calibration-bench.md).
     process_std_mm, process_std_deg : float
         Process noise per step and component, mm and deg (defaults 0.001, 0.001: appendix B).
     hysteresis_process_std_deg : float
