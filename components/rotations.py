@@ -267,6 +267,16 @@ def quat_angle_between(a: ArrayLike, b: ArrayLike) -> np.ndarray | float:
     return float(angle) if np.ndim(angle) == 0 else angle
 
 
+def quat_mean(quats: ArrayLike) -> np.ndarray:
+    """The average rotation of a stack of quaternions ``(N, 4)``: the principal eigenvector of
+    ``sum q q^T`` over the normalized ``q`` (sign-invariant: ``q`` and ``-q`` count alike),
+    returned with the sign of the first, shape ``(4,)``."""
+    q = quat_normalize(np.asarray(quats, dtype=float).reshape(-1, 4))
+    _, vectors = np.linalg.eigh(q.T @ q)
+    mean = vectors[:, -1]
+    return mean if mean @ q[0] >= 0.0 else -mean
+
+
 def split_pose(pose: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Split pose vector(s) laid out as :data:`POSE_FIELDS` into position (mm) and quaternion."""
     array = np.asarray(pose, dtype=float)

@@ -45,6 +45,7 @@ from components.rotations import (
     POSE_FIELDS,
     quat_conjugate,
     quat_from_z_axis,
+    quat_mean,
     quat_multiply,
     quat_normalize,
     quat_to_rotvec,
@@ -272,14 +273,6 @@ def roll_in_em(quats: np.ndarray) -> np.ndarray:
     return 2.0 * np.arctan2(rel[..., 2], rel[..., 3])
 
 
-def _mean_quat(quats: np.ndarray) -> np.ndarray:
-    """The chordal mean of unit quaternions (the sign of each aligned to the first)."""
-    q = quat_normalize(np.asarray(quats, dtype=float))
-    q = np.where((q @ q[0])[:, None] < 0.0, -q, q)
-    mean = q.mean(axis=0)
-    return mean / np.linalg.norm(mean)
-
-
 def _mean_axis(quats: np.ndarray) -> np.ndarray:
     axes = quat_z_axis(quat_normalize(np.asarray(quats, dtype=float)))
     mean = axes.mean(axis=0)
@@ -319,7 +312,7 @@ def fit_tracker_noise(bench: BenchRecording, window: str = "rest") -> dict[str, 
         std_mm = _pooled_std(samples[:, :3])
         std_deg = math.nan
         if dof == 6:
-            mean = _mean_quat(samples[:, 3:])
+            mean = quat_mean(samples[:, 3:])
             rel = quat_multiply(quat_conjugate(mean), quat_normalize(samples[:, 3:]))
             std_deg = math.degrees(_pooled_std(quat_to_rotvec(rel)))
         elif dof == 5:

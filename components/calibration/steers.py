@@ -25,6 +25,7 @@ from components.rotations import (
     quat_conjugate,
     quat_from_rotvec,
     quat_from_z_axis,
+    quat_mean,
     quat_multiply,
     quat_normalize,
     quat_to_rotvec,
@@ -304,7 +305,7 @@ def calibrate_offsets(record: SteerRecord) -> SensorOffsets:
     projected = (p_t[:, None, :] + reach[None, :, None] * z_t[:, None, :]).reshape(-1, 3)
     cloud = np.concatenate([p_b, p_t, projected])
     _, _, vt = np.linalg.svd(cloud - cloud.mean(axis=0), full_matrices=False)
-    normal_b = rotate_vector(quat_conjugate(_mean_quat(q_b)), vt[-1])
+    normal_b = rotate_vector(quat_conjugate(quat_mean(q_b)), vt[-1])
     theta_n = math.atan2(normal_b[1], normal_b[0])
     deflection_b = rotate_vector(quat_conjugate(q_b), z_t).mean(axis=0)
     side = rotate_vector(quat_about_z(-theta_n), deflection_b)
@@ -352,15 +353,8 @@ def model_frames(record: SteerRecord, offsets: SensorOffsets) -> ModelFrameSampl
 def initial_state(frames: ModelFrameSamples) -> np.ndarray:
     """Flexure state at the first sample: the mean pose over the rest, the hinge straight."""
     window = frames.times_s <= frames.times_s[0] + INITIAL_WINDOW_S
-    q0 = _mean_quat(frames.base_quat[window])
+    q0 = quat_mean(frames.base_quat[window])
     return np.concatenate([frames.hinge_mm[window].mean(axis=0), q0, q0])
-
-
-def _mean_quat(quats: np.ndarray) -> np.ndarray:
-    """Average rotation (principal eigenvector of sum q q^T), sign-aligned to the first."""
-    _, vectors = np.linalg.eigh(quats.T @ quats)
-    mean = vectors[:, -1]
-    return mean if mean @ quats[0] >= 0.0 else -mean
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ from components.rotations import (
     quat_conjugate,
     quat_from_rotvec,
     quat_from_z_axis,
+    quat_mean,
     quat_multiply,
     quat_normalize,
     quat_to_matrix,
@@ -221,3 +222,15 @@ def test_dot3_sums_in_order_from_zero_and_is_numpys_dot_to_an_ulp():
 
 def _bits(x):
     return np.float64(x).tobytes()
+
+
+def test_quat_mean_matches_scipy_mean_and_ignores_signs(rotations):
+    _, _, rng = rotations
+    centre = Rotation.from_rotvec([0.3, -0.2, 1.1])
+    spread = Rotation.from_rotvec(rng.normal(0.0, 0.05, (100, 3)))
+    quats = (centre * spread).as_quat()
+    flipped = np.where(rng.random(100)[:, None] < 0.5, -quats, quats)
+    expected = (centre * spread).mean().as_quat()
+    mean = quat_mean(flipped)
+    assert mean @ flipped[0] >= 0.0  # the sign of the first
+    assert quat_angle_between(mean, expected) < 1e-9
