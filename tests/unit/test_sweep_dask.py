@@ -113,6 +113,16 @@ def test_a_bundle_carries_the_calibration_files_its_scenario_reads():
     } <= names
 
 
+def test_a_bundle_carries_the_calibration_files_a_set_names():
+    scenario = Path(__file__).resolve().parents[2] / "scenarios" / "gelatin-5dof-ekf.yaml"
+    other = "calibration/realistic-ch3-tracker-noise.json"
+    assert other not in {rel for rel, _ in make_bundle(scenario).files}
+    reference = {"calibrated": f"../{other}", "key": "measurement_std_mm_5dof"}
+    override = {"ekf": {"measurement_std_mm": reference}}
+    names = {rel for rel, _ in make_bundle(scenario, [override, override, {}]).files}
+    assert other in names and "calibration/tracker-noise.json" in names
+
+
 def test_a_bad_scheduler_address_is_named(tmp_path):
     campaign = load_campaign(write_campaign(tmp_path / "campaigns", TINY))
     with pytest.raises(DaskError, match=r"expected local-dask or a scheduler address"):

@@ -17,7 +17,7 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -53,25 +53,34 @@ class Bundle:
         return sum(len(data) for _, data in self.files)
 
 
-def _referenced_files(scenario_path: Path) -> list[Path]:
+def _referenced_files(
+    scenario_path: Path, overrides: Sequence[Mapping[str, Mapping[str, Any]]] = ()
+) -> list[Path]:
     """The scenario, its FMUs, its calibration files, and any string parameter naming an existing
-    file beside it."""
-    scenario = load_scenario(scenario_path)
+    file beside it, as loaded plain and with each of ``overrides`` (a ``--set`` or a grid value
+    may reference a calibration file the scenario itself does not)."""
     base = scenario_path.parent
-    found = [scenario_path, *(c.path for c in scenario.calibrations)]
-    for decl in scenario.components:
-        if decl.kind == "fmu":
-            found.append(Path(decl.source))
-        for value in decl.params.values():
-            if isinstance(value, str) and value and ("/" in value or "." in value):
-                candidate = (base / value).resolve()
-                if candidate.is_file():
-                    found.append(candidate)
+    found = [scenario_path]
+    distinct = {repr(sorted((k, sorted(v.items())) for k, v in o.items())): o for o in overrides}
+    for override in ({}, *distinct.values()):
+        scenario = load_scenario(scenario_path, overrides=override)
+        found += [c.path for c in scenario.calibrations]
+        for decl in scenario.components:
+            if decl.kind == "fmu":
+                found.append(Path(decl.source))
+            for value in decl.params.values():
+                if isinstance(value, str) and value and ("/" in value or "." in value):
+                    candidate = (base / value).resolve()
+                    if candidate.is_file():
+                        found.append(candidate)
     return list(dict.fromkeys(p.resolve() for p in found))
 
 
-def make_bundle(scenario_path: str | Path) -> Bundle:
-    """Read a scenario and the files it references into a :class:`Bundle` (FMUs built first).
+def make_bundle(
+    scenario_path: str | Path, overrides: Sequence[Mapping[str, Mapping[str, Any]]] = ()
+) -> Bundle:
+    """Read a scenario and the files it references into a :class:`Bundle` (FMUs built first);
+    ``overrides``: the runs' ``--set`` / grid overrides, whose calibration files ship too.
 
     Raises
     ------
@@ -82,7 +91,7 @@ def make_bundle(scenario_path: str | Path) -> Bundle:
     for decl in load_scenario(scenario_path).components:
         if decl.kind == "fmu":
             ensure_built(Path(decl.source))
-    paths = _referenced_files(scenario_path)
+    paths = _referenced_files(scenario_path, overrides)
     root = Path(os.path.commonpath([str(p.parent) for p in paths]))
     files = []
     digest = hashlib.sha256()
@@ -177,7 +186,7 @@ def dispatch_dask(
     from distributed.client import FutureCancelledError
     from distributed.scheduler import KilledWorker
 
-    bundle = make_bundle(scenario_path)
+    bundle = make_bundle(scenario_path, [spec.overrides for spec in todo])
     client, cluster = _client(scheduler, jobs, len(todo))
     futures: dict[Any, Any] = {}
     try:
