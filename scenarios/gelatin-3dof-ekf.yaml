@@ -7,6 +7,10 @@
 # deadband lookup on the n = 20 FD axis, each scored by its own AngularErrorMonitor.
 # Deadband: the same measured calibration of the stick_slip truth as gelatin-5dof-ekf.yaml
 # (C_l 38.3 deg, C_r 17.2 deg; see that file and docs/estimation.md).
+# The EKF's and the lookup's initial_hysteresis_deg, -32.5 deg (the bench's state at rest,
+# measured against the quasi-static band, 111.6 deg wide), lies outside their band, the
+# loop seen while inserting, [-26.05, 38.92] (left_deg / right_deg): they start clamped to
+# its right edge, -26.05 deg (DeadbandModel.initial_state).
 name: gelatin-3dof-ekf
 description: Gelatin phantom, helical needle (stick_slip torsion), 3DOF position sensing (0.5 mm), EKF + SMC
 duration: 30 s
@@ -73,9 +77,6 @@ services:
       deadband: asymmetric
       left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
-      # the state at rest, -32.5 deg, was measured against the quasi-static band (111.6 deg
-      # wide); it lies outside the loop seen while inserting, [-26.05, 38.92]: the
-      # estimator starts clamped to its right edge, -26.05 (DeadbandModel.initial_state)
       initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
@@ -95,9 +96,6 @@ services:
       deadband: asymmetric
       left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
-      # the state at rest, -32.5 deg, was measured against the quasi-static band (111.6 deg
-      # wide); it lies outside the loop seen while inserting, [-26.05, 38.92]: the
-      # estimator starts clamped to its right edge, -26.05 (DeadbandModel.initial_state)
       initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}

@@ -13,6 +13,10 @@
 # 0-70 mm steer): steady lags C_l 38.3 deg, C_r 17.2 deg. The quasi-static loop (insertion held,
 # Fig 3.4's plateau) is much wider (2C 108 deg at 35 mm) because axial sliding releases the
 # twist while the needle inserts; see docs/estimation.md for both and their results.
+# The EKF's and the lookup's initial_hysteresis_deg, -32.5 deg (the bench's state at rest,
+# measured against the quasi-static band, 111.6 deg wide), lies outside their band, the
+# loop seen while inserting, [-26.05, 38.92] (left_deg / right_deg): they start clamped to
+# its right edge, -26.05 deg (DeadbandModel.initial_state).
 name: gelatin-5dof-ekf
 description: Gelatin phantom, helical needle (stick_slip torsion), 5DOF Aurora, EKF + SMC
 duration: 30 s
@@ -75,9 +79,6 @@ services:
       deadband: asymmetric
       left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
-      # the state at rest, -32.5 deg, was measured against the quasi-static band (111.6 deg
-      # wide); it lies outside the loop seen while inserting, [-26.05, 38.92]: the
-      # estimator starts clamped to its right edge, -26.05 (DeadbandModel.initial_state)
       initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
@@ -97,9 +98,6 @@ services:
       deadband: asymmetric
       left_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       right_deg: {calibrated: ../calibration/torsion-stick-slip.json}
-      # the state at rest, -32.5 deg, was measured against the quasi-static band (111.6 deg
-      # wide); it lies outside the loop seen while inserting, [-26.05, 38.92]: the
-      # estimator starts clamped to its right edge, -26.05 (DeadbandModel.initial_state)
       initial_hysteresis: measured
       initial_hysteresis_deg: {calibrated: ../calibration/torsion-stick-slip.json}
       roll_offset_deg: {calibrated: ../calibration/torsion-stick-slip.json}
