@@ -72,7 +72,13 @@ class DeadbandModel:
 
     def initial_state(self, where: str, measured_deg: float = 0.0) -> float:
         """The hysteresis state ``r`` (rad) at ``where``, one of :data:`INITIAL_HYSTERESIS`;
-        ``measured``: ``measured_deg``, clamped to the band."""
+        ``measured``: ``measured_deg``, clamped to the band.
+
+        The clamp is deliberate, not an error: the bench measures the state at rest against the
+        quasi-static band, and a scenario whose band is the narrower loop seen while inserting
+        (``deadband: asymmetric`` with the bench's ``left_deg`` / ``right_deg``) starts at the
+        edge the measured state lies beyond (gelatin-3dof-ekf and gelatin-5dof-ekf: -32.5 deg
+        into [-26.05, 38.92], so -26.05; each says so beside the parameter)."""
         if where == "measured":
             return self.clamp(math.radians(measured_deg))
         if where == "right_edge":
@@ -115,7 +121,9 @@ ROLL_OFFSET = ParamSpec(
 )
 """The registration of the roll: tip roll (EM frame) = base roll + r + offset. In the twin's
 scenarios the needle FMU's tip frame is the EM identity at power-up, untwisted, when the roll
-carriage sits ``start_offset_needle_roll`` (1 rad) before its home mark: offset 57.2958 deg."""
+carriage sits ``start_offset_needle_roll`` (1 rad) before its home mark: the true offset is
+57.2958 deg. The scenarios do not copy it: they read the bench's fit,
+``calibration/torsion-stick-slip.json`` (57.35 deg, docs/calibration-bench.md)."""
 
 
 def deadband_parameters() -> tuple[ParamSpec, ...]:
