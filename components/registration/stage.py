@@ -83,6 +83,40 @@ def _airway_skeleton() -> np.ndarray:
     return skeleton
 
 
+# What the sensor side of the registration publishes and the fit reads: one declaration.
+MEASUREMENT_PORTS = (
+    PortSpec(
+        "target_ct", POINT_FIELDS, "Point", NAN3, "target in the CT, mm", nan_means_unknown=True
+    ),
+    PortSpec(
+        "vessels_ct",
+        VESSEL_FIELDS,
+        "Vessels",
+        NO_VESSELS,
+        "vessels in the CT, mm",
+        nan_means_unknown=True,
+    ),
+    PortSpec(
+        "fiducials_ct",
+        FIDUCIAL_FIELDS,
+        "Points",
+        None,
+        "sphere centres in the CT",
+        nan_means_unknown=True,
+    ),
+    PortSpec(
+        "fiducials_em",
+        FIDUCIAL_FIELDS,
+        "Points",
+        None,
+        "sphere centres, EM reading",
+        nan_means_unknown=True,
+    ),
+    PortSpec("cloud_em", CLOUD_FIELDS, "Points", None, "probe cloud, EM", nan_means_unknown=True),
+    PortSpec("measured", ("flag",), "Scalar", None, "1 once measured in EM"),
+)
+
+
 class RegistrationMeasurements(Component):
     """The registration's sensors: the CT scan before the procedure, the EM tracker in the hold.
 
@@ -181,39 +215,7 @@ class RegistrationMeasurements(Component):
         ),
         PortSpec("register", ("enable",), "Scalar", (1.0,), "above 0.5: measure (once)"),
     )
-    OUTPUTS = (
-        PortSpec(
-            "target_ct", POINT_FIELDS, "Point", NAN3, "target in the CT, mm", nan_means_unknown=True
-        ),
-        PortSpec(
-            "vessels_ct",
-            VESSEL_FIELDS,
-            "Vessels",
-            NO_VESSELS,
-            "vessels in the CT, mm",
-            nan_means_unknown=True,
-        ),
-        PortSpec(
-            "fiducials_ct",
-            FIDUCIAL_FIELDS,
-            "Points",
-            None,
-            "sphere centres in the CT",
-            nan_means_unknown=True,
-        ),
-        PortSpec(
-            "fiducials_em",
-            FIDUCIAL_FIELDS,
-            "Points",
-            None,
-            "sphere centres, EM reading",
-            nan_means_unknown=True,
-        ),
-        PortSpec(
-            "cloud_em", CLOUD_FIELDS, "Points", None, "probe cloud, EM", nan_means_unknown=True
-        ),
-        PortSpec("measured", ("flag",), "Scalar", None, "1 once measured in EM"),
-    )
+    OUTPUTS = MEASUREMENT_PORTS
     PARAMETERS = (
         ParamSpec("target_mode", "leaf", "str", "", "CT target choice", choices=("leaf", "point")),
         ParamSpec("target_ct_mm", [-40.0, 10.0, -60.0], "list", "mm", "CT target", size=3),
@@ -360,39 +362,7 @@ class RegistrationFit(Component):
         Refine the fiducial registration by ICP (default true).
     """
 
-    INPUTS = (
-        PortSpec(
-            "target_ct", POINT_FIELDS, "Point", NAN3, "target in the CT, mm", nan_means_unknown=True
-        ),
-        PortSpec(
-            "vessels_ct",
-            VESSEL_FIELDS,
-            "Vessels",
-            NO_VESSELS,
-            "vessels in the CT, mm",
-            nan_means_unknown=True,
-        ),
-        PortSpec(
-            "fiducials_ct",
-            FIDUCIAL_FIELDS,
-            "Points",
-            None,
-            "sphere centres in the CT",
-            nan_means_unknown=True,
-        ),
-        PortSpec(
-            "fiducials_em",
-            FIDUCIAL_FIELDS,
-            "Points",
-            None,
-            "sphere centres, EM reading",
-            nan_means_unknown=True,
-        ),
-        PortSpec(
-            "cloud_em", CLOUD_FIELDS, "Points", None, "probe cloud, EM", nan_means_unknown=True
-        ),
-        PortSpec("measured", ("flag",), "Scalar", None, "1 once measured in EM"),
-    )
+    INPUTS = MEASUREMENT_PORTS
     OUTPUTS = (
         PortSpec(
             "target_registered",
