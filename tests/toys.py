@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 from twin.core.component import Component, ParamSpec, PortSpec
 
 SCALAR = ("value",)
@@ -118,31 +116,6 @@ class TypedSource(Component):
 
     def step(self, t_ns, inputs):
         return typed_values(round(t_ns / self.period_ns))
-
-
-def host_setpoints(n):
-    """The n-th (4 ms) message of :class:`HostSetpoints`: a heartbeat counter (1 at n = 0) and,
-    after 1 s, needle insertion (5 mm/s) and roll ramps."""
-    after = max(n * 0.004 - 1.0, 0.0)
-    return {
-        "insertion_mm": [5.0 * after],
-        "base_roll_rad": [2.0 * 3.141592653589793 * after + 0.5 * math.sin(3.0 * after)],
-        "heartbeat": [float(n + 1)],
-    }
-
-
-class HostSetpoints(Component):
-    """What a host's setpoint generator sends the transmission, step by step
-    (:func:`host_setpoints`). Outputs: insertion_mm, base_roll_rad, heartbeat. Rate: 4 ms."""
-
-    OUTPUTS = (
-        PortSpec("insertion_mm", ("insertion_mm",), "Scalar"),
-        PortSpec("base_roll_rad", ("roll_rad",), "Scalar"),
-        PortSpec("heartbeat", ("count",), "Scalar"),
-    )
-
-    def step(self, t_ns, inputs):
-        return host_setpoints(round(t_ns / self.period_ns))
 
 
 class Unsaveable(Noise):

@@ -16,7 +16,9 @@ import argparse
 import math
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -58,16 +60,97 @@ class HostSetpoints(Component):
         return host_setpoints(round(t_ns / self.period_ns))
 
 
-def main(argv: list[str] | None = None) -> int:
+@dataclass
+class Comparison:
+    """libcosim's run of the exported plant against the twin's: per recorded output port, at
+    every step."""
+
+    ports: int  # output ports compared
+    compared: int  # (port, step) pairs
+    worst: float  # the largest |libcosim - twin| of any field
+    end_ns: int  # libcosim's time after the last step
+
+
+def run_twin_plant(
+    scenario: Any, export: Any, out: Path, steps: int
+) -> dict[str, dict[int, list[float]]]:
+    """The twin's run of ``scenario``'s plant (as ``export`` holds it), its open inputs fed by
+    :class:`HostSetpoints`: each exported component's output field values by topic and stamp."""
+    from twin.recording.reader import open_recording
+    from twin.runner.run import RunOptions, run_scenario
+    from twin.scenario.ssp import plant_scenario_text
+
+    plant = yaml.safe_load(plant_scenario_text(scenario))
+    plant["duration"] = f"{steps * PERIOD_NS} ns"
+    plant["components"] = {
+        "host": {"class": "ssp_libcosim_compare:HostSetpoints", "period": "4 ms"},
+        **plant["components"],
+    }
+    plant["connections"] += [f"host.{src} -> transmission.{dst}" for dst, src in HOST.items()]
+    path = out / "plant.yaml"
+    path.write_text(yaml.safe_dump(plant, sort_keys=False))
+    result = run_scenario(path, RunOptions(out_dir=out, foxglove=False))
+    if result.status != "completed":
+        raise RuntimeError(f"the twin's plant run did not complete: {result.reason}")
+    values: dict[str, dict[int, list[float]]] = {}
+    for topic, _, message in open_recording(result.mcap).decoded_messages():
+        if topic.partition("/")[0] in export.components:
+            stamp = message.pop("stamp_ns")
+            values.setdefault(topic, {})[stamp] = list(message.values())
+    return values
+
+
+def compare_in_libcosim(
+    scenario: Any, ssp: Path, twin: dict[str, dict[int, list[float]]], steps: int
+) -> Comparison:
+    """Run the exported SSP in libcosim for ``steps`` host steps, the transmission's open inputs
+    overridden with :func:`host_setpoints`, and compare every output with ``twin``'s."""
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimManipulator import CosimManipulator
     from libcosimpy.CosimObserver import CosimObserver
 
-    from twin.recording.reader import open_recording
-    from twin.runner.run import RunOptions, run_scenario
+    log_output_level(CosimLogLevel.ERROR)  # it warns that it ignores the Enumeration 'model'
+    execution = CosimExecution.from_ssp_file(str(ssp))
+    observer = CosimObserver.create_last_value()
+    manipulator = CosimManipulator.create_override()
+    execution.add_observer(observer)
+    execution.add_manipulator(manipulator)
+    index = {s.name.decode(): s.index for s in execution.slave_infos()}
+    refs = {
+        name: {v.name.decode(): v.reference for v in execution.slave_variables(i)}
+        for name, i in index.items()
+    }
+    # each recorded topic's variables, as libcosim names them
+    topics = {}
+    for topic in twin:
+        component, _, port = topic.partition("/")
+        spec = scenario.component(component).interface.output(port)
+        names = [port if f == "value" else f"{port}.{f}" for f in spec.fields]
+        topics[topic] = (component, [refs[component][n] for n in names])
+    worst, compared = 0.0, 0
+    for n in range(steps):
+        sent = host_setpoints(n)
+        if not manipulator.slave_real_values(
+            index["transmission"],
+            [refs["transmission"][dst] for dst in HOST],
+            [sent[src][0] for src in HOST.values()],
+        ):
+            raise RuntimeError(f"libcosim refused the host's values at step {n}")
+        if not execution.step():
+            raise RuntimeError(f"libcosim failed step {n}")
+        stamp = (n + 1) * PERIOD_NS
+        for topic, (component, vrs) in topics.items():
+            theirs = np.array(observer.last_real_values(index[component], vrs))
+            mine = np.array(twin[topic][stamp])
+            worst = max(worst, float(np.max(np.abs(theirs - mine))))
+            compared += 1
+    return Comparison(len(topics), compared, worst, execution.status().current_time)
+
+
+def main(argv: list[str] | None = None) -> int:
     from twin.scenario.load import load_scenario
-    from twin.scenario.ssp import export_ssp, plant_scenario_text
+    from twin.scenario.ssp import export_ssp
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenario", type=Path)
@@ -76,56 +159,13 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(tempfile.mkdtemp(prefix="ssp-compare-"))
     scenario = load_scenario(args.scenario)
     export = export_ssp(scenario, out / "plant.ssp")
-    plant = yaml.safe_load(plant_scenario_text(scenario))
-    plant["duration"] = f"{args.steps * PERIOD_NS} ns"
-    plant["components"] = {
-        "host": {"class": "ssp_libcosim_compare:HostSetpoints", "period": "4 ms"},
-        **plant["components"],
-    }
-    plant["connections"] += [f"host.{src} -> transmission.{dst}" for dst, src in HOST.items()]
-    (out / "plant.yaml").write_text(yaml.safe_dump(plant, sort_keys=False))
-    result = run_scenario(out / "plant.yaml", RunOptions(out_dir=out, foxglove=False))
-    twin: dict[str, dict[int, list[float]]] = {}
-    for topic, _, message in open_recording(result.mcap).decoded_messages():
-        if topic.partition("/")[0] in export.components:
-            stamp = message.pop("stamp_ns")
-            twin.setdefault(topic, {})[stamp] = list(message.values())
-    log_output_level(CosimLogLevel.ERROR)
-    execution = CosimExecution.from_ssp_file(str(export.path))
-    observer = CosimObserver.create_last_value()
-    manipulator = CosimManipulator.create_override()
-    execution.add_observer(observer)
-    execution.add_manipulator(manipulator)
-    index = {s.name.decode(): s.index for s in execution.slave_infos()}
-    refs = {
-        n: {v.name.decode(): v.reference for v in execution.slave_variables(i)}
-        for n, i in index.items()
-    }
-    topics = {}
-    for topic in twin:
-        component, _, port = topic.partition("/")
-        spec = scenario.component(component).interface.output(port)
-        names = [port if f == "value" else f"{port}.{f}" for f in spec.fields]
-        topics[topic] = (component, [refs[component][n] for n in names])
-    worst, compared = 0.0, 0
-    for n in range(args.steps):
-        sent = host_setpoints(n)
-        manipulator.slave_real_values(
-            index["transmission"],
-            [refs["transmission"][dst] for dst in HOST],
-            [sent[src][0] for src in HOST.values()],
-        )
-        execution.step()
-        for topic, (component, vrs) in topics.items():
-            theirs = np.array(observer.last_real_values(index[component], vrs))
-            mine = np.array(twin[topic][(n + 1) * PERIOD_NS])
-            worst = max(worst, float(np.max(np.abs(theirs - mine))))
-            compared += 1
+    twin = run_twin_plant(scenario, export, out, args.steps)
+    found = compare_in_libcosim(scenario, export.path, twin, args.steps)
     print(
-        f"{len(topics)} output ports x {args.steps} steps = {compared} comparisons; "
-        f"largest |libcosim - twin| = {worst:.3g}"
+        f"{found.ports} output ports x {args.steps} steps = {found.compared} comparisons; "
+        f"largest |libcosim - twin| = {found.worst:.3g}"
     )
-    return 0 if worst < 1e-9 else 1
+    return 0 if found.worst < 1e-9 else 1
 
 
 if __name__ == "__main__":

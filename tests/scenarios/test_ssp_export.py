@@ -3,36 +3,31 @@
 
 The archive is loaded unchanged; its open inputs (the transmission's setpoints, which a Python
 setpoint generator feeds in the scenario) are driven in both masters with the same host sequence
-(toys:HostSetpoints in the twin, libcosim's override manipulator in libcosim). Every output of
-every FMU must agree to 1e-9 at every step. The SSD is validated against the official SSP 1.0
+(HostSetpoints of tools/ssp_libcosim_compare.py in the twin, libcosim's override manipulator in
+libcosim): the comparison that tool prints. Every output of every FMU must agree to 1e-9 at
+every step. The SSD is validated against the official SSP 1.0
 XML schemas (SystemStructureDescription and SystemStructureParameterValues, as pyssp-standard
 ships them).
 """
 
 import importlib.util
+import sys
 import zipfile
 from pathlib import Path
 
-import numpy as np
 import pytest
-import yaml
 from lxml import etree
-from toys import host_setpoints
 
-from twin.recording.reader import open_recording
-from twin.runner.run import RunOptions, run_scenario
 from twin.scenario.load import load_scenario
-from twin.scenario.ssp import SSD_NAME, SspError, check_ssd, export_ssp, plant_scenario_text
+from twin.scenario.ssp import SSD_NAME, SspError, check_ssd, export_ssp
 
 ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "tools"))
+import ssp_libcosim_compare  # noqa: E402 - the comparison the tool prints, shared
+
 SCENARIO = ROOT / "scenarios" / "gelatin-6dof-smc.yaml"
 PERIOD_NS = 4_000_000
 N_STEPS = 750  # 3 s: homing, then 2 s of steering
-HOST = {
-    "needle_insertion_setpoint_mm": "insertion_mm",
-    "needle_roll_setpoint_rad": "base_roll_rad",
-    "host_heartbeat": "heartbeat",
-}
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +59,7 @@ def test_the_archive_holds_the_ssd_and_the_three_fmus_with_the_scenarios_paramet
     # radius_mm: 100 are the start values)
     assert export.parameters == {"transmission": {"start_offset_needle_insertion": 0.0}}
     assert [i.split(" <- ")[0] for i in export.open_inputs] == [
-        f"transmission.{name}" for name in HOST
+        f"transmission.{name}" for name in ssp_libcosim_compare.HOST
     ]
 
 
@@ -123,73 +118,14 @@ def test_the_structure_check_finds_what_an_importer_would_trip_on(exported):
     ]
 
 
-def twin_plant_run(scenario, out):
-    """The twin's run of the exported plant, its open inputs fed by toys:HostSetpoints."""
-    plant = yaml.safe_load(plant_scenario_text(scenario))
-    plant["duration"] = f"{N_STEPS * PERIOD_NS} ns"
-    plant["components"] = {
-        "host": {"class": "toys:HostSetpoints", "period": "4 ms"},
-        **plant["components"],
-    }
-    plant["connections"] += [f"host.{src} -> transmission.{dst}" for dst, src in HOST.items()]
-    path = out / "plant.yaml"
-    path.write_text(yaml.safe_dump(plant, sort_keys=False))
-    result = run_scenario(path, RunOptions(out_dir=out, foxglove=False))
-    assert result.status == "completed", result.reason
-    values: dict[str, dict[int, list[float]]] = {}
-    for topic, _, message in open_recording(result.mcap).decoded_messages():
-        if topic.partition("/")[0] in ("transmission", "torsion", "needle"):
-            stamp = message.pop("stamp_ns")
-            values.setdefault(topic, {})[stamp] = list(message.values())
-    return values
-
-
 def test_libcosim_runs_the_exported_plant_as_the_twin_does_to_1e_9(exported):
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimManipulator import CosimManipulator
-    from libcosimpy.CosimObserver import CosimObserver
-
     scenario, export, out = exported
-    twin = twin_plant_run(scenario, out)
-    log_output_level(CosimLogLevel.ERROR)  # it warns that it ignores the Enumeration 'model'
-    execution = CosimExecution.from_ssp_file(str(export.path))
-    observer = CosimObserver.create_last_value()
-    manipulator = CosimManipulator.create_override()
-    execution.add_observer(observer)
-    execution.add_manipulator(manipulator)
-    index = {s.name.decode(): s.index for s in execution.slave_infos()}
-    refs = {
-        name: {v.name.decode(): v.reference for v in execution.slave_variables(i)}
-        for name, i in index.items()
-    }
-    # each recorded topic's variables, as libcosim names them
-    topics = {}
-    for topic in twin:
-        component, _, port = topic.partition("/")
-        spec = scenario.component(component).interface.output(port)
-        names = [port if f == "value" else f"{port}.{f}" for f in spec.fields]
-        topics[topic] = (component, [refs[component][n] for n in names])
-    worst = 0.0
-    compared = 0
-    for n in range(N_STEPS):
-        sent = host_setpoints(n)
-        assert manipulator.slave_real_values(
-            index["transmission"],
-            [refs["transmission"][dst] for dst in HOST],
-            [sent[src][0] for src in HOST.values()],
-        )
-        assert execution.step()
-        stamp = (n + 1) * PERIOD_NS
-        for topic, (component, vrs) in topics.items():
-            theirs = np.array(observer.last_real_values(index[component], vrs))
-            mine = np.array(twin[topic][stamp])
-            worst = max(worst, float(np.max(np.abs(theirs - mine))))
-            compared += 1
-    assert execution.status().current_time == N_STEPS * PERIOD_NS  # the exported base step
+    twin = ssp_libcosim_compare.run_twin_plant(scenario, export, out, N_STEPS)
+    found = ssp_libcosim_compare.compare_in_libcosim(scenario, export.path, twin, N_STEPS)
+    assert found.end_ns == N_STEPS * PERIOD_NS  # the exported base step
     outputs = sum(len(scenario.component(c).interface.outputs) for c in export.components)
-    assert len(topics) == outputs and compared == N_STEPS * outputs
-    assert worst < 1e-9, worst
+    assert found.ports == outputs and found.compared == N_STEPS * outputs
+    assert found.worst < 1e-9, found.worst
     tip = twin["needle/tip2em"][N_STEPS * PERIOD_NS]
     assert tip[2] > 5.0  # the plant steered: about 9 mm inserted after homing
 
