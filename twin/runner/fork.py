@@ -1,27 +1,11 @@
 """Forks of a recorded run: the instant, the state there, the new run from it (the machinery
 under ``twin fork``, :mod:`twin.replay.fork`, and campaigns' shared prefixes,
-:mod:`twin.campaigns.fork`).
+:mod:`twin.campaigns.forked`).
 
-``at`` names the instant: a phase (the instant it began), an event (``gate.steer``, ``steer``;
-``#n`` for its n-th occurrence, ``gate.steer#2``) or a time in the scenario's duration syntax
-(``"5 s"``: the state after every step before 5 s). The fork is the state after every step at
-instants up to and including that instant ``T``; the new run steps from the first instant after
-``T`` with the new configuration.
-
-How: the recording's latest checkpoint at or before ``T`` (:mod:`twin.runner.checkpoints`; every run
-stores one at the start of each phase) is restored; when it lies before ``T`` the recorded
-scenario runs on from it, in this process, to ``T`` (deterministic: the state it reaches is the
-recorded run's), and a checkpoint is taken there. Then the new scenario (the recorded one with
-the swaps and ``--set`` values) is built, every component and service restored from that state
-except the swapped ones, which take over (:meth:`twin.runner.checkpoints.Resume.take_over`),
-and it runs to its end. Its recording
-opens with the parent's messages up to ``T`` (so it is a whole run: reports and tables read it as
-any other) and holds ``twin.fork`` metadata: the parent's run id and file, the fork instant, the
-swaps and overrides.
-
-A ``--set`` on a component that is not swapped changes its parameters: its state is restored
-except the attributes it builds from those parameters (found by building it with the old and the
-new values). An FMU's parameters are part of its saved state: ``--set`` on an FMU is refused.
+What ``at`` names, how the state at that instant is reached and what the new run's recording
+holds are described in :mod:`twin.replay.fork`; this module holds the pieces (resolving the
+instant, the checkpoint, the swapped scenario text), the swapped components taking over through
+:meth:`twin.runner.checkpoints.Resume.take_over`.
 """
 
 from __future__ import annotations
