@@ -208,6 +208,22 @@ def mutate_data(data: Any, rng: random.Random, duration_keys: tuple[str, ...]) -
     return data
 
 
+def flip_bits(data: bytes, rng: random.Random, most: int) -> bytes:
+    """1 to ``most`` random bits of ``data`` flipped."""
+    out = bytearray(data)
+    for _ in range(rng.randint(1, most)):
+        i = rng.randrange(len(out))
+        out[i] ^= 1 << rng.randrange(8)
+    return bytes(out)
+
+
+def insert_junk(data: bytes, rng: random.Random, most: int) -> bytes:
+    """1 to ``most`` random bytes inserted at a random offset of ``data``."""
+    i = rng.randint(0, len(data))
+    junk = bytes(rng.randrange(256) for _ in range(rng.randint(1, most)))
+    return data[:i] + junk + data[i:]
+
+
 def mutate_text(text: str, rng: random.Random) -> bytes:
     """A byte-level mutation of a YAML file."""
     raw = text.encode("utf-8")
@@ -215,14 +231,9 @@ def mutate_text(text: str, rng: random.Random) -> bytes:
     if roll < 0.2:
         return raw[: rng.randint(0, len(raw))]
     if roll < 0.4:
-        out = bytearray(raw)
-        for _ in range(rng.randint(1, 12)):
-            i = rng.randrange(len(out))
-            out[i] ^= 1 << rng.randrange(8)
-        return bytes(out)
+        return flip_bits(raw, rng, 12)
     if roll < 0.5:
-        i = rng.randint(0, len(raw))
-        return raw[:i] + bytes(rng.randrange(256) for _ in range(rng.randint(1, 40))) + raw[i:]
+        return insert_junk(raw, rng, 40)
     if roll < 0.65:
         lines = text.splitlines(keepends=True)
         i = rng.randrange(len(lines))
@@ -548,15 +559,9 @@ def mutate_bytes(data: bytes, rng: random.Random) -> bytes:
     if roll < 0.35:
         return data[: rng.randint(0, len(data))]
     if roll < 0.65:
-        out = bytearray(data)
-        for _ in range(rng.randint(1, 20)):
-            i = rng.randrange(len(out))
-            out[i] ^= 1 << rng.randrange(8)
-        return bytes(out)
+        return flip_bits(data, rng, 20)
     if roll < 0.75:
-        i = rng.randint(0, len(data))
-        junk = bytes(rng.randrange(256) for _ in range(rng.randint(1, 64)))
-        return data[:i] + junk + data[i:]
+        return insert_junk(data, rng, 64)
     if roll < 0.85:
         # a record length field made huge or zero: the readers must not trust it
         out = bytearray(data)
